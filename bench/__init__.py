@@ -1,0 +1,1 @@
+"""The harness: CLI, dataset readers, GT preparation, runner, caching, training loop."""

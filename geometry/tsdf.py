@@ -1,0 +1,222 @@
+"""TSDF integration of depth maps (Open3D VoxelBlockGrid) and meshing by marching cubes.
+
+The grid is dense over given bounds: every block inside them is allocated, so voxels in
+observed free space get -1 (Atlas's convention), which the supplement's L1 needs; a
+sparse VoxelBlockGrid only allocates the band around the surface.
+"""
+from __future__ import annotations
+
+from typing import Iterable
+
+import numpy as np
+import trimesh
+
+from geometry.camera import backproject_depth, open3d_intrinsics
+from geometry.types import TSDFVolume
+
+
+def _o3d():
+    try:
+        import open3d as o3d
+        import open3d.core as o3c
+    except ImportError as e:  # pragma: no cover - depends on the machine
+        raise ImportError(
+            "reconbench needs Open3D: `pip install reconbench[cpu]` (open3d-cpu) or "
+            "`reconbench[gpu]` (open3d); on Debian also `apt-get install libusb-1.0-0`"
+            f" ({e})"
+        ) from e
+    return o3d, o3c
+
+
+def o3d_device(device: str):
+    """'cpu' / 'cuda' / 'cuda:1' to an Open3D device."""
+    _, o3c = _o3d()
+    if device.startswith("cuda"):
+        index = int(device.split(":")[1]) if ":" in device else 0
+        return o3c.Device(f"CUDA:{index}")
+    return o3c.Device("CPU:0")
+
+
+def bounds_from_depths(
+    depths: Iterable[tuple[np.ndarray, np.ndarray, np.ndarray]],
+    depth_max: float,
+    quantile: float = 0.005,
+    margin: float = 0.1,
+    max_points_per_frame: int = 5000,
+    seed: int = 0,
+) -> np.ndarray:
+    """Axis-aligned bounds (2 x 3, min and max) of the back-projected depth points, from
+    the `quantile` / 1-`quantile` quantiles plus a margin (as Atlas prepares ScanNet).
+
+    depths yields (depth_m, K, cam_to_world)."""
+    rng = np.random.default_rng(seed)
+    chunks = []
+    for depth_m, K, cam_to_world in depths:
+        d = np.where(depth_m < depth_max, depth_m, 0)
+        pts = backproject_depth(d, K, cam_to_world)
+        if len(pts) > max_points_per_frame:
+            pts = pts[rng.choice(len(pts), max_points_per_frame, replace=False)]
+        chunks.append(pts)
+    if not chunks or sum(len(c) for c in chunks) == 0:
+        raise ValueError("no valid depth: cannot derive scene bounds")
+    pts = np.concatenate(chunks)
+    lo = np.quantile(pts, quantile, axis=0) - margin
+    hi = np.quantile(pts, 1 - quantile, axis=0) + margin
+    return np.stack([lo, hi])
+
+
+class TSDFIntegrator:
+    """Dense TSDF fusion over fixed bounds with Open3D's VoxelBlockGrid.
+
+    voxel_size in metres; truncation = trunc_voxels * voxel_size; depth beyond depth_max
+    is ignored. bounds: 2 x 3 world box; the grid's voxel (0, 0, 0) centre is the box
+    minimum snapped down to the voxel lattice, so grids of the same voxel size always
+    differ by whole voxels.
+    """
+
+    def __init__(
+        self,
+        bounds: np.ndarray,
+        voxel_size: float,
+        trunc_voxels: float = 3.0,
+        depth_max: float = 3.0,
+        device: str = "cpu",
+        block_resolution: int = 8,
+    ):
+        o3d, o3c = _o3d()
+        self.voxel_size = float(voxel_size)
+        self.trunc_voxels = float(trunc_voxels)
+        self.depth_max = float(depth_max)
+        self.res = int(block_resolution)
+        self.device = o3d_device(device)
+        bounds = np.asarray(bounds, dtype=np.float64)
+        block_size = self.voxel_size * self.res
+        self.block_lo = np.floor(bounds[0] / block_size).astype(np.int64)
+        self.block_hi = np.ceil(bounds[1] / block_size).astype(np.int64)  # exclusive
+        # the dense grid: voxel lattice points from the box minimum to its maximum
+        self.voxel_lo = np.floor(bounds[0] / self.voxel_size).astype(np.int64)
+        self.voxel_hi = np.ceil(bounds[1] / self.voxel_size).astype(np.int64) + 1
+        n_blocks = int(np.prod(self.block_hi - self.block_lo))
+        self.vbg = o3d.t.geometry.VoxelBlockGrid(
+            attr_names=("tsdf", "weight"),
+            attr_dtypes=(o3c.float32, o3c.float32),
+            attr_channels=((1), (1)),
+            voxel_size=self.voxel_size,
+            block_resolution=self.res,
+            block_count=max(n_blocks, 1),
+            device=self.device,
+        )
+        self.frames = 0
+
+    def _frustum_blocks(self, K: np.ndarray, cam_to_world: np.ndarray, hw: tuple[int, int]):
+        """Block coordinates of the grid that the camera's frustum (to depth_max) touches."""
+        _, o3c = _o3d()
+        h, w = hw
+        corners = np.array([[0, 0], [w - 1, 0], [0, h - 1], [w - 1, h - 1]], dtype=np.float64)
+        rays = np.stack(
+            [(corners[:, 0] - K[0, 2]) / K[0, 0], (corners[:, 1] - K[1, 2]) / K[1, 1], np.ones(4)], axis=-1
+        )
+        pts = np.concatenate([np.zeros((1, 3)), rays * self.depth_max])
+        pts = pts @ cam_to_world[:3, :3].T + cam_to_world[:3, 3]
+        block_size = self.voxel_size * self.res
+        lo = np.maximum(np.floor(pts.min(0) / block_size).astype(np.int64) - 1, self.block_lo)
+        hi = np.minimum(np.ceil(pts.max(0) / block_size).astype(np.int64) + 1, self.block_hi)
+        if np.any(hi <= lo):
+            return None
+        grid = np.stack(np.meshgrid(*[np.arange(a, b) for a, b in zip(lo, hi)], indexing="ij"), -1)
+        return o3c.Tensor(grid.reshape(-1, 3).astype(np.int32), device=self.device)
+
+    def integrate(self, depth_m: np.ndarray, K: np.ndarray, cam_to_world: np.ndarray) -> None:
+        """Fuse one depth map (H x W float32 metres, 0 = invalid) seen with K (3x3)."""
+        o3d, o3c = _o3d()
+        depth_m = np.ascontiguousarray(depth_m, dtype=np.float32)
+        if not np.all(np.isfinite(cam_to_world)):
+            raise ValueError("cannot integrate a frame with a non-finite pose")
+        blocks = self._frustum_blocks(K, cam_to_world, depth_m.shape)
+        if blocks is None:
+            return
+        self.vbg.hashmap().activate(blocks)
+        world_to_cam = np.linalg.inv(cam_to_world)
+        self.vbg.integrate(
+            blocks,
+            o3d.t.geometry.Image(o3c.Tensor(depth_m, device=self.device)),
+            o3c.Tensor(open3d_intrinsics(K), dtype=o3c.float64),
+            o3c.Tensor(world_to_cam, dtype=o3c.float64),
+            depth_scale=1.0,
+            depth_max=self.depth_max,
+            trunc_voxel_multiplier=self.trunc_voxels,
+        )
+        self.frames += 1
+
+    def volume(self) -> TSDFVolume:
+        """The fused grid as a dense TSDFVolume in Atlas's sign convention."""
+        hashmap = self.vbg.hashmap()
+        active = hashmap.active_buf_indices()
+        shape = tuple(int(n) for n in self.voxel_hi - self.voxel_lo)
+        tsdf = np.ones(shape, dtype=np.float32)
+        weight = np.zeros(shape, dtype=np.float32)
+        origin = self.voxel_lo * self.voxel_size
+        if active.shape[0] == 0:
+            return TSDFVolume(origin, self.voxel_size, tsdf, weight)
+        keys = hashmap.key_tensor()[active].cpu().numpy().astype(np.int64)
+        r = self.res
+        # Open3D stores a block's voxels z-major: [z, y, x]
+        t = self.vbg.attribute("tsdf")[active].cpu().numpy().reshape(-1, r, r, r).transpose(0, 3, 2, 1)
+        w = self.vbg.attribute("weight")[active].cpu().numpy().reshape(-1, r, r, r).transpose(0, 3, 2, 1)
+        local = np.stack(np.meshgrid(np.arange(r), np.arange(r), np.arange(r), indexing="ij"), -1)
+        idx = keys[:, None, None, None, :] * r + local[None] - self.voxel_lo
+        inside = np.all((idx >= 0) & (idx < np.array(shape)), axis=-1)
+        seen = inside & (w > 0)
+        i = idx[seen]
+        # Open3D: positive in front of the surface; Atlas (ours): negative in front
+        tsdf[i[:, 0], i[:, 1], i[:, 2]] = -t[seen]
+        weight[i[:, 0], i[:, 1], i[:, 2]] = w[seen]
+        return TSDFVolume(origin, self.voxel_size, tsdf, weight)
+
+
+def fuse_depth_maps(
+    frames: Iterable[tuple[np.ndarray, np.ndarray, np.ndarray]],
+    voxel_size: float,
+    trunc_voxels: float = 3.0,
+    depth_max: float = 3.0,
+    bounds: np.ndarray | None = None,
+    device: str = "cpu",
+    bounds_margin: float = 0.1,
+) -> TSDFVolume:
+    """Fuse (depth_m, K, cam_to_world) triples into a dense TSDFVolume.
+
+    Without bounds they come from the depth points (0.5 / 99.5 % quantiles + margin)."""
+    frames = list(frames)
+    if bounds is None:
+        bounds = bounds_from_depths(frames, depth_max, margin=bounds_margin)
+    integrator = TSDFIntegrator(bounds, voxel_size, trunc_voxels, depth_max, device)
+    for depth_m, K, cam_to_world in frames:
+        integrator.integrate(depth_m, K, cam_to_world)
+    return integrator.volume()
+
+
+def tsdf_to_mesh(volume: TSDFVolume, level: float = 0.0, max_jump: float = 1.0) -> trimesh.Trimesh:
+    """Marching cubes at `level` over the observed voxels.
+
+    A sign change between a saturated -1 and +1 (observed free space next to unobserved
+    space, or a predicted volume's equivalent) is no surface: vertices on an edge whose
+    two values differ by more than `max_jump` are dropped with their faces.
+    """
+    from skimage.measure import marching_cubes
+
+    tsdf = volume.tsdf
+    if min(tsdf.shape) < 2:
+        return trimesh.Trimesh()
+    values = np.where(volume.observed, tsdf, 1.0).astype(np.float32)
+    if not (values.min() < level < values.max()):
+        return trimesh.Trimesh()
+    verts, faces, _, _ = marching_cubes(values, level=level, allow_degenerate=False)
+    # each vertex lies on a grid edge: compare the values at the edge's two ends
+    lo = np.floor(verts).astype(np.int64)
+    hi = np.minimum(np.ceil(verts).astype(np.int64), np.array(values.shape) - 1)
+    jump = np.abs(values[hi[:, 0], hi[:, 1], hi[:, 2]] - values[lo[:, 0], lo[:, 1], lo[:, 2]])
+    good = jump <= max_jump
+    faces = faces[good[faces].all(axis=1)]
+    mesh = trimesh.Trimesh(verts * volume.voxel_size + volume.origin, faces, process=False)
+    mesh.remove_unreferenced_vertices()
+    return mesh

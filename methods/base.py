@@ -1,0 +1,137 @@
+"""The method contract and the registry.
+
+A method takes a `geometry.types.Scene` and returns a `Reconstruction`. It never reads a
+dataset's files and never computes a metric. Methods are registered by name in the
+entry-point group `reconbench.methods` (this package's own in pyproject.toml), so a
+third-party package adds one by declaring
+
+    [project.entry-points."reconbench.methods"]
+    my-method = "my_package.module:MyMethod"
+
+A name may carry a variant after a colon (`volumefusion:conv3d`): the part before the
+colon is looked up and the variant is passed to the constructor.
+"""
+from __future__ import annotations
+
+import hashlib
+import json
+from abc import ABC, abstractmethod
+from dataclasses import asdict, dataclass, field, is_dataclass
+from importlib.metadata import entry_points
+
+import numpy as np
+
+from geometry.types import Scene, TSDFVolume
+
+ENTRY_POINT_GROUP = "reconbench.methods"
+
+
+@dataclass
+class DepthPrediction:
+    """A predicted depth map (H x W float32 metres, 0 = invalid) and the 3x3 K of the
+    camera it was predicted at (the frame's pose, any resolution)."""
+
+    depth_m: np.ndarray
+    K: np.ndarray
+
+
+@dataclass
+class Reconstruction:
+    """What a method returns for a scene; every part is optional.
+
+    mesh: trimesh.Trimesh in world metres; depths: frame_id -> DepthPrediction;
+    tsdf: TSDFVolume in Atlas's convention; label: how the row is named in a leaderboard
+    when it differs from the method name (e.g. 'colmap (planesweep)'); info: free-form
+    facts worth recording (which stereo ran, how many points, warnings).
+    """
+
+    mesh: object | None = None
+    depths: dict[str, DepthPrediction] = field(default_factory=dict)
+    tsdf: TSDFVolume | None = None
+    label: str | None = None
+    info: dict = field(default_factory=dict)
+
+
+class Method(ABC):
+    """Base of every method.
+
+    Subclasses set `name` and `description`, take `(variant=None, device="cpu",
+    checkpoint=None, config=None, **options)` in their constructor, and implement
+    `reconstruct`. `config` is whatever typed config the method uses; it feeds
+    `config_hash`, which decides whether cached results are still valid.
+    """
+
+    name: str = ""
+    description: str = ""
+    needs_cuda: bool = False
+
+    def __init__(self, variant: str | None = None, device: str = "cpu", checkpoint: str | None = None, config=None):
+        self.variant = variant
+        self.device = device
+        self.checkpoint = checkpoint
+        self.config = config
+
+    @classmethod
+    def availability(cls, device: str = "cpu") -> tuple[bool, str]:
+        """(can it run here, why not). Checked before a run starts, never mid-run."""
+        if cls.needs_cuda and not device.startswith("cuda"):
+            return False, "needs CUDA (--device cuda)"
+        return True, ""
+
+    @property
+    def display_name(self) -> str:
+        return f"{self.name}:{self.variant}" if self.variant else self.name
+
+    def config_dict(self) -> dict:
+        cfg = self.config
+        if cfg is None:
+            cfg = {}
+        elif is_dataclass(cfg):
+            cfg = asdict(cfg)
+        return {"method": self.display_name, "config": cfg, "checkpoint": self._checkpoint_digest()}
+
+    def _checkpoint_digest(self) -> str | None:
+        if not self.checkpoint:
+            return None
+        h = hashlib.sha256()
+        with open(self.checkpoint, "rb") as f:
+            for chunk in iter(lambda: f.read(1 << 20), b""):
+                h.update(chunk)
+        return h.hexdigest()[:16]
+
+    def config_hash(self) -> str:
+        blob = json.dumps(self.config_dict(), sort_keys=True, default=str)
+        return hashlib.sha256(blob.encode()).hexdigest()[:16]
+
+    @abstractmethod
+    def reconstruct(self, scene: Scene, progress: bool = False) -> Reconstruction:
+        """Reconstruct a scene from its posed colour frames (GT depth is off limits,
+        except for oracles, which say so in their description)."""
+
+
+def _entry_points() -> dict:
+    return {ep.name: ep for ep in entry_points(group=ENTRY_POINT_GROUP)}
+
+
+def available_methods() -> dict[str, type[Method]]:
+    """Every registered method class by name (broken plug-ins are reported, not hidden)."""
+    out = {}
+    for name, ep in sorted(_entry_points().items()):
+        out[name] = ep.load()
+    return out
+
+
+def split_name(name: str) -> tuple[str, str | None]:
+    base, _, variant = name.partition(":")
+    return base, (variant or None)
+
+
+def load_method(name: str, **kwargs) -> Method:
+    """Instantiate a method by registered name, e.g. 'planesweep-tsdf' or 'volumefusion:conv3d'."""
+    base, variant = split_name(name)
+    eps = _entry_points()
+    if base not in eps:
+        known = ", ".join(sorted(eps)) or "none (is reconbench installed? `pip install -e .`)"
+        raise KeyError(f"unknown method {name!r}; registered methods: {known}")
+    cls = eps[base].load()
+    return cls(variant=variant, **kwargs)

@@ -1,0 +1,157 @@
+import numpy as np
+import pytest
+import torch
+import trimesh
+
+from geometry.camera import (
+    backproject_depth,
+    backproject_torch,
+    invert_pose,
+    project_points,
+    project_torch,
+    reproject_depth,
+    resize_image,
+    scale_intrinsics,
+    transform_points_torch,
+)
+from geometry.render import MeshRenderer, distance_to_mesh, render_depth
+from geometry.tsdf import fuse_depth_maps, tsdf_to_mesh
+from geometry.types import TSDFVolume
+
+K = np.array([[100.0, 0, 79.5], [0, 100.0, 59.5], [0, 0, 1]])
+
+
+def random_pose(rng):
+    q = rng.standard_normal(4)
+    q /= np.linalg.norm(q)
+    T = np.eye(4)
+    T[:3, :3] = trimesh.transformations.quaternion_matrix(q)[:3, :3]
+    T[:3, 3] = rng.standard_normal(3)
+    return T
+
+
+def test_backproject_then_project_returns_the_pixels(rng):
+    depth = rng.uniform(0.5, 5, (120, 160)).astype(np.float32)
+    T = random_pose(rng)
+    pts = backproject_depth(depth, K, T)
+    uv, z = project_points(pts, K, invert_pose(T))
+    v, u = np.mgrid[0:120, 0:160]
+    np.testing.assert_allclose(uv[:, 0], u.ravel(), atol=1e-6)
+    np.testing.assert_allclose(uv[:, 1], v.ravel(), atol=1e-6)
+    np.testing.assert_allclose(z, depth.ravel(), rtol=1e-6)
+
+
+def test_torch_projection_matches_numpy(rng):
+    depth = rng.uniform(0.5, 5, (2, 12, 16)).astype(np.float32)
+    Kt = torch.tensor(np.stack([K, K]), dtype=torch.float64)
+    pts = backproject_torch(torch.tensor(depth, dtype=torch.float64), Kt)
+    np.testing.assert_allclose(pts[0].reshape(-1, 3).numpy(), backproject_depth(depth[0], K), atol=1e-9)
+    T = torch.tensor(np.stack([random_pose(rng), random_pose(rng)]))
+    world = transform_points_torch(T, pts)
+    back = transform_points_torch(torch.linalg.inv(T), world)
+    np.testing.assert_allclose(back.numpy(), pts.numpy(), atol=1e-9)
+    uv, z = project_torch(pts.reshape(2, -1, 3), Kt)
+    np.testing.assert_allclose(z.numpy().ravel(), depth.ravel(), rtol=1e-6)
+    np.testing.assert_allclose(uv[0, 17].numpy(), [17 % 16, 17 // 16], atol=1e-6)
+
+
+def test_resizing_an_image_rescales_K_so_rays_are_unchanged():
+    img = np.zeros((120, 160, 3), np.uint8)
+    small, K2 = resize_image(img, K, (60, 80))
+    assert small.shape == (60, 80, 3)
+    # the centre of the image keeps its ray
+    np.testing.assert_allclose(K2[:2, 2], [39.5, 29.5])
+    np.testing.assert_allclose(np.diag(K2)[:2], [50, 50])
+    # the corner pixel of the small image covers the 2x2 block at the big image's corner
+    assert scale_intrinsics(K, (120, 160), (240, 320))[0, 2] == pytest.approx(159.5)
+
+
+def test_reproject_depth_between_cameras_sharing_a_pose():
+    depth = np.full((120, 160), 2.0, np.float32)
+    depth[:, :80] = 1.0
+    K_big = scale_intrinsics(K, (120, 160), (240, 320))
+    out = reproject_depth(depth, K, K_big, (240, 320))
+    assert out.shape == (240, 320)
+    assert np.all(out[:, :150] == 1.0) and np.all(out[:, 170:] == 2.0)
+
+
+def plane_mesh(z, half=3.0):
+    m = trimesh.Trimesh(
+        vertices=[[-half, -half, z], [half, -half, z], [half, half, z], [-half, half, z]],
+        faces=[[0, 2, 1], [0, 3, 2]],
+    )
+    return m
+
+
+def test_rendered_depth_of_a_plane_at_known_depth_is_exact():
+    d = render_depth(plane_mesh(2.0), K, np.eye(4), (120, 160))
+    np.testing.assert_allclose(d, 2.0, atol=1e-5)
+    # a tilted camera sees z-depth, not ray length: rotate the plane instead and check one pixel
+    T = np.eye(4)
+    T[:3, 3] = [0, 0, -1.0]  # camera 1 m behind the origin
+    d = render_depth(plane_mesh(2.0), K, T, (120, 160))
+    np.testing.assert_allclose(d, 3.0, atol=1e-5)
+
+
+def test_render_of_an_empty_mesh_is_all_invalid():
+    assert (MeshRenderer(trimesh.Trimesh()).depth(K, np.eye(4), (12, 16)) == 0).all()
+
+
+def _box_views(box, n=12, hw=(120, 160)):
+    r = MeshRenderer(box)
+    poses = []
+    for a in np.linspace(0, 2 * np.pi, n, endpoint=False):
+        for tilt in (-0.5, 0.5):
+            T = trimesh.transformations.rotation_matrix(a, [0, 1, 0]) @ trimesh.transformations.rotation_matrix(
+                tilt, [1, 0, 0]
+            )
+            poses.append(T)
+    return [(r.depth(K, T, hw), K, T) for T in poses]
+
+
+def test_tsdf_fusion_of_a_plane_lies_within_1cm_at_4cm_voxels():
+    plane = plane_mesh(2.0)
+    frames = [(render_depth(plane, K, np.eye(4), (120, 160)), K, np.eye(4))]
+    bounds = np.array([[-1.5, -1.0, 0.5], [1.5, 1.0, 2.5]])
+    vol = fuse_depth_maps(frames, voxel_size=0.04, depth_max=5.0, bounds=bounds)
+    mesh = tsdf_to_mesh(vol)
+    assert len(mesh.vertices) > 100
+    assert np.abs(mesh.vertices[:, 2] - 2.0).max() < 0.01
+    # Atlas's convention: -1 in free space in front, unobserved 1 behind the band
+    centres = vol.voxel_centres()
+    free = (centres[..., 2] < 1.8) & vol.observed
+    assert free.any() and np.all(vol.tsdf[free] == pytest.approx(-1.0))
+    behind = centres[..., 2] > 2.2
+    assert np.all(vol.tsdf[behind] == 1.0) and not vol.observed[behind].any()
+
+
+def test_tsdf_fusion_of_a_box_room_lies_within_1cm_of_the_truth():
+    box = trimesh.creation.box(extents=[4, 2.5, 3]).subdivide().subdivide()
+    box.invert()  # seen from inside
+    vol = fuse_depth_maps(_box_views(box), voxel_size=0.04, depth_max=5.0)
+    mesh = tsdf_to_mesh(vol)
+    dist = distance_to_mesh(box, mesh.vertices)
+    assert np.median(dist) < 0.01 and np.percentile(dist, 99) < 0.02
+    # it covers the walls the cameras saw (the four side walls)
+    pts = box.sample(5000, seed=0) if hasattr(box, "sample") else None
+    side = np.abs(pts[:, 1]) < 0.6
+    d_back = distance_to_mesh(mesh, pts[side])
+    assert np.mean(d_back < 0.05) > 0.95
+
+
+def test_tsdf_volume_round_trips_through_npz(tmp_path, rng):
+    vol = TSDFVolume(np.array([1.0, 2, 3]), 0.04, rng.uniform(-1, 1, (4, 5, 6)), rng.uniform(0, 3, (4, 5, 6)))
+    vol.save(tmp_path / "v.npz")
+    back = TSDFVolume.load(tmp_path / "v.npz")
+    np.testing.assert_array_equal(back.tsdf, vol.tsdf)
+    np.testing.assert_array_equal(back.weight, vol.weight)
+    np.testing.assert_array_equal(back.origin, vol.origin)
+    assert back.voxel_size == 0.04
+    assert not list(tmp_path.glob("*.tmp"))
+
+
+def test_loading_a_file_that_is_not_a_volume_names_it(tmp_path):
+    p = tmp_path / "bad.npz"
+    np.savez(p, something=np.zeros(3))
+    with pytest.raises(ValueError, match="bad.npz.*missing"):
+        TSDFVolume.load(p)
