@@ -12,6 +12,7 @@ import sys
 # name -> (module, one-line help)
 COMMANDS: dict[str, tuple[str, str]] = {
     "methods": ("bench.commands.methods", "list registered methods and whether each can run here"),
+    "perf": ("bench.commands.perf", "speed and memory benchmarks"),
 }
 
 

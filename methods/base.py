@@ -113,11 +113,15 @@ def _entry_points() -> dict:
     return {ep.name: ep for ep in entry_points(group=ENTRY_POINT_GROUP)}
 
 
-def available_methods() -> dict[str, type[Method]]:
-    """Every registered method class by name (broken plug-ins are reported, not hidden)."""
-    out = {}
+def available_methods() -> dict[str, type[Method] | Exception]:
+    """Every registered method class by name. A plug-in that fails to import maps to its
+    exception, so that one broken package is reported rather than hiding the others."""
+    out: dict[str, type[Method] | Exception] = {}
     for name, ep in sorted(_entry_points().items()):
-        out[name] = ep.load()
+        try:
+            out[name] = ep.load()
+        except Exception as e:  # noqa: BLE001 - a third party's import error, reported
+            out[name] = e
     return out
 
 

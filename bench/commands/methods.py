@@ -11,6 +11,9 @@ def main(args) -> int:
 
     rows = []
     for name, cls in available_methods().items():
+        if isinstance(cls, Exception):
+            rows.append((name, f"no: failed to load ({type(cls).__name__}: {cls})", ""))
+            continue
         ok, why = cls.availability(args.device)
         rows.append((name, "yes" if ok else f"no: {why}", cls.description))
     width = max((len(r[0]) for r in rows), default=4)

@@ -1,0 +1,26 @@
+"""`reconbench perf TARGET`: speed and memory benchmarks (never asserted by tests).
+
+Each target is a module in bench/perf/ with `add_arguments(parser)` and `main(args)`.
+"""
+from __future__ import annotations
+
+import importlib
+
+# target -> module
+TARGETS: dict[str, str] = {}
+
+
+def add_arguments(p) -> None:
+    sub = p.add_subparsers(dest="target", metavar="TARGET")
+    for name, module in TARGETS.items():
+        mod = importlib.import_module(module)
+        q = sub.add_parser(name, help=(mod.__doc__ or "").strip().splitlines()[0])
+        mod.add_arguments(q)
+        q.set_defaults(_perf=mod)
+
+
+def main(args) -> int:
+    if getattr(args, "target", None) is None:
+        print("targets:", ", ".join(TARGETS) or "none")
+        return 0
+    return int(args._perf.main(args) or 0)

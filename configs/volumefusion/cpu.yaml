@@ -1,0 +1,36 @@
+# A small VolumeFusion that trains and runs on two CPU cores. Same structure as paper.yaml;
+# only sizes shrink. Each change from the paper is named.
+stage1:
+  image_height: 96         # paper 480
+  image_width: 128         # paper 640
+  feature_stride: 4        # as paper: depth at 24 x 32
+  feature_channels: 8      # paper 32
+  depth_planes: 32         # paper 48
+  z_min: 0.5               # as paper
+  neighbours: [-1, 1]      # as paper
+  hourglass_channels: 8    # paper 32
+  hourglass_stacks: 2      # paper 3
+  mask_threshold: 0.5
+  alpha_depth: 1.0
+  beta_mask: 0.5
+stage2:
+  voxel_size: 0.08         # paper 0.04
+  train_volume: [64, 40, 64]     # paper 160 x 64 x 160 (at 4 cm)
+  test_volume: [96, 48, 96]
+  views_per_volume: 8      # paper 15
+  kernel_size: 3
+  rotation: discrete
+  use_depth: true
+  use_mask: true
+  depth_splat: hard
+  hourglass_channels: 8    # paper 32
+  hourglass_stacks: 2      # paper 3
+  trunc_voxels: 3.0
+  gamma_tsdf: 2.0
+  chunk_voxels: 64
+  chunk_overlap: 8
+train:
+  epochs: 20               # paper 100
+  lr: 1.0e-3               # paper 1e-4 (smaller batches, shorter schedule)
+  lr_halve_at: 0.5
+  batch_size: 1

@@ -1,0 +1,67 @@
+"""Typed configuration of VolumeFusion and the Atlas-style baseline.
+
+Defaults are the paper's values (see ../shared/PAPER.md, configs/volumefusion/paper.yaml);
+configs/volumefusion/cpu.yaml shrinks them so that training runs on two CPU cores.
+"""
+from __future__ import annotations
+
+from dataclasses import dataclass, field
+
+
+@dataclass
+class Stage1Config:
+    image_height: int = 480  # input resolution, Sec. 4.1
+    image_width: int = 640
+    feature_stride: int = 4  # features, depth and mask at 1/4 resolution (120 x 160)
+    feature_channels: int = 32  # C, Sec. 3.1
+    depth_planes: int = 48  # D, Sec. 3.1
+    z_min: float = 0.5  # z_min (m): plane d at z_min * D / d, Sec. 3.1
+    neighbours: tuple[int, ...] = (-1, 1)  # views n-1 and n+1 beside the reference n
+    hourglass_channels: int = 32  # width of the cost-aggregation hourglass
+    hourglass_stacks: int = 3  # stacked hourglass (PSMNet style)
+    mask_threshold: float = 0.5  # Z^ = Z~ where M~ > 0.5, Sec. 3.1
+    alpha_depth: float = 1.0  # alpha, weight of L_Z, Sec. 3.3
+    beta_mask: float = 0.5  # beta, weight of L_M, Sec. 3.3
+    norm: str = "group"  # BatchNorm has no CPU sync for DDP; GroupNorm works everywhere
+
+
+@dataclass
+class Stage2Config:
+    voxel_size: float = 0.04  # 4 cm, Sec. 4.1
+    train_volume: tuple[int, int, int] = (160, 64, 160)  # Vx, Vy, Vz for training, Sec. 4.1
+    test_volume: tuple[int, int, int] = (416, 128, 416)  # test volume, Sec. 4.1 (supplement: 640x640x128)
+    views_per_volume: int = 15  # references per training sample (15 refs + 30 neighbours), Sec. 4.1
+    kernel_size: int = 3  # w, odd, PosedConv reservoir kernel, Sec. 3.2
+    rotation: str = "discrete"  # discrete | interp | none (PosedConv / Rot interp / 3D Conv ablation)
+    use_depth: bool = True  # depth embedding channel (ablation: without depth)
+    use_mask: bool = True  # embed masked depth Z^ (ablation: without overlap mask embeds Z~)
+    depth_splat: str = "hard"  # hard count (paper) | trilinear (option)
+    hourglass_channels: int = 32  # TSDF head width
+    hourglass_stacks: int = 3  # stacked hourglass TSDF head
+    trunc_voxels: float = 3.0  # GT TSDF truncation in voxels (Atlas)
+    gamma_tsdf: float = 2.0  # gamma, weight of L_TSDF, Sec. 3.3
+    chunk_voxels: int = 96  # test-time chunk edge (voxels) for bounded memory
+    chunk_overlap: int = 8  # overlap between chunks (voxels)
+    norm: str = "group"
+
+
+@dataclass
+class TrainConfig:
+    epochs: int = 100  # Sec. 4.1
+    lr: float = 1e-4  # Adam, Sec. 4.1
+    lr_halve_at: float = 0.5  # halved after 50 of 100 epochs (fraction of epochs)
+    batch_size: int = 1
+    seed: int = 0
+    num_workers: int = 0
+    train_scenes: int = 0  # 0 = every scene of the split
+    val_every: int = 1
+    amp: bool = False  # mixed precision (CUDA only)
+    grad_clip: float = 0.0
+    frames_per_scene: int = 0  # 0 = all frames
+
+
+@dataclass
+class VolumeFusionConfig:
+    stage1: Stage1Config = field(default_factory=Stage1Config)
+    stage2: Stage2Config = field(default_factory=Stage2Config)
+    train: TrainConfig = field(default_factory=TrainConfig)
