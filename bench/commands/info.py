@@ -1,0 +1,53 @@
+"""`reconbench info`: the scenes of a dataset root, with frame counts, sizes and intrinsics."""
+from __future__ import annotations
+
+import json
+
+
+def add_arguments(p) -> None:
+    from bench.datasets import DATASET_NAMES
+
+    p.add_argument("--dataset", required=True, choices=DATASET_NAMES, help="dataset layout")
+    p.add_argument("--root", default=None, help="dataset root (synthetic: optional, generated under --data-dir)")
+    p.add_argument("--split", default=None, help="split name (train/val/test) or a text file of scene names")
+    p.add_argument("--scenes", default=None, help="comma-separated scene names to select")
+    p.add_argument("--stride", type=int, default=1, help="keep every STRIDE-th frame of each recording")
+    p.add_argument("--max-frames", type=int, default=None, help="at most this many frames per scene")
+    p.add_argument("--data-dir", default=None, help="synthetic benchmark cache (default $RECONBENCH_DATA or ~/.cache/reconbench)")
+    p.add_argument("--json", action="store_true", help="print one JSON document instead of a table")
+    p.add_argument("--debug", action="store_true", help="show tracebacks")
+
+
+def _k(K) -> str:
+    return f"fx={K[0][0]:.2f} fy={K[1][1]:.2f} cx={K[0][2]:.2f} cy={K[1][2]:.2f}"
+
+
+def format_table(rows: list[dict]) -> str:
+    """One line per scene: frames (dropped), colour and depth sizes, K's."""
+    head = ("scene", "frames", "dropped", "color HxW", "depth HxW", "K_color", "K_depth", "gt mesh")
+    body = [
+        (r["scene_id"], str(r["frames"]), str(r["dropped"]), "x".join(map(str, r["color_hw"])),
+         "x".join(map(str, r["depth_hw"])), _k(r["K_color"]), _k(r["K_depth"]), "yes" if r["gt_mesh"] else "no")
+        for r in rows
+    ]
+    widths = [max(len(h), *(len(b[i]) for b in body)) if body else len(h) for i, h in enumerate(head)]
+    lines = ["  ".join(c.ljust(w) for c, w in zip(head, widths)).rstrip()]
+    lines += ["  ".join(c.ljust(w) for c, w in zip(b, widths)).rstrip() for b in body]
+    total = sum(r["frames"] for r in rows)
+    lines.append(f"{len(rows)} scenes, {total} frames")
+    return "\n".join(lines)
+
+
+def main(args) -> int:
+    from bench.datasets import open_dataset
+
+    scenes = [s for s in args.scenes.split(",") if s.strip()] if args.scenes else None
+    ds = open_dataset(args.dataset, root=args.root, split=args.split, scenes=scenes, stride=args.stride,
+                      data_dir=args.data_dir, max_frames=args.max_frames)
+    rows = ds.describe()
+    if args.json:
+        print(json.dumps({"dataset": ds.name, "root": str(ds.root), "scenes": rows}, indent=2))
+    else:
+        print(f"{ds.name} at {ds.root}")
+        print(format_table(rows))
+    return 0

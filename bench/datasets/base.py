@@ -1,0 +1,173 @@
+"""One generic dataset base; each reader only lists scenes and reads one scene's files.
+
+A reader implements `_read_scene(scene_id) -> SceneFiles` (every frame of the recording,
+poses eager, frames lazy). The base applies the frame stride, drops frames whose pose
+has a non-finite entry (one warning per scene), applies `max_frames`, and builds the
+`geometry.types.Scene` that methods receive.
+"""
+from __future__ import annotations
+
+import warnings
+from dataclasses import dataclass, field
+from pathlib import Path
+from typing import Callable, Iterator, Sequence
+
+import numpy as np
+from tqdm import tqdm
+
+from bench.datasets.files import DatasetError
+from geometry.types import Frame, Scene
+
+
+class DatasetWarning(UserWarning):
+    """Something in a dataset was skipped (e.g. frames with a non-finite pose)."""
+
+
+def safe_scene_name(scene_id: str) -> str:
+    """A scene id usable as one folder name: `chess/seq-01` -> `chess__seq-01`."""
+    return scene_id.strip("/").replace("/", "__")
+
+
+@dataclass
+class SceneFiles:
+    """What a reader knows of one scene before any image is read.
+
+    frame_ids: every frame of the recording in order; poses: N x 4 x 4 float64
+    cam_to_world (may hold non-finite entries); load_frame(frame_id) -> Frame;
+    depth_hw / color_hw: (H, W); K_depth / K_color: 3x3 at those sizes.
+    """
+
+    frame_ids: list[str]
+    poses: np.ndarray
+    load_frame: Callable[[str], Frame]
+    depth_hw: tuple[int, int]
+    color_hw: tuple[int, int]
+    K_depth: np.ndarray
+    K_color: np.ndarray
+    load_gt_mesh: Callable[[], object] | None = None
+    meta: dict = field(default_factory=dict)
+
+
+class Dataset:
+    """Scenes of one dataset root, loaded one at a time.
+
+    name: dataset name ("scannet", "scannet-sens", "7scenes", "synthetic"); root: Path;
+    scene_names: the selected scene ids in order (7-Scenes ids hold a slash,
+    `chess/seq-01`; the Scene they load is named `chess__seq-01`).
+    """
+
+    reader = "Dataset"  # shown in error messages
+
+    def __init__(self, name: str, root: Path, scene_names: Sequence[str], stride: int = 1,
+                 max_frames: int | None = None):
+        if int(stride) < 1:
+            raise DatasetError(f"{self.reader}: stride must be >= 1, got {stride}")
+        if max_frames is not None and int(max_frames) < 1:
+            raise DatasetError(f"{self.reader}: max_frames must be >= 1, got {max_frames}")
+        self.name = name
+        self.root = Path(root)
+        self.scene_names = list(scene_names)
+        self.stride = int(stride)
+        self.max_frames = None if max_frames is None else int(max_frames)
+
+    # -- what a reader implements
+    def _read_scene(self, scene_id: str) -> SceneFiles:
+        raise NotImplementedError
+
+    def _scene_id(self, scene_name: str) -> str:
+        """Accept either the id (`chess/seq-01`) or the safe name (`chess__seq-01`)."""
+        if scene_name in self.scene_names:
+            return scene_name
+        for sid in self.scene_names:
+            if safe_scene_name(sid) == scene_name:
+                return sid
+        shown = ", ".join(self.scene_names[:5]) + (" ..." if len(self.scene_names) > 5 else "")
+        raise DatasetError(f"{self.reader}: no scene {scene_name!r} in {self.root} (selected: {shown or 'none'})")
+
+    # -- the public API
+    def load_scene(self, scene_name: str) -> Scene:
+        """The scene with lazy frames: stride applied over the recording, frames with a
+        non-finite pose dropped (one DatasetWarning), then the first `max_frames` kept."""
+        scene_id = self._scene_id(scene_name)
+        files = self._read_scene(scene_id)
+        ids, poses, dropped = self._select(scene_id, files)
+        meta = {"dataset": self.name, "scene_id": scene_id, "root": str(self.root),
+                "stride": self.stride, "dropped_frames": dropped, "total_frames": len(files.frame_ids)}
+        meta.update(files.meta)
+        return Scene(
+            name=safe_scene_name(scene_id),
+            frame_ids=ids,
+            load_frame=files.load_frame,
+            poses=poses,
+            depth_hw=tuple(files.depth_hw),
+            color_hw=tuple(files.color_hw),
+            K_depth=files.K_depth,
+            K_color=files.K_color,
+            load_gt_mesh=files.load_gt_mesh,
+            meta=meta,
+        )
+
+    def _select(self, scene_id: str, files: SceneFiles) -> tuple[list[str], np.ndarray, int]:
+        poses = np.asarray(files.poses, dtype=np.float64).reshape(-1, 4, 4)
+        if len(files.frame_ids) == 0:
+            raise DatasetError(f"{self.reader}: scene {scene_id} in {self.root} has no frames")
+        idx = np.arange(0, len(files.frame_ids), self.stride)
+        finite = np.isfinite(poses[idx]).all(axis=(1, 2))
+        dropped = int((~finite).sum())
+        if dropped:
+            bad = [files.frame_ids[i] for i in idx[~finite][:5]]
+            warnings.warn(
+                f"{self.reader}: scene {scene_id}: dropped {dropped} of {len(idx)} frames whose pose "
+                f"has a non-finite entry (frames {', '.join(bad)}{' ...' if dropped > 5 else ''})",
+                DatasetWarning,
+                stacklevel=3,
+            )
+        idx = idx[finite]
+        if self.max_frames is not None:
+            idx = idx[: self.max_frames]
+        if len(idx) == 0:
+            raise DatasetError(f"{self.reader}: scene {scene_id} in {self.root} has no frame with a finite pose")
+        return [files.frame_ids[i] for i in idx], poses[idx].copy(), dropped
+
+    def __iter__(self) -> Iterator[Scene]:
+        for name in self.scene_names:
+            yield self.load_scene(name)
+
+    def __len__(self) -> int:
+        return len(self.scene_names)
+
+    def describe(self) -> list[dict]:
+        """One dict per scene (what `reconbench info` prints): scene, scene_id, frames
+        (after stride, dropping and max_frames), dropped, total_frames, color_hw,
+        depth_hw, K_color, K_depth (3x3 lists), gt_mesh (bool). Reads no image data."""
+        rows = []
+        with warnings.catch_warnings():
+            warnings.simplefilter("ignore", DatasetWarning)  # `dropped` reports it
+            for sid in tqdm(self.scene_names, desc=f"{self.name} scenes", unit="scene",
+                            disable=None if len(self.scene_names) > 1 else True):
+                s = self.load_scene(sid)
+                rows.append({
+                    "scene": s.name,
+                    "scene_id": sid,
+                    "frames": len(s.frame_ids),
+                    "dropped": s.meta["dropped_frames"],
+                    "total_frames": s.meta["total_frames"],
+                    "color_hw": list(s.color_hw),
+                    "depth_hw": list(s.depth_hw),
+                    "K_color": np.asarray(s.K_color).round(6).tolist(),
+                    "K_depth": np.asarray(s.K_depth).round(6).tolist(),
+                    "gt_mesh": s.load_gt_mesh is not None,
+                })
+        return rows
+
+    def __repr__(self) -> str:
+        return f"{type(self).__name__}(name={self.name!r}, root={str(self.root)!r}, scenes={len(self)})"
+
+
+def check_frame_hw(array: np.ndarray, hw: tuple[int, int], who: str, rel: str, what: str) -> None:
+    """A frame's image must have the size the scene announced (K belongs to that size)."""
+    if tuple(array.shape[:2]) != tuple(hw):
+        raise DatasetError(
+            f"{who}: {rel} is {array.shape[0]}x{array.shape[1]} (HxW), but the scene's {what} "
+            f"images are {hw[0]}x{hw[1]}; its intrinsics belong to that size"
+        )

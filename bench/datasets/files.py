@@ -1,0 +1,132 @@
+"""Reading the small files of dataset layouts, with errors that name the file.
+
+Every function takes `who` (the reader's name, e.g. "ScanNetReader") and a `rel` path
+shown in messages, and raises `DatasetError` (a ValueError) for bad input: never a raw
+traceback from inside numpy or PIL.
+"""
+from __future__ import annotations
+
+import io
+from pathlib import Path
+
+import numpy as np
+from PIL import Image, UnidentifiedImageError
+
+# 16-bit greyscale modes PIL opens a uint16 PNG as (older Pillow used "I")
+_UINT16_MODES = ("I;16", "I;16L", "I;16B", "I;16N", "I")
+
+
+class DatasetError(ValueError):
+    """Bad or missing dataset input; the message names the file and the problem."""
+
+
+def read_matrix(path: Path, who: str, rel: str, shapes: tuple[tuple[int, int], ...] = ((4, 4),)) -> np.ndarray:
+    """A whitespace-separated text matrix (float64) of one of `shapes`.
+
+    Non-finite entries (ScanNet writes `-inf` for lost tracking) are kept: the caller
+    decides what a non-finite pose means.
+    """
+    try:
+        text = Path(path).read_text()
+    except FileNotFoundError:
+        raise DatasetError(f"{who}: {rel} is missing") from None
+    except (OSError, UnicodeDecodeError) as e:
+        raise DatasetError(f"{who}: cannot read {rel} ({e})") from None
+    rows = [line.split() for line in text.splitlines() if line.strip()]
+    if not rows:
+        raise DatasetError(f"{who}: {rel} is empty, expected a {_shape_words(shapes)} matrix")
+    ncols = {len(r) for r in rows}
+    if len(ncols) != 1:
+        raise DatasetError(f"{who}: {rel} has rows of different lengths {sorted(ncols)}, expected {_shape_words(shapes)}")
+    shape = (len(rows), ncols.pop())
+    if shape not in shapes:
+        raise DatasetError(
+            f"{who}: {rel} has {shape[0]} rows of {shape[1]} numbers, expected {_shape_words(shapes)}"
+        )
+    try:
+        return np.array([[float(x) for x in r] for r in rows], dtype=np.float64)
+    except ValueError as e:
+        raise DatasetError(f"{who}: {rel} holds a value that is not a number ({e})") from None
+
+
+def _shape_words(shapes) -> str:
+    return " or ".join(f"{r}x{c}" for r, c in shapes)
+
+
+def intrinsics_3x3(M: np.ndarray, who: str, rel: str) -> np.ndarray:
+    """The 3x3 pinhole K of a 3x3 or 4x4 intrinsic matrix, checked for sanity."""
+    K = np.array(M[:3, :3], dtype=np.float64)
+    if not np.isfinite(K).all() or K[0, 0] <= 0 or K[1, 1] <= 0 or K[2, 2] != 1:
+        raise DatasetError(f"{who}: {rel} is not a pinhole intrinsic matrix (fx, fy > 0, K[2,2] = 1): {K.tolist()}")
+    return K
+
+
+def _open_image(path: Path, who: str, rel: str, data: bytes | None = None) -> Image.Image:
+    try:
+        img = Image.open(io.BytesIO(data) if data is not None else path)
+        img.load()
+        return img
+    except FileNotFoundError:
+        raise DatasetError(f"{who}: {rel} is missing") from None
+    except (UnidentifiedImageError, OSError, SyntaxError, ValueError) as e:
+        raise DatasetError(f"{who}: {rel} is not a readable image ({e})") from None
+
+
+def image_hw(path: Path, who: str, rel: str) -> tuple[int, int]:
+    """(H, W) of an image, from its header only."""
+    try:
+        with Image.open(path) as img:
+            w, h = img.size
+    except FileNotFoundError:
+        raise DatasetError(f"{who}: {rel} is missing") from None
+    except (UnidentifiedImageError, OSError, SyntaxError, ValueError) as e:
+        raise DatasetError(f"{who}: {rel} is not a readable image ({e})") from None
+    return int(h), int(w)
+
+
+def read_color(path: Path | None, who: str, rel: str, data: bytes | None = None) -> np.ndarray:
+    """H x W x 3 uint8 RGB from an image file (or its encoded bytes)."""
+    img = _open_image(path, who, rel, data)
+    if img.mode not in ("RGB", "RGBA", "L", "P", "CMYK", "YCbCr"):
+        raise DatasetError(f"{who}: {rel} has image mode {img.mode}, expected 8-bit RGB colour")
+    if img.mode != "RGB":
+        img = img.convert("RGB")
+    return np.asarray(img, dtype=np.uint8)
+
+
+def depth_from_uint16(raw: np.ndarray, depth_shift: float = 1000.0, invalid: int | None = None) -> np.ndarray:
+    """uint16 depth units to float32 metres, 0 = invalid (and `invalid` -> 0)."""
+    depth = raw.astype(np.float32) / np.float32(depth_shift)
+    if invalid is not None:
+        depth[raw == invalid] = 0.0
+    return depth
+
+
+def read_depth_png(path: Path, who: str, rel: str, depth_shift: float = 1000.0, invalid: int | None = None) -> np.ndarray:
+    """h x w float32 metres from a uint16 PNG in units of 1/depth_shift m (mm for 1000).
+
+    `invalid`: a raw value that means no measurement (7-Scenes: 65535); 0 always does.
+    """
+    img = _open_image(path, who, rel)
+    if img.mode not in _UINT16_MODES:
+        raise DatasetError(
+            f"{who}: {rel} has image mode {img.mode} ({_mode_words(img.mode)}), expected a 16-bit "
+            "greyscale PNG of depth in millimetres"
+        )
+    raw = np.asarray(img)
+    if raw.dtype != np.uint16:
+        if raw.min(initial=0) < 0 or raw.max(initial=0) > 65535:
+            raise DatasetError(f"{who}: {rel} holds values outside uint16, expected depth in millimetres")
+        raw = raw.astype(np.uint16)
+    return depth_from_uint16(raw, depth_shift, invalid)
+
+
+def _mode_words(mode: str) -> str:
+    return {
+        "L": "8-bit greyscale",
+        "RGB": "8-bit colour",
+        "RGBA": "8-bit colour with alpha",
+        "F": "32-bit float",
+        "1": "1-bit",
+        "P": "palette",
+    }.get(mode, "not 16-bit greyscale")

@@ -1,0 +1,120 @@
+"""Microsoft 7-Scenes: `<root>/<scene>/seq-XX/frame-%06d.{color.png|color.jpg,depth.png,pose.txt}`.
+
+Depth: uint16 mm, 65535 = no measurement. Poses: 4x4 cam_to_world. Intrinsics are not
+stored: fx = fy = 585, cx = 320, cy = 240 at 640x480 for depth and colour, which are
+treated as registered (as DeepVideoMVS, SimpleRecon and tsdf-fusion do). There is no GT
+mesh: the reference is the TSDF fusion of the sensor depth (GT preparation's job).
+
+Scene ids are `<scene>/seq-XX` (`chess/seq-01`); the Scene they load is named
+`chess__seq-01` (one folder name), the id kept in `meta["scene_id"]`.
+"""
+from __future__ import annotations
+
+import re
+from dataclasses import dataclass
+from functools import partial
+from pathlib import Path
+from typing import Sequence
+
+import numpy as np
+
+from bench.datasets.base import Dataset, SceneFiles, check_frame_hw, safe_scene_name
+from bench.datasets.files import DatasetError, image_hw, read_color, read_depth_png, read_matrix
+from bench.datasets.splits import resolve_split, select_scenes
+from geometry.types import Frame
+
+
+@dataclass(frozen=True)
+class SevenScenesCamera:
+    """The Kinect calibration 7-Scenes publishes (its web page; also DVMVS, SimpleRecon)."""
+
+    fx: float = 585.0
+    fy: float = 585.0
+    cx: float = 320.0
+    cy: float = 240.0
+    hw: tuple[int, int] = (480, 640)
+    depth_invalid: int = 65535  # raw value meaning no measurement
+    depth_shift: float = 1000.0  # uint16 millimetres
+
+    @property
+    def K(self) -> np.ndarray:
+        return np.array([[self.fx, 0, self.cx], [0, self.fy, self.cy], [0, 0, 1]], dtype=np.float64)
+
+
+_FRAME = re.compile(r"^frame-(\d+)\.pose\.txt$")
+_SEQ = re.compile(r"^seq-\d+$")
+
+
+class SevenScenesReader(Dataset):
+    reader = "SevenScenesReader"
+
+    def __init__(self, root: str | Path, split: str | Path | None = None, scenes: Sequence[str] | None = None,
+                 stride: int = 1, max_frames: int | None = None, name: str = "7scenes",
+                 camera: SevenScenesCamera = SevenScenesCamera()):
+        root = Path(root).expanduser()
+        if not root.is_dir():
+            raise DatasetError(f"{self.reader}: dataset root {root} is not a folder")
+        self.camera = camera
+        available, zipped = [], []
+        for scene in sorted(p for p in root.iterdir() if p.is_dir()):
+            for seq in sorted(scene.iterdir()):
+                if seq.is_dir() and _SEQ.match(seq.name):
+                    available.append(f"{scene.name}/{seq.name}")
+                elif seq.suffix == ".zip" and _SEQ.match(seq.stem) and not (scene / seq.stem).is_dir():
+                    zipped.append(f"{scene.name}/{seq.name}")
+        split_names = resolve_split("7scenes", split, root, who=self.reader)
+        aliases = {safe_scene_name(s): s for s in available + list(split_names or [])}
+        where = f"{root} (<scene>/seq-XX folders)"
+        if not available and any(p.is_dir() and _SEQ.match(p.name) for p in root.iterdir()):
+            where += f"; {root} is itself one scene: give its parent folder as the root"
+        if zipped:
+            where += f"; unzip the sequences first ({', '.join(zipped[:3])}{' ...' if len(zipped) > 3 else ''})"
+        names = select_scenes(self.reader, available, where, split_names,
+                              None if split is None else str(split), scenes, aliases)
+        super().__init__(name, root, names, stride, max_frames)
+
+    def _read_scene(self, scene_id: str) -> SceneFiles:
+        who, d, cam = self.reader, self.root / scene_id, self.camera
+        nums = sorted((m.group(1) for m in (_FRAME.match(p.name) for p in d.iterdir()) if m), key=int)
+        if not nums:
+            raise DatasetError(f"{who}: scene {scene_id} is empty: no frame-XXXXXX.pose.txt files in {d}")
+        present = {p.name for p in d.iterdir()}
+        color_name = {}
+        for n in nums:
+            for ext in (".color.png", ".color.jpg"):
+                if f"frame-{n}{ext}" in present:
+                    color_name[n] = f"frame-{n}{ext}"
+                    break
+            else:
+                raise DatasetError(f"{who}: {scene_id}/frame-{n}.color.png (or .color.jpg) is missing")
+            if f"frame-{n}.depth.png" not in present:
+                raise DatasetError(f"{who}: {scene_id}/frame-{n}.depth.png is missing")
+        poses = np.stack([read_matrix(d / f"frame-{n}.pose.txt", who, f"{scene_id}/frame-{n}.pose.txt") for n in nums])
+        n0 = nums[0]
+        color_hw = image_hw(d / color_name[n0], who, f"{scene_id}/{color_name[n0]}")
+        depth_hw = image_hw(d / f"frame-{n0}.depth.png", who, f"{scene_id}/frame-{n0}.depth.png")
+        for what, hw in (("colour", color_hw), ("depth", depth_hw)):
+            if hw != cam.hw:
+                raise DatasetError(
+                    f"{who}: {scene_id}: {what} images are {hw[0]}x{hw[1]}, but the 7-Scenes intrinsics "
+                    f"(fx={cam.fx}, cx={cam.cx}, cy={cam.cy}) belong to {cam.hw[0]}x{cam.hw[1]}"
+                )
+        K = cam.K
+        index = {n: k for k, n in enumerate(nums)}
+
+        load_frame = partial(_load_frame, who=who, scene_id=scene_id, d=d, color_name=color_name, index=index,
+                             poses=poses, color_hw=color_hw, depth_hw=depth_hw, K=K, cam=cam)
+        return SceneFiles(nums, poses, load_frame, depth_hw, color_hw, K.copy(), K.copy(), load_gt_mesh=None,
+                          meta={"reference": "tsdf-fusion of sensor depth"})
+
+
+def _load_frame(fid: str, *, who, scene_id, d, color_name, index, poses, color_hw, depth_hw, K, cam) -> Frame:
+    """One 7-Scenes frame (a module-level function so that scenes pickle to workers)."""
+    if fid not in index:
+        raise DatasetError(f"{who}: scene {scene_id} has no frame {fid!r}")
+    crel, drel = f"{scene_id}/{color_name[fid]}", f"{scene_id}/frame-{fid}.depth.png"
+    color = read_color(d / color_name[fid], who, crel)
+    check_frame_hw(color, color_hw, who, crel, "colour")
+    depth = read_depth_png(d / f"frame-{fid}.depth.png", who, drel, cam.depth_shift, cam.depth_invalid)
+    check_frame_hw(depth, depth_hw, who, drel, "depth")
+    return Frame(fid, color, depth, K.copy(), K.copy(), poses[index[fid]].copy())

@@ -1,0 +1,116 @@
+"""Scene lists: the split files shipped with the package, lists given by path, and the
+selection of scenes from what a root holds (`--split`, `--scenes`)."""
+from __future__ import annotations
+
+from importlib import resources
+from pathlib import Path
+from typing import Sequence
+
+from bench.datasets.files import DatasetError
+
+# split name -> file in bench/splits/ (package data)
+SHIPPED_SPLITS: dict[str, dict[str, str]] = {
+    "scannet": {s: f"scannetv2_{s}.txt" for s in ("train", "val", "test")},
+    "scannet-sens": {s: f"scannetv2_{s}.txt" for s in ("train", "val", "test")},
+    # the 13 test sequences of DeepVideoMVS and SimpleRecon
+    "7scenes": {"test": "7scenes_dvmvs_test.txt"},
+}
+
+
+def read_scene_list(path: str | Path, who: str = "splits") -> list[str]:
+    """Scene names in a text file, one a line; blank lines and `#` comments ignored."""
+    path = Path(path)
+    try:
+        text = path.read_text()
+    except FileNotFoundError:
+        raise DatasetError(f"{who}: split file {path} is missing") from None
+    except (OSError, UnicodeDecodeError) as e:
+        raise DatasetError(f"{who}: cannot read split file {path} ({e})") from None
+    names = [line.split("#", 1)[0].strip() for line in text.splitlines()]
+    names = [n for n in names if n]
+    if not names:
+        raise DatasetError(f"{who}: split file {path} lists no scenes")
+    return names
+
+
+def shipped_split_path(dataset: str, split: str) -> Path | None:
+    """The packaged file of a named split, or None if the dataset has no such split."""
+    fname = SHIPPED_SPLITS.get(dataset, {}).get(split)
+    if fname is None:
+        return None
+    return Path(str(resources.files("bench") / "splits" / fname))
+
+
+def resolve_split(dataset: str, split: str | Path | None, root: Path | None = None, who: str = "splits") -> list[str] | None:
+    """The scene list a `--split` value names: a known split of `dataset` (ScanNet:
+    train/val/test; 7-Scenes: test; synthetic: `<root>/splits/<split>.txt`) or a path to
+    a text file. None when no split is given."""
+    if split is None:
+        return None
+    split_s = str(split)
+    p = Path(split_s).expanduser()
+    if p.suffix == ".txt" or "/" in split_s or p.is_file():
+        return read_scene_list(p, who)
+    if dataset == "synthetic":
+        if root is None:
+            raise DatasetError(f"{who}: split {split_s!r} of the synthetic benchmark needs its root")
+        f = Path(root) / "splits" / f"{split_s}.txt"
+        if not f.is_file():
+            known = sorted(q.stem for q in (Path(root) / "splits").glob("*.txt"))
+            raise DatasetError(f"{who}: no split {split_s!r} under {root}/splits (found: {', '.join(known) or 'none'})")
+        return read_scene_list(f, who)
+    f = shipped_split_path(dataset, split_s)
+    if f is None:
+        known = sorted(SHIPPED_SPLITS.get(dataset, {}))
+        raise DatasetError(
+            f"{who}: unknown split {split_s!r} for dataset {dataset!r} (known: {', '.join(known) or 'none'}; "
+            "or give the path of a text file with one scene name a line)"
+        )
+    return read_scene_list(f, who)
+
+
+def _listing(names: Sequence[str], n: int = 5) -> str:
+    shown = ", ".join(names[:n])
+    return shown + (f" ... ({len(names)} in all)" if len(names) > n else "")
+
+
+def select_scenes(who: str, available: Sequence[str], where: str, split_names: Sequence[str] | None = None,
+                  split_label: str | None = None, scenes: Sequence[str] | None = None,
+                  aliases: dict[str, str] | None = None) -> list[str]:
+    """The scene ids to read, in the order asked for.
+
+    available: scene ids found under the root (`where` describes the folders searched);
+    split_names: the split's list, if any; scenes: names picked by the user, narrowing
+    the split; aliases: other spellings -> id (7-Scenes `chess__seq-01` -> `chess/seq-01`).
+    Names missing from the root raise one error listing the first few.
+    """
+    aliases = dict(aliases or {})
+    norm = lambda n: aliases.get(n, n)  # noqa: E731
+    label = f"of split {split_label!r}" if split_label else ""
+    if scenes:
+        wanted = [norm(s) for s in scenes]
+        if split_names is not None:
+            in_split = {norm(s) for s in split_names}
+            outside = [s for s in wanted if s not in in_split]
+            if outside:
+                raise DatasetError(f"{who}: scenes {_listing(outside)} are not {label or 'in the split'}")
+    elif split_names is not None:
+        wanted = [norm(s) for s in split_names]
+    else:
+        wanted = sorted(available)
+        if not wanted:
+            raise DatasetError(f"{who}: no scenes found in {where}")
+    wanted = list(dict.fromkeys(wanted))  # drop repeats, keep order
+    have = set(available)
+    missing = [s for s in wanted if s not in have]
+    if missing:
+        found = f"found {len(have)}: {_listing(sorted(have))}" if have else "found none"
+        hint = ""
+        if split_names is not None:
+            hint = ("; pick the present ones with --scenes" if len(missing) < len(wanted)
+                    else "; none of the split is there: check --root, or drop --split to read what is")
+        raise DatasetError(
+            f"{who}: {len(missing)} of {len(wanted)} scenes {label + ' ' if label else ''}are not in {where} "
+            f"(missing: {_listing(missing)}; {found}){hint}"
+        )
+    return wanted
