@@ -1,0 +1,100 @@
+"""What the evaluated cameras saw: the two ways protocols drop unseen geometry.
+
+- `trim_by_refusion` (Atlas's "trim"): render the predicted mesh at every camera and
+  fuse the rendered depths again; surfaces no camera saw vanish.
+- `visible_mask` (the culled protocol): a point is seen if some camera sees it inside
+  its image, in front of it, and not hidden behind the GT surface.
+
+Cameras are a sequence of (K 3x3, cam_to_world 4x4, (H, W)) tuples, K at (H, W).
+"""
+from __future__ import annotations
+
+from typing import Sequence
+
+import numpy as np
+import trimesh
+
+from geometry.camera import invert_pose, project_points
+from geometry.render import MeshRenderer
+from geometry.tsdf import fuse_depth_maps, tsdf_to_mesh
+
+Camera = tuple  # (K (3, 3), cam_to_world (4, 4), (H, W))
+
+
+def check_cameras(cameras: Sequence[Camera] | None, who: str) -> list[tuple[np.ndarray, np.ndarray, tuple[int, int]]]:
+    """Validated list of (K, cam_to_world, (H, W)); a clear error for anything else."""
+    if cameras is None or len(cameras) == 0:
+        raise ValueError(f"{who} needs the evaluated cameras: a sequence of (K, cam_to_world, (H, W))")
+    out = []
+    for i, cam in enumerate(cameras):
+        try:
+            K, pose, hw = cam
+        except (TypeError, ValueError):
+            raise ValueError(f"{who}: camera {i} is not a (K, cam_to_world, (H, W)) tuple") from None
+        K = np.asarray(K, dtype=np.float64)
+        pose = np.asarray(pose, dtype=np.float64)
+        if K.shape != (3, 3) or pose.shape != (4, 4):
+            raise ValueError(f"{who}: camera {i} has K {K.shape} and cam_to_world {pose.shape}, expected 3x3 and 4x4")
+        if not np.all(np.isfinite(pose)):
+            raise ValueError(f"{who}: camera {i} has a non-finite pose")
+        h, w = (int(x) for x in hw)
+        out.append((K, pose, (h, w)))
+    return out
+
+
+def trim_by_refusion(
+    mesh: trimesh.Trimesh,
+    cameras: Sequence[Camera],
+    voxel_size: float,
+    trunc_voxels: float,
+    depth_max: float,
+    margin: float,
+    device: str = "cpu",
+) -> trimesh.Trimesh:
+    """The mesh rendered at every camera, the depths fused at `voxel_size` over the
+    mesh's bounds (+ margin) and meshed again at level 0."""
+    if mesh is None or len(mesh.faces) == 0:
+        return trimesh.Trimesh()
+    cams = check_cameras(cameras, "trim_by_refusion")
+    renderer = MeshRenderer(mesh)
+    frames = [(renderer.depth(K, pose, hw), K, pose) for K, pose, hw in cams]
+    frames = [f for f in frames if np.any(f[0] > 0)]
+    if not frames:
+        return trimesh.Trimesh()
+    bounds = np.stack([mesh.bounds[0] - margin, mesh.bounds[1] + margin])
+    volume = fuse_depth_maps(frames, voxel_size, trunc_voxels, depth_max, bounds=bounds, device=device)
+    return tsdf_to_mesh(volume)
+
+
+def visible_mask(
+    points: np.ndarray,
+    cameras: Sequence[Camera],
+    gt_mesh: trimesh.Trimesh | None,
+    depth_max: float,
+    occlusion_margin: float,
+) -> np.ndarray:
+    """(N,) bool: seen by at least one camera. A camera sees a point if it projects
+    inside the image (pixel centres at integers, so u in [-0.5, W - 0.5)), its depth is in
+    (0, depth_max], and it lies no more than `occlusion_margin` behind the GT surface
+    rendered at that pixel (a pixel where the GT ray misses hides nothing)."""
+    points = np.asarray(points, dtype=np.float64)
+    seen = np.zeros(len(points), dtype=bool)
+    if len(points) == 0:
+        return seen
+    cams = check_cameras(cameras, "visible_mask")
+    renderer = MeshRenderer(gt_mesh) if gt_mesh is not None else None
+    for K, pose, (h, w) in cams:
+        todo = np.nonzero(~seen)[0]
+        if len(todo) == 0:
+            break
+        uv, z = project_points(points[todo], K, invert_pose(pose))
+        with np.errstate(invalid="ignore"):
+            u = np.rint(uv[:, 0])
+            v = np.rint(uv[:, 1])
+            ok = (z > 0) & (z <= depth_max) & (u >= 0) & (u < w) & (v >= 0) & (v < h)
+        if renderer is not None and np.any(ok):
+            gt_depth = renderer.depth(K, pose, (h, w))
+            d = gt_depth[v[ok].astype(np.int64), u[ok].astype(np.int64)]
+            ok[ok] = (d <= 0) | (z[ok] <= d + occlusion_margin)
+        seen[todo[ok]] = True
+    return seen
