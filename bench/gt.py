@@ -1,0 +1,146 @@
+"""GT preparation, as Atlas prepares ScanNet: a TSDF per scene by TSDF fusion of the GT
+depth of all valid frames at 4, 8 and 16 cm, cached beside the results, and a GT mesh
+from the dataset where it has one, else from that TSDF.
+
+Cache layout (the harness passes cache_dir = OUT/gt/<dataset>):
+
+    cache_dir/<scene>/tsdf_04cm.npz, tsdf_08cm.npz, tsdf_16cm.npz   TSDFVolume (Atlas signs)
+    cache_dir/<scene>/gt.json      the GTConfig and the frames it was fused from
+    cache_dir/<scene>/mesh_04cm.ply  marching cubes of the TSDF (only for datasets without a mesh)
+"""
+from __future__ import annotations
+
+import dataclasses
+import hashlib
+import json
+import os
+import tempfile
+from dataclasses import dataclass
+from pathlib import Path
+
+import numpy as np
+import trimesh
+from tqdm import tqdm
+
+from geometry.tsdf import TSDFIntegrator, bounds_from_depths, tsdf_to_mesh
+from geometry.types import Scene, TSDFVolume
+
+
+@dataclass
+class GTConfig:
+    """Atlas's ScanNet GT preparation."""
+
+    voxel_sizes: tuple[float, ...] = (0.04, 0.08, 0.16)  # Atlas: GT TSDFs at 4, 8, 16 cm
+    trunc_voxels: float = 3.0       # Atlas: truncation of 3 voxels
+    depth_max: float = 3.0          # Atlas: depth beyond 3 m ignored
+    bounds_quantile: float = 0.005  # bounds from the 0.5 / 99.5 % quantiles of the depth points
+    # margin (m) around those quantiles: 0.25 m holds the 4 cm truncation band (0.12 m)
+    # behind the outermost surfaces twice over, and the 0.5 % of points clipped by the quantiles
+    bounds_margin: float = 0.25
+
+
+def voxel_tag(voxel_size: float) -> str:
+    """'04cm' for 0.04, '16cm' for 0.16, '5mm' for 0.005."""
+    cm = voxel_size * 100
+    if abs(cm - round(cm)) < 1e-6:
+        return f"{int(round(cm)):02d}cm"
+    return f"{voxel_size * 1000:g}mm"
+
+
+def _valid_frames(scene: Scene, progress: bool, desc: str):
+    """(depth_m, K_depth, cam_to_world) of every frame with depth, loaded one at a time."""
+    for frame in tqdm(scene, total=len(scene), desc=desc, unit="frame", disable=not progress, leave=False):
+        if frame.depth is None or not np.all(np.isfinite(frame.cam_to_world)):
+            continue
+        yield frame.depth, frame.K_depth, frame.cam_to_world
+
+
+def _fingerprint(scene: Scene, cfg: GTConfig) -> dict:
+    poses = np.ascontiguousarray(np.asarray(scene.poses, dtype=np.float64))
+    stamp = {
+        "config": dataclasses.asdict(cfg),
+        "frames": len(scene),
+        "frame_ids_sha1": hashlib.sha1("\n".join(scene.frame_ids).encode()).hexdigest(),
+        "poses_sha1": hashlib.sha1(np.round(poses, 6).tobytes()).hexdigest(),
+    }
+    return json.loads(json.dumps(stamp))  # as read back from gt.json (tuples become lists)
+
+
+def _write_json(path: Path, data: dict) -> None:
+    fd, tmp = tempfile.mkstemp(dir=path.parent, prefix=f".{path.name}.", suffix=".tmp")
+    with os.fdopen(fd, "w") as f:
+        json.dump(data, f, indent=1, sort_keys=True)
+    os.replace(tmp, path)
+
+
+def _normalise(cfg: GTConfig) -> GTConfig:
+    return dataclasses.replace(cfg, voxel_sizes=tuple(float(v) for v in cfg.voxel_sizes))
+
+
+def prepare_scene(
+    scene: Scene, cache_dir: str | Path, cfg: GTConfig = GTConfig(), progress: bool = False, device: str = "cpu"
+) -> dict[float, TSDFVolume]:
+    """GT TSDFs of `scene` at every cfg.voxel_sizes, keyed by voxel size: read from
+    cache_dir/<scene.name>/ when they were made with this config from these frames, else
+    fused from the GT depth (bounds common to all sizes) and written there."""
+    cfg = _normalise(cfg)
+    folder = Path(cache_dir) / scene.name
+    paths = {v: folder / f"tsdf_{voxel_tag(v)}.npz" for v in cfg.voxel_sizes}
+    stamp = folder / "gt.json"
+    want = _fingerprint(scene, cfg)
+    if stamp.exists() and all(p.exists() for p in paths.values()):
+        try:
+            have = json.loads(stamp.read_text())
+        except json.JSONDecodeError:
+            have = None
+        if have == want:
+            return {v: TSDFVolume.load(p) for v, p in paths.items()}
+    if len(scene) == 0:
+        raise ValueError(f"scene {scene.name}: no frames, cannot prepare a GT TSDF")
+    try:
+        bounds = bounds_from_depths(
+            _valid_frames(scene, progress, f"{scene.name} bounds"),
+            cfg.depth_max,
+            quantile=cfg.bounds_quantile,
+            margin=cfg.bounds_margin,
+        )
+    except ValueError as e:
+        raise ValueError(f"scene {scene.name}: {e}") from e
+    integrators = {v: TSDFIntegrator(bounds, v, cfg.trunc_voxels, cfg.depth_max, device) for v in cfg.voxel_sizes}
+    for depth_m, K, cam_to_world in _valid_frames(scene, progress, f"{scene.name} fusion"):
+        for integrator in integrators.values():
+            integrator.integrate(depth_m, K, cam_to_world)
+    folder.mkdir(parents=True, exist_ok=True)
+    stamp.unlink(missing_ok=True)  # a crash below leaves no stamp, hence no stale cache
+    volumes = {}
+    for v, integrator in integrators.items():
+        volumes[v] = integrator.volume()
+        volumes[v].save(paths[v])
+    _write_json(stamp, want)
+    return volumes
+
+
+def attach_gt(
+    scene: Scene, cache_dir: str | Path, cfg: GTConfig = GTConfig(), voxel_size: float = 0.04, device: str = "cpu"
+) -> Scene:
+    """Set scene.gt_tsdf (at voxel_size) and, when the dataset has no mesh
+    (scene.load_gt_mesh and scene.gt_mesh are None), scene.gt_mesh = marching cubes of
+    that TSDF, cached as mesh_<size>.ply. Returns the scene."""
+    cfg = _normalise(cfg)
+    match = [v for v in cfg.voxel_sizes if abs(v - voxel_size) < 1e-9]
+    if not match:
+        raise ValueError(f"voxel size {voxel_size} is not prepared; GTConfig.voxel_sizes = {cfg.voxel_sizes}")
+    volumes = prepare_scene(scene, cache_dir, cfg, device=device)
+    scene.gt_tsdf = volumes[match[0]]
+    if scene.gt_mesh is None and scene.load_gt_mesh is None:
+        path = Path(cache_dir) / scene.name / f"mesh_{voxel_tag(voxel_size)}.ply"
+        stamp = Path(cache_dir) / scene.name / "gt.json"
+        if path.exists() and path.stat().st_mtime >= stamp.stat().st_mtime:
+            scene.gt_mesh = trimesh.load(path, process=False)
+        else:
+            scene.gt_mesh = tsdf_to_mesh(scene.gt_tsdf)
+            fd, tmp = tempfile.mkstemp(dir=path.parent, prefix=f".{path.name}.", suffix=".ply")
+            os.close(fd)
+            scene.gt_mesh.export(tmp)
+            os.replace(tmp, path)
+    return scene

@@ -1,0 +1,81 @@
+"""Sizes and settings of the built-in synthetic benchmark (configs/synthetic/*.yaml)."""
+from __future__ import annotations
+
+from dataclasses import dataclass
+
+from bench.config import load_config
+
+SPLITS = ("train", "val", "test")
+# scene seed = seed * SEED_STRIDE + SPLIT_OFFSET[split] + index (index < SPLIT_STRIDE):
+# train, val and test never share a scene seed, for any base seed
+SPLIT_STRIDE = 300_000
+SEED_STRIDE = len(SPLITS) * SPLIT_STRIDE
+SPLIT_OFFSET = {name: i * SPLIT_STRIDE for i, name in enumerate(SPLITS)}
+
+
+@dataclass
+class SyntheticConfig:
+    seed: int = 0
+    train_scenes: int = 40
+    val_scenes: int = 6
+    test_scenes: int = 8
+    frames: int = 50                  # key frames per scene
+    color_hw: tuple[int, int] = (480, 640)   # ScanNet colour as Atlas resizes it (968 x 1296 raw)
+    depth_hw: tuple[int, int] = (240, 320)   # ScanNet depth is 480 x 640; halved for CPU
+    hfov_deg: float = 58.0            # ScanNet's colour camera: fx 1170 px at 1296 px wide
+    key_translation_m: float = 0.1    # key frames as Atlas / NeuralRecon select ScanNet's:
+    key_rotation_deg: float = 15.0    # 0.1 m translation or 15 degrees rotation
+    kinds: tuple[str, ...] = ("room", "lshape", "corridor")  # cycled over a split's scenes
+    gt_max_edge_m: float = 0.05       # GT mesh tessellation (Atlas scores mesh vertices)
+    gt_depth_max: float = 3.0         # surfaces beyond the GT fusion's depth_max are not "scanned"
+    gt_ray_hw: tuple[int, int] = (480, 640)  # ray grid of the GT mesh's visibility test
+    jpeg_quality: int = 92
+    noise_sigma: float = 1.5          # colour sensor noise, in 8-bit levels
+    exposure_spread: float = 0.08     # per-frame auto-exposure drift (log gain std)
+
+    def __post_init__(self):
+        from bench.synthetic.layout import KINDS
+
+        for name in ("color_hw", "depth_hw", "gt_ray_hw"):
+            hw = tuple(getattr(self, name))
+            if len(hw) != 2 or min(hw) < 8:
+                raise ValueError(f"synthetic config: {name} must be (height, width) of at least 8 pixels, got {hw}")
+            setattr(self, name, (int(hw[0]), int(hw[1])))
+        if self.frames < 1:
+            raise ValueError(f"synthetic config: frames must be >= 1, got {self.frames}")
+        for split in SPLITS:
+            if getattr(self, f"{split}_scenes") < 0:
+                raise ValueError(f"synthetic config: {split}_scenes must be >= 0")
+        unknown = set(self.kinds) - set(KINDS)
+        if not self.kinds or unknown:
+            raise ValueError(f"synthetic config: kinds must be some of {', '.join(KINDS)}, got {list(self.kinds)}")
+        if self.key_translation_m <= 0 or self.key_rotation_deg <= 0 or self.gt_max_edge_m <= 0:
+            raise ValueError("synthetic config: key_translation_m, key_rotation_deg and gt_max_edge_m must be > 0")
+
+    def scenes(self, split: str) -> int:
+        check_split(split)
+        return getattr(self, f"{split}_scenes")
+
+
+def check_split(split: str) -> None:
+    if split not in SPLITS:
+        raise ValueError(f"unknown synthetic split {split!r}; known: {', '.join(SPLITS)}")
+
+
+def scene_seed(seed: int, split: str, index: int) -> int:
+    """The seed of scene `index` of a split: disjoint across splits and base seeds."""
+    check_split(split)
+    if not 0 <= index < SPLIT_STRIDE:
+        raise ValueError(f"scene index {index} out of range (0..{SPLIT_STRIDE - 1})")
+    return seed * SEED_STRIDE + SPLIT_OFFSET[split] + index
+
+
+def scene_name(split: str, index: int) -> str:
+    return f"synth_{split}_{index:04d}"
+
+
+def load_synthetic_config(quick: bool = False, path=None, overrides=()) -> SyntheticConfig:
+    """The shipped default (or quick) config, or one from `path`, with key=value overrides."""
+    if path is None:
+        path = "synthetic/quick.yaml" if quick else "synthetic/default.yaml"
+    return load_config(SyntheticConfig, path, overrides)
