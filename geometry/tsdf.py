@@ -198,26 +198,28 @@ def fuse_depth_maps(
 def tsdf_to_mesh(volume: TSDFVolume, level: float = 0.0, max_jump: float = 1.5) -> trimesh.Trimesh:
     """Marching cubes at `level` over the observed voxels.
 
-    A sign change between a saturated -1 and +1 (observed free space next to unobserved
-    space, or a predicted volume's equivalent) is no surface: vertices on an edge whose
-    two values differ by more than `max_jump` are dropped with their faces. Projective
-    TSDFs change fast at grazing angles, so a real edge can jump by more than 1: at 1.0 the
-    GT meshes of the synthetic test scenes lost 4-10 % recall, at 1.5 about 2-4 %.
+    Every vertex lies on a grid edge; it is kept only when both ends of that edge were
+    observed and their values differ by at most `max_jump`. The first rule removes the
+    stray faces where observed space meets unobserved space (at frustum and depth-range
+    edges); the second the -1/+1 steps of volumes without weights (a predicted TSDF).
+    Projective TSDFs change fast at grazing angles, so a real edge can jump by more than
+    1: at 1.0 the GT meshes of the synthetic test scenes lost 4-10 % recall.
     """
     from skimage.measure import marching_cubes
 
     tsdf = volume.tsdf
     if min(tsdf.shape) < 2:
         return trimesh.Trimesh()
-    values = np.where(volume.observed, tsdf, 1.0).astype(np.float32)
+    observed = volume.observed
+    values = np.where(observed, tsdf, 1.0).astype(np.float32)
     if not (values.min() < level < values.max()):
         return trimesh.Trimesh()
     verts, faces, _, _ = marching_cubes(values, level=level, allow_degenerate=False)
-    # each vertex lies on a grid edge: compare the values at the edge's two ends
     lo = np.floor(verts).astype(np.int64)
     hi = np.minimum(np.ceil(verts).astype(np.int64), np.array(values.shape) - 1)
-    jump = np.abs(values[hi[:, 0], hi[:, 1], hi[:, 2]] - values[lo[:, 0], lo[:, 1], lo[:, 2]])
-    good = jump <= max_jump
+    a = tuple(lo.T)
+    b = tuple(hi.T)
+    good = observed[a] & observed[b] & (np.abs(values[b] - values[a]) <= max_jump)
     faces = faces[good[faces].all(axis=1)]
     mesh = trimesh.Trimesh(verts * volume.voxel_size + volume.origin, faces, process=False)
     mesh.remove_unreferenced_vertices()

@@ -1,0 +1,106 @@
+"""`reconbench run`: methods x scenes of one dataset -> OUT/<method>/<scene>/ and the leaderboard.
+
+With no arguments: every method that can run on the device, on the built-in synthetic
+test split (generated on first use). Exit code 0 when every scene succeeded, 1 when any
+scene failed (its row says why) or a requested method could not be loaded.
+"""
+from __future__ import annotations
+
+import sys
+from pathlib import Path
+
+DEFAULT_OUT = "results"
+
+
+def add_arguments(p) -> None:
+    p.add_argument("--dataset", default="synthetic", choices=["synthetic", "scannet", "scannet-sens", "7scenes"])
+    p.add_argument("--root", default=None, help="dataset root (synthetic: generated under --data-dir when absent)")
+    p.add_argument("--split", default="test", help="split name or scene-list file (default: test)")
+    p.add_argument("--scenes", nargs="+", default=None, help="run only these scenes")
+    p.add_argument("--methods", default=None, help="comma-separated method names (default: every one that runs here)")
+    p.add_argument("--protocol", default="atlas", choices=["atlas", "culled"], help="3D metric protocol")
+    p.add_argument("--convention", default="supplement", choices=["supplement", "atlas"],
+                   help="AbsRel/SqRel over the prediction (supplement, as printed) or the GT (atlas)")
+    p.add_argument("--device", default="cpu", help="cpu, cuda or cuda:N")
+    p.add_argument("--out", default=DEFAULT_OUT, help=f"results folder (default: {DEFAULT_OUT})")
+    p.add_argument("--quick", action="store_true", help="the quick synthetic benchmark (2 small scenes)")
+    p.add_argument("--shard", default=None, help="K/N: run every N-th scene starting at the K-th (cluster job arrays)")
+    p.add_argument("--checkpoint", default=None, help="checkpoint of the (single) learned method to run")
+    p.add_argument("--stride", type=int, default=1, help="use every k-th frame of each recording")
+    p.add_argument("--max-frames", type=int, default=None, help="at most this many frames per scene")
+    p.add_argument("--eval-stride", type=int, default=1, help="score every k-th frame in 2D (default: all)")
+    p.add_argument("--data-dir", default=None, help="where the built-in synthetic benchmark is generated")
+    p.add_argument("--renderer", default="raycast", choices=["raycast", "open3d"], help="mesh pictures")
+    p.add_argument("--no-progress", action="store_true", help="no progress bars")
+    p.add_argument("--debug", action="store_true", help="tracebacks instead of one-line errors")
+
+
+def select_methods(names: list[str] | None, device: str, checkpoint: str | None) -> tuple[list, list[str], bool]:
+    """(methods, skipped reasons, whether a requested one failed). Without names: every
+    registered method that loads and whose availability() is OK on `device`."""
+    from methods.base import available_methods, load_method
+
+    registry = available_methods()
+    explicit = names is not None
+    wanted = names if explicit else list(registry)
+    methods, skipped, failed = [], [], False
+    for name in wanted:
+        base = name.partition(":")[0]
+        cls = registry.get(base)
+        if cls is None:
+            known = ", ".join(sorted(registry)) or "none"
+            skipped.append(f"{name}: unknown method (registered: {known})")
+            failed = True
+            continue
+        if isinstance(cls, Exception):
+            skipped.append(f"{name}: failed to load ({type(cls).__name__}: {cls})")
+            failed |= explicit
+            continue
+        ok, why = cls.availability(device)
+        if not ok and not (explicit and checkpoint):
+            skipped.append(f"{name}: {why}")
+            failed |= explicit
+            continue
+        try:
+            methods.append(load_method(name, device=device, checkpoint=checkpoint if explicit else None))
+        except Exception as e:  # noqa: BLE001 - a method that cannot start is reported, not fatal
+            skipped.append(f"{name}: cannot start ({type(e).__name__}: {e})")
+            failed |= explicit
+    return methods, skipped, failed
+
+
+def main(args) -> int:
+    from bench.datasets import open_dataset
+    from bench.evaluate import EvalConfig
+    from bench.runner import parse_shard, run_benchmark
+    from reports.page import write_report
+
+    shard = parse_shard(args.shard)
+    names = [n.strip() for n in args.methods.split(",") if n.strip()] if args.methods else None
+    if args.checkpoint and (names is None or len(names) != 1):
+        raise ValueError("--checkpoint belongs to one method: name it with --methods NAME")
+    eval_cfg = EvalConfig(protocol=args.protocol, convention=args.convention, frame_stride=args.eval_stride)
+    methods, skipped, load_failed = select_methods(names, args.device, args.checkpoint)
+    for line in skipped:
+        print(f"skipped {line}", file=sys.stderr)
+    if not methods:
+        raise ValueError("no method can run: " + ("; ".join(skipped) or "none registered"))
+    extra = {}
+    if args.dataset == "synthetic" and args.root is None:
+        extra = {"quick": args.quick, "data_dir": args.data_dir}
+    elif args.quick:
+        print("--quick only changes the built-in synthetic benchmark; ignored", file=sys.stderr)
+    dataset = open_dataset(args.dataset, root=args.root, split=args.split, scenes=args.scenes, stride=args.stride,
+                           max_frames=args.max_frames, **extra)
+    print(f"{dataset.name}: {len(dataset.scene_names)} scenes; methods: {', '.join(m.display_name for m in methods)}"
+          + (f"; shard {shard[0]}/{shard[1]}" if shard != (1, 1) else ""), file=sys.stderr)
+    out = Path(args.out)
+    summary = run_benchmark(dataset, methods, out, eval_cfg, shard=shard, progress=not args.no_progress)
+    report = write_report(out, renderer=args.renderer, skipped=skipped)
+    print(report["leaderboard_md"])
+    print(f"ran {summary.ran}, cached {summary.skipped}, failed {summary.failed}; results in {out}/ "
+          f"(report.md, leaderboard.md, leaderboard.csv, scenes.csv, plots/)", file=sys.stderr)
+    for row in summary.rows:
+        if row.get("status") != "ok":
+            print(f"FAILED {row['method']} on {row['scene']}: {row.get('error', '')}", file=sys.stderr)
+    return 1 if summary.failed or load_failed else 0

@@ -1,0 +1,156 @@
+"""The result store: one folder per method and scene, written atomically.
+
+    OUT/<method>/<scene>/mesh.ply            the method's mesh (when it returned one)
+    OUT/<method>/<scene>/depth/<frame>.png   the depth its 2D columns score (uint16 mm)
+    OUT/<method>/<scene>/tsdf.npz            its TSDF (when it returned one)
+    OUT/<method>/<scene>/frames.csv          per-frame depth metrics
+    OUT/<method>/<scene>/metrics.json        the scene's row, written last
+    OUT/previews/<dataset>/<scene>/          GT depth, GT mesh and cameras of a few frames,
+                                              so that reports draw pictures without a dataset
+
+A method name may hold a colon (`volumefusion:conv3d`), which some filesystems refuse:
+its folder replaces ':' by '+' (`volumefusion+conv3d`); `metrics.json` keeps the real name.
+A scene whose `metrics.json` exists is done: the file is written after every artefact,
+by temp file and rename, so a crash never leaves a half-written scene looking complete.
+"""
+from __future__ import annotations
+
+import json
+import math
+import os
+import shutil
+from pathlib import Path
+
+import numpy as np
+from PIL import Image
+
+from reports.io import (  # noqa: F401 - re-exported: the store reads what it writes
+    METRICS_FILE, RESERVED, atomic_write, iter_metrics_files, load_rows, read_depth_png, read_json, read_mesh, write_text,
+)
+
+PREVIEWS = "previews"
+
+
+def method_dir_name(method: str) -> str:
+    """Filesystem-safe folder name of a method ('volumefusion:conv3d' -> 'volumefusion+conv3d')."""
+    bad = set('/\\*?"<>|')
+    if any(c in bad for c in method) or method in RESERVED or not method.strip():
+        raise ValueError(f"method name {method!r} cannot name a results folder")
+    return method.replace(":", "+")
+
+
+def scene_dir(out: str | os.PathLike, method: str, scene: str) -> Path:
+    return Path(out) / method_dir_name(method) / scene
+
+
+def _json_safe(value):
+    """inf/nan are not JSON: store them as strings 'inf' / '-inf' / 'nan'."""
+    if isinstance(value, dict):
+        return {k: _json_safe(v) for k, v in value.items()}
+    if isinstance(value, (list, tuple)):
+        return [_json_safe(v) for v in value]
+    if isinstance(value, (np.floating, np.integer, np.bool_)):
+        value = value.item()
+    if isinstance(value, np.ndarray):
+        return _json_safe(value.tolist()) if value.size <= 64 else f"array {value.dtype} {value.shape}"
+    if isinstance(value, float) and not math.isfinite(value):
+        return str(value)
+    return value
+
+
+def write_json(path: str | os.PathLike, data: dict) -> None:
+    # default=str: a method's free-form `info` may hold objects JSON has no type for
+    text = json.dumps(_json_safe(data), indent=2, sort_keys=True, allow_nan=False, default=str)
+    write_text(path, text + "\n")
+
+
+def write_depth_png(path: str | os.PathLike, depth_m: np.ndarray) -> None:
+    """H x W float32 metres (0 = invalid) as a uint16 millimetre PNG (ScanNet's format);
+    depth beyond 65.535 m or non-finite becomes 0."""
+    d = np.asarray(depth_m, dtype=np.float64)
+    mm = np.where(np.isfinite(d) & (d > 0), np.rint(d * 1000.0), 0)
+    mm = np.where(mm <= np.iinfo(np.uint16).max, mm, 0).astype(np.uint16)
+    atomic_write(Path(path), lambda f: Image.fromarray(mm).save(f, format="PNG"))
+
+
+def write_mesh(path: str | os.PathLike, mesh) -> None:
+    """A trimesh.Trimesh as binary PLY."""
+    blob = mesh.export(file_type="ply")
+    atomic_write(Path(path), lambda f: f.write(blob))
+
+
+def write_rows_csv(path: str | os.PathLike, rows: list[dict]) -> None:
+    import pandas as pd
+
+    text = pd.DataFrame(rows).to_csv(index=False)
+    write_text(path, text)
+
+
+class SceneResult:
+    """The artefacts of one method on one scene, under OUT/<method>/<scene>/."""
+
+    def __init__(self, out: str | os.PathLike, method: str, scene: str):
+        self.dir = scene_dir(out, method, scene)
+
+    @property
+    def metrics_path(self) -> Path:
+        return self.dir / METRICS_FILE
+
+    def is_done(self, cache_key: dict) -> bool:
+        """True when metrics.json exists, its row succeeded and it was made with the same
+        method config hash and evaluation settings (failed scenes are tried again)."""
+        if not self.metrics_path.exists():
+            return False
+        try:
+            stored = read_json(self.metrics_path)
+        except ValueError:
+            return False
+        return stored.get("cache_key") == cache_key and stored.get("row", {}).get("status") == "ok"
+
+    def clear(self) -> None:
+        """Remove a previous run's metrics.json first (so a crash mid-scene never leaves an
+        old row beside new artefacts), then its artefacts (so none of them outlives it)."""
+        self.metrics_path.unlink(missing_ok=True)
+        for name in ("mesh.ply", "tsdf.npz", "frames.csv"):
+            (self.dir / name).unlink(missing_ok=True)
+        shutil.rmtree(self.dir / "depth", ignore_errors=True)
+
+    def save_reconstruction(self, recon) -> None:
+        """mesh.ply and tsdf.npz of a methods.base.Reconstruction, where it has them."""
+        if recon.mesh is not None and len(getattr(recon.mesh, "faces", [])) > 0:
+            write_mesh(self.dir / "mesh.ply", recon.mesh)
+        if recon.tsdf is not None:
+            recon.tsdf.save(self.dir / "tsdf.npz")
+
+    def save_depth(self, frame_id: str, depth_m: np.ndarray) -> None:
+        """depth/<frame>.png: H x W metres as uint16 millimetres."""
+        write_depth_png(self.dir / "depth" / f"{frame_id}.png", depth_m)
+
+    def save_frames(self, rows: list[dict]) -> None:
+        if rows:
+            write_rows_csv(self.dir / "frames.csv", rows)
+
+    def save_row(self, row: dict, cache_key: dict, extra: dict | None = None) -> None:
+        """metrics.json: the row, the cache key, anything else worth keeping. Written last."""
+        write_json(self.metrics_path, {"row": row, "cache_key": cache_key, **(extra or {})})
+
+
+# ---------------------------------------------------------------- previews for reports
+
+
+def preview_dir(out: str | os.PathLike, dataset: str, scene: str) -> Path:
+    return Path(out) / PREVIEWS / dataset / scene
+
+
+def save_preview(out, dataset: str, scene: str, frames: list, gt_mesh) -> None:
+    """GT depth and cameras of a few frames (frames: geometry.types.Frame) and the GT mesh
+    of one scene, for the reports' depth-error and mesh pictures."""
+    d = preview_dir(out, dataset, scene)
+    cams = []
+    for fr in frames:
+        write_depth_png(d / "gt_depth" / f"{fr.frame_id}.png", fr.depth)
+        cams.append({"frame_id": fr.frame_id, "K": np.asarray(fr.K_depth).tolist(),
+                     "cam_to_world": np.asarray(fr.cam_to_world).tolist(), "hw": list(fr.depth.shape)})
+    if gt_mesh is not None and len(gt_mesh.faces) > 0:
+        write_mesh(d / "gt_mesh.ply", gt_mesh)
+    write_json(d / "cameras.json", {"dataset": dataset, "scene": scene, "frames": cams})

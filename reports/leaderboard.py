@@ -1,0 +1,153 @@
+"""Leaderboards from stored result rows: one row per method, the paper's columns.
+
+A report reads rows and never recomputes a metric: it picks columns, averages scenes
+(a dataset's figure is the mean over its scenes, as the anchors report it) and draws a
+bootstrap interval over scenes. Means use the scenes whose status is ok; the `scenes`
+column says how many of how many, and failures are listed in report.md.
+"""
+from __future__ import annotations
+
+import numpy as np
+import pandas as pd
+
+# (header, row key, higher is better) in the paper's order (Table 1)
+COLUMNS = [
+    ("AbsRel", "abs_rel", False),
+    ("AbsDiff", "abs_diff", False),
+    ("SqRel", "sq_rel", False),
+    ("RMSE", "rmse", False),
+    ("L1", "l1", False),
+    ("Acc", "acc", False),
+    ("Comp", "comp", False),
+    ("Prec", "prec", True),
+    ("Recall", "recall", True),
+    ("F-score", "fscore", True),
+]
+DEPTH_KEYS = ("abs_rel", "abs_diff", "sq_rel", "rmse")
+CI_KEYS = ("fscore", "abs_rel")  # the bootstrap interval goes with these
+BOOTSTRAP_SAMPLES = 2000
+CI_LEVEL = 0.95
+GROUP = ["dataset", "protocol", "convention"]
+
+
+def scene_frame(rows: list[dict]) -> pd.DataFrame:
+    """Rows as a DataFrame, with the leaderboard's 2D columns picked per row: the method's
+    own depth (abs_rel, ...) when depth_source is 'method', else the mesh-rendered depth
+    (mesh_abs_rel, ...). The original columns stay, under `own_` and `mesh_`."""
+    df = pd.DataFrame(rows)
+    if df.empty:
+        return df
+    for col in ("dataset", "protocol", "convention", "status", "error", "depth_source", "label", "l1_source"):
+        if col not in df:
+            df[col] = "" if col != "depth_source" else "none"
+    df[["dataset", "protocol", "convention"]] = df[["dataset", "protocol", "convention"]].fillna("")
+    for key in [c[1] for c in COLUMNS] + [f"mesh_{k}" for k in DEPTH_KEYS] + ["seconds", "peak_mb"]:
+        if key not in df:
+            df[key] = np.nan
+        df[key] = pd.to_numeric(df[key], errors="coerce")
+    use_mesh = df["depth_source"].fillna("none") != "method"
+    for k in DEPTH_KEYS:
+        df[f"own_{k}"] = df[k]
+        df[k] = np.where(use_mesh, df[f"mesh_{k}"], df[f"own_{k}"])
+    return df.sort_values(GROUP + ["method", "scene"]).reset_index(drop=True)
+
+
+def bootstrap_ci(values: np.ndarray, samples: int = BOOTSTRAP_SAMPLES, level: float = CI_LEVEL, seed: int = 0):
+    """Percentile bootstrap interval of the mean over scenes: (low, high); NaN for none."""
+    v = np.asarray(values, dtype=np.float64)
+    v = v[np.isfinite(v)]
+    if len(v) == 0:
+        return float("nan"), float("nan")
+    rng = np.random.default_rng(seed)
+    means = v[rng.integers(0, len(v), size=(samples, len(v)))].mean(axis=1)
+    a = (1 - level) / 2
+    return float(np.quantile(means, a)), float(np.quantile(means, 1 - a))
+
+
+def _depth_from(sources: pd.Series) -> str:
+    s = set(sources.dropna())
+    return s.pop() if len(s) == 1 else "mixed"
+
+
+def leaderboard_frame(df: pd.DataFrame) -> pd.DataFrame:
+    """One row per (dataset, protocol, convention, method): scene means of the paper's
+    columns over ok scenes, seconds per scene (mean), peak memory (max), bootstrap CIs."""
+    out = []
+    for keys, g in df.groupby(GROUP + ["method"], sort=True):
+        ok = g[g["status"] == "ok"]
+        labels = ok["label"].dropna().unique() if len(ok) else g["label"].dropna().unique()
+        r = dict(zip(GROUP + ["method"], keys))
+        r["label"] = labels[0] if len(labels) == 1 else r["method"]
+        r["scenes"] = f"{len(ok)}/{len(g)}"
+        r["n_ok"], r["n_failed"] = len(ok), len(g) - len(ok)
+        for _, key, _ in COLUMNS:
+            vals = ok[key].replace([np.inf, -np.inf], np.nan)
+            r[key] = float(vals.mean()) if vals.notna().any() else float("nan")
+        for key in CI_KEYS:
+            r[f"{key}_ci_low"], r[f"{key}_ci_high"] = bootstrap_ci(ok[key].to_numpy())
+        r["depth_from"] = _depth_from(ok["depth_source"]) if len(ok) else "none"
+        r["seconds_per_scene"] = float(ok["seconds"].mean()) if ok["seconds"].notna().any() else float("nan")
+        r["peak_mb"] = float(ok["peak_mb"].max()) if ok["peak_mb"].notna().any() else float("nan")
+        out.append(r)
+    return pd.DataFrame(out)
+
+
+def _fmt(v: float, digits: int = 3) -> str:
+    if v is None or not np.isfinite(v):
+        return "-" if v is None or np.isnan(v) else "inf"
+    return f"{v:.{digits}f}"
+
+
+def markdown_tables(board: pd.DataFrame) -> str:
+    """Markdown: one table per (dataset, protocol, convention), titled by them, the best
+    value of each column in bold, the source of the 2D columns in `depth from`."""
+    parts = []
+    for keys, g in board.groupby(GROUP, sort=True):
+        dataset, protocol, convention = keys
+        parts.append(
+            f"**{dataset or 'dataset ?'}** - mesh protocol `{protocol}`, depth convention `{convention}` "
+            f"({'AbsRel/SqRel over the prediction, as printed in the supplement' if convention == 'supplement' else 'AbsRel/SqRel over the ground truth, as Atlas code'})\n"
+        )
+        best = {}
+        for _, key, higher in COLUMNS:
+            vals = g[key].replace([np.inf, -np.inf], np.nan)
+            if vals.notna().any():
+                best[key] = vals.max() if higher else vals.min()
+        header = ["method"] + [h for h, _, _ in COLUMNS] + ["depth from", "scenes", "s/scene", "peak MB"]
+        lines = ["| " + " | ".join(header) + " |", "|" + "---|" * len(header)]
+        for _, r in g.iterrows():
+            cells = [str(r["label"])]
+            for _, key, _ in COLUMNS:
+                c = _fmt(r[key])
+                cells.append(f"**{c}**" if key in best and r[key] == best[key] else c)
+            cells += [r["depth_from"], r["scenes"], _fmt(r["seconds_per_scene"], 1), _fmt(r["peak_mb"], 0)]
+            lines.append("| " + " | ".join(cells) + " |")
+        parts.append("\n".join(lines) + "\n")
+    parts.append(
+        "`depth from`: the 2D columns score the method's own depth maps (`method`) or depth rendered from its "
+        "mesh at the GT cameras (`mesh`, the paper's depth after fusion). Means over the scenes that ran "
+        f"(`scenes` = ok/total); best per column in bold; {int(CI_LEVEL * 100)} % bootstrap intervals over "
+        "scenes for F-score and AbsRel are in leaderboard.csv.\n"
+    )
+    return "\n".join(parts)
+
+
+def write_leaderboard(rows: list[dict], out) -> tuple[pd.DataFrame, pd.DataFrame, str]:
+    """OUT/leaderboard.md, OUT/leaderboard.csv and OUT/scenes.csv from scene rows.
+    Returns (scene frame, leaderboard frame, markdown)."""
+    from pathlib import Path
+
+    from reports.io import write_text
+
+    out = Path(out)
+    df = scene_frame(rows)
+    if df.empty:
+        md = "No results yet.\n"
+        write_text(out / "leaderboard.md", md)
+        return df, pd.DataFrame(), md
+    board = leaderboard_frame(df)
+    md = markdown_tables(board)
+    write_text(out / "leaderboard.md", "# Leaderboard\n\n" + md)
+    write_text(out / "leaderboard.csv", board.to_csv(index=False))
+    write_text(out / "scenes.csv", df.drop(columns=["result_dir"], errors="ignore").to_csv(index=False))
+    return df, board, md

@@ -1,0 +1,124 @@
+"""Reports are built from stored rows only: leaderboards, intervals, plots, report.md."""
+import json
+
+import numpy as np
+import pandas as pd
+import pytest
+import trimesh
+
+from bench.cli import main
+from bench.results import SceneResult, write_mesh
+from reports.leaderboard import bootstrap_ci, leaderboard_frame, scene_frame
+from reports.page import write_report
+
+
+def row(method, scene, **metrics):
+    base = dict(dataset="tiny", scene=scene, method=method, label=method, protocol="atlas", convention="supplement",
+                status="ok", error="", seconds=2.0, peak_mb=100.0)
+    return {**base, **metrics}
+
+
+def store(out, rows):
+    for r in rows:
+        SceneResult(out, r["method"], r["scene"]).save_row(r, {"config_hash": "x"})
+
+
+ROWS = [
+    # a method with its own depth maps: the leaderboard reads abs_rel, not mesh_abs_rel
+    row("own", "s0", abs_rel=0.10, abs_diff=0.2, sq_rel=0.01, rmse=0.3, mesh_abs_rel=0.5, mesh_abs_diff=0.9,
+        mesh_sq_rel=0.9, mesh_rmse=0.9, depth_source="method", fscore=0.5, prec=0.6, recall=0.4, acc=0.1, comp=0.2, l1=0.3),
+    row("own", "s1", abs_rel=0.20, abs_diff=0.2, sq_rel=0.01, rmse=0.3, mesh_abs_rel=0.5, mesh_abs_diff=0.9,
+        mesh_sq_rel=0.9, mesh_rmse=0.9, depth_source="method", fscore=0.7, prec=0.8, recall=0.6, acc=0.1, comp=0.2, l1=0.3,
+        seconds=4.0, peak_mb=300.0),
+    # a mesh-only method: its 2D columns come from the mesh-rendered depth
+    row("meshy", "s0", mesh_abs_rel=0.04, mesh_abs_diff=0.1, mesh_sq_rel=0.005, mesh_rmse=0.2, depth_source="mesh",
+        fscore=0.9, prec=0.9, recall=0.9, acc=0.05, comp=0.05, l1=0.1),
+    row("meshy", "s1", status="failed", error="RuntimeError: boom", depth_source="none"),
+]
+
+
+def test_leaderboard_picks_the_depth_source_and_averages_ok_scenes():
+    board = leaderboard_frame(scene_frame(ROWS)).set_index("method")
+    assert board.loc["own", "abs_rel"] == pytest.approx(0.15)  # own depth, mean over 2 scenes
+    assert board.loc["own", "depth_from"] == "method"
+    assert board.loc["meshy", "abs_rel"] == pytest.approx(0.04)  # from the mesh
+    assert board.loc["meshy", "depth_from"] == "mesh"
+    assert board.loc["meshy", "scenes"] == "1/2" and board.loc["meshy", "fscore"] == pytest.approx(0.9)
+    assert board.loc["own", "seconds_per_scene"] == pytest.approx(3.0)
+    assert board.loc["own", "peak_mb"] == pytest.approx(300.0)  # the peak over scenes
+
+
+def test_bootstrap_interval_brackets_the_mean_and_collapses_on_constant_scenes():
+    lo, hi = bootstrap_ci(np.full(5, 0.7))
+    assert lo == pytest.approx(0.7) and hi == pytest.approx(0.7)
+    v = np.random.default_rng(0).uniform(0, 1, 30)
+    lo, hi = bootstrap_ci(v)
+    assert lo < v.mean() < hi and hi - lo < 0.4
+    # a bootstrap of n scenes has the spread of the mean: about 2 x 1.96 x std / sqrt(n)
+    assert hi - lo == pytest.approx(2 * 1.96 * v.std() / np.sqrt(len(v)), rel=0.25)
+    assert all(np.isnan(bootstrap_ci(np.array([]))))
+
+
+def test_report_rebuilds_everything_from_stored_rows(tmp_path):
+    store(tmp_path, ROWS)
+    assert main(["report", str(tmp_path)]) == 0
+    md = (tmp_path / "leaderboard.md").read_text()
+    assert "mesh protocol `atlas`, depth convention `supplement`" in md
+    assert "| meshy | **0.040** |" in md  # best AbsRel in bold
+    assert "| own | 0.150 |" in md
+    board = pd.read_csv(tmp_path / "leaderboard.csv")
+    for c in ("fscore_ci_low", "fscore_ci_high", "abs_rel_ci_low", "abs_rel_ci_high"):
+        assert c in board
+    assert (board["fscore_ci_low"] <= board["fscore"]).all() and (board["fscore"] <= board["fscore_ci_high"]).all()
+    assert len(pd.read_csv(tmp_path / "scenes.csv")) == 4
+    report = (tmp_path / "report.md").read_text()
+    assert "meshy on s1: RuntimeError: boom" in report
+    for p in ("fscore_absrel.png", "precision_recall.png", "heatmap_fscore.png"):
+        assert (tmp_path / "plots" / p).stat().st_size > 1000
+    # the report reads rows, it never recomputes: an edited row changes the table
+    f = tmp_path / "own" / "s0" / "metrics.json"
+    data = json.loads(f.read_text())
+    data["row"]["abs_rel"] = 0.30
+    f.write_text(json.dumps(data))
+    assert main(["report", str(tmp_path)]) == 0
+    assert "| own | 0.250 |" in (tmp_path / "leaderboard.md").read_text()
+
+
+def test_report_of_a_folder_without_results_names_it(tmp_path, capsys):
+    assert main(["report", str(tmp_path / "nothing")]) == 2
+    assert "nothing: no such results folder" in capsys.readouterr().err
+
+
+def test_infinite_distances_survive_the_json_round_trip(tmp_path):
+    store(tmp_path, [row("empty", "s0", acc=float("inf"), fscore=0.0, status="failed", error="method returned an empty mesh")])
+    rows = write_report(tmp_path)["rows"]
+    assert rows[0]["acc"] == float("inf")
+
+
+def _plane(z):
+    return trimesh.Trimesh([[-5, -5, z], [5, -5, z], [5, 5, z], [-5, 5, z]], [[0, 1, 2], [0, 2, 3]])
+
+
+CAM = {"K": [[80.0, 0, 39.5], [0, 80.0, 29.5], [0, 0, 1]], "cam_to_world": np.eye(4).tolist(), "hw": [60, 80]}
+
+
+def test_raycast_picture_is_grey_where_the_mesh_is_and_white_elsewhere(tmp_path):
+    from reports.render import render_meshes
+
+    m = _plane(2.0)
+    m.vertices[:, 0] = np.clip(m.vertices[:, 0], 0, 5)  # the plane covers the right half only
+    write_mesh(tmp_path / "p.ply", m)
+    (img,), used = render_meshes([tmp_path / "p.ply"], CAM, "raycast")
+    assert "raycasting" in used
+    h, w, _ = img.shape
+    assert (img[:, : w // 2 - 2] == 255).all()
+    assert (img[:, w // 2 + 2 :] < 255).all()
+
+
+def test_offscreen_renderer_failure_falls_back_to_raycasting(tmp_path, monkeypatch):
+    import reports.render as render
+
+    write_mesh(tmp_path / "p.ply", _plane(2.0))
+    monkeypatch.setattr(render.sys, "executable", "/bin/false")  # the child "crashes"
+    (img,), used = render.render_meshes([tmp_path / "p.ply"], CAM, "open3d")
+    assert used.startswith("fallback: shaded raycasting") and (img < 255).all()

@@ -1,0 +1,306 @@
+"""`reconbench run`: the oracle end to end, resume, shards, failures, the result store."""
+import json
+
+import numpy as np
+import pandas as pd
+import pytest
+
+from bench.cli import main
+from bench.evaluate import EvalConfig
+from bench.results import method_dir_name, read_depth_png, write_depth_png
+from bench.runner import PeakMemory, parse_shard, run_benchmark, shard_scenes
+from methods.base import Method, Reconstruction
+
+
+@pytest.fixture(scope="module")
+def quick_data(tmp_path_factory):
+    """The quick synthetic benchmark (2 scenes x 20 frames, depth 120 x 160) in tmp."""
+    from bench.synthetic import ensure_split
+
+    d = tmp_path_factory.mktemp("data")
+    ensure_split("test", data_dir=d, quick=True, progress=False)
+    return d
+
+
+@pytest.fixture(scope="module")
+def oracle_run(quick_data, tmp_path_factory):
+    """The oracle through the CLI, scored with the culled protocol (F about 0.98 here).
+    Under the atlas protocol it sits near the 0.95 line on these 20-frame scenes (0.93 to
+    0.97 depending on geometry.tsdf_to_mesh's max_jump): that protocol's trim re-fuses the
+    rendered mesh, which loses a strip at every frustum and depth-range border again."""
+    out = tmp_path_factory.mktemp("out")
+    code = main(["run", "--methods", "gt-tsdf", "--quick", "--data-dir", str(quick_data), "--out", str(out),
+                 "--protocol", "culled", "--no-progress"])
+    return code, out
+
+
+def test_oracle_run_writes_every_artefact(oracle_run):
+    code, out = oracle_run
+    assert code == 0
+    scenes = sorted(p.name for p in (out / "gt-tsdf").iterdir())
+    assert scenes == ["synth_test_0000", "synth_test_0001"]
+    for s in scenes:
+        d = out / "gt-tsdf" / s
+        for f in ("mesh.ply", "tsdf.npz", "metrics.json", "frames.csv"):
+            assert (d / f).is_file(), f
+        pngs = sorted((d / "depth").glob("*.png"))
+        assert len(pngs) == 20  # every evaluated frame, mesh-rendered for an oracle
+        row = json.loads((d / "metrics.json").read_text())["row"]
+        assert row["status"] == "ok" and row["depth_source"] == "mesh" and row["l1_source"] == "tsdf"
+        assert row["seconds"] > 0 and np.isfinite(row["peak_mb"])
+    for f in ("leaderboard.md", "leaderboard.csv", "scenes.csv", "report.md"):
+        assert (out / f).is_file(), f
+    plots = {p.name for p in (out / "plots").glob("*.png")}
+    assert {"fscore_absrel.png", "precision_recall.png", "heatmap_fscore.png",
+            "depth_errors_synth_test_0000.png", "meshes_synth_test_0000.png"} <= plots
+    report = (out / "report.md").read_text()
+    assert "plots/meshes_synth_test_0000.png" in report and "mesh protocol `culled`" in report
+
+
+def test_oracle_scores_near_perfect_on_the_tiny_split(oracle_run):
+    _, out = oracle_run
+    board = pd.read_csv(out / "leaderboard.csv")
+    r = board[board["method"] == "gt-tsdf"].iloc[0]
+    assert r["fscore"] >= 0.95
+    assert r["abs_rel"] <= 0.02
+    assert r["l1"] < 0.02  # the oracle fuses what the GT TSDF fuses
+    assert r["fscore_ci_low"] <= r["fscore"] <= r["fscore_ci_high"]
+    assert r["abs_rel_ci_low"] <= r["abs_rel"] <= r["abs_rel_ci_high"]
+    assert r["scenes"] == "2/2"
+
+
+def test_depth_pngs_are_uint16_millimetres(tmp_path):
+    d = np.array([[0.0, 1.2344], [2.5, 70.0]], np.float32)
+    write_depth_png(tmp_path / "d.png", d)
+    from PIL import Image
+
+    assert np.asarray(Image.open(tmp_path / "d.png")).dtype == np.uint16
+    np.testing.assert_allclose(read_depth_png(tmp_path / "d.png"), [[0, 1.234], [2.5, 0]], atol=1e-6)
+
+
+def test_a_method_name_with_a_variant_gets_a_safe_folder():
+    assert method_dir_name("volumefusion:conv3d") == "volumefusion+conv3d"
+    with pytest.raises(ValueError, match="cannot name a results folder"):
+        method_dir_name("a/b")
+
+
+def test_shards_split_scenes_without_overlap():
+    names = [f"s{i}" for i in range(7)]
+    parts = [shard_scenes(names, (k, 3)) for k in (1, 2, 3)]
+    assert sorted(sum(parts, [])) == names and parts[1] == ["s1", "s4"]
+    assert parse_shard("2/3") == (2, 3)
+    with pytest.raises(ValueError, match="K/N"):
+        parse_shard("3")
+    with pytest.raises(ValueError, match="1 <= K <= N"):
+        parse_shard("4/3")
+
+
+def test_peak_memory_sees_an_allocation():
+    with PeakMemory() as mem:
+        a = np.ones(200 * 2**20 // 8)  # 200 MB, touched
+        import time
+
+        time.sleep(0.05)
+        del a
+    assert 150 < mem.peak_mb < 400
+
+
+# ---------------------------------------------------------------- cheap in-memory runs
+
+
+class TinyDataset:
+    """Three in-memory rendered rooms (8 frames, 60 x 80), as a reader would give them."""
+
+    name = "tiny"
+
+    def __init__(self, n=3):
+        from bench.synthetic import make_scene
+
+        self.scenes = {f"room{i}": make_scene(seed=i, n_frames=8, hw=(60, 80), name=f"room{i}") for i in range(n)}
+        self.scene_names = list(self.scenes)
+
+    def load_scene(self, name):
+        return self.scenes[name]
+
+
+class GTMesh(Method):
+    """Returns the GT mesh itself (a perfect reconstruction); counts its calls; raises on
+    the scenes named in `fail_on`."""
+
+    name = "gt-mesh"
+    description = "test method"
+    calls = 0
+
+    def __init__(self, variant=None, device="cpu", checkpoint=None, config=None, fail_on=()):
+        super().__init__(variant, device, checkpoint, config if config is not None else {"version": 1})
+        self.fail_on = set(fail_on)
+
+    def reconstruct(self, scene, progress=False):
+        GTMesh.calls += 1
+        if scene.name in self.fail_on:
+            raise RuntimeError(f"cannot handle {scene.name}\nsecond line")
+        return Reconstruction(mesh=scene.mesh())
+
+
+@pytest.fixture(scope="module")
+def tiny():
+    return TinyDataset()
+
+
+def test_rerun_skips_finished_scenes_and_a_changed_config_runs_again(tiny, tmp_path):
+    cfg = EvalConfig(frame_stride=2)
+    first = run_benchmark(tiny, [GTMesh()], tmp_path, cfg, progress=False)
+    assert (first.ran, first.skipped, first.failed) == (3, 0, 0)
+    stamp = (tmp_path / "gt-mesh" / "room1" / "metrics.json").stat().st_mtime_ns
+    GTMesh.calls = 0
+    again = run_benchmark(tiny, [GTMesh()], tmp_path, cfg, progress=False)
+    assert (again.ran, again.skipped, GTMesh.calls) == (0, 3, 0)
+    assert (tmp_path / "gt-mesh" / "room1" / "metrics.json").stat().st_mtime_ns == stamp
+    assert [r["fscore"] for r in again.rows] == [r["fscore"] for r in first.rows]
+    changed = run_benchmark(tiny, [GTMesh(config={"version": 2})], tmp_path, cfg, progress=False)
+    assert (changed.ran, changed.skipped, GTMesh.calls) == (3, 0, 3)
+    other_eval = run_benchmark(tiny, [GTMesh(config={"version": 2})], tmp_path, EvalConfig(frame_stride=3), progress=False)
+    assert other_eval.ran == 3  # evaluation settings are part of the cache key
+
+
+def test_a_perfect_mesh_scores_perfectly(tiny, tmp_path):
+    rows = run_benchmark(tiny, [GTMesh()], tmp_path, EvalConfig(frame_stride=4), progress=False).rows
+    for r in rows:
+        assert r["status"] == "ok" and r["depth_source"] == "mesh" and r["frames_evaluated"] == 2
+        # the same mesh rendered at the same cameras: only silhouette pixels can differ
+        assert r["mesh_abs_rel"] < 1e-4 and r["mesh_abs_diff"] < 1e-3
+        # every predicted point lies on the GT (recall is partial: make_scene's GT mesh holds
+        # surfaces that no evaluated camera sees)
+        assert r["prec"] > 0.99 and r["acc"] < 0.02
+        assert r["l1"] < 0.01
+        assert r["l1_source"] == "mesh-fused"
+
+
+def test_shards_run_apart_and_report_merges_them(tiny, tmp_path):
+    a, b = tmp_path / "a", tmp_path / "b"
+    s1 = run_benchmark(tiny, [GTMesh()], a, EvalConfig(frame_stride=4), shard=(1, 2), progress=False)
+    s2 = run_benchmark(tiny, [GTMesh()], b, EvalConfig(frame_stride=4), shard=(2, 2), progress=False)
+    assert sorted(r["scene"] for r in s1.rows) == ["room0", "room2"] and [r["scene"] for r in s2.rows] == ["room1"]
+    assert main(["report", str(a), str(b)]) == 0
+    scenes = pd.read_csv(a / "scenes.csv")
+    assert sorted(scenes["scene"]) == ["room0", "room1", "room2"]
+    assert pd.read_csv(a / "leaderboard.csv").iloc[0]["scenes"] == "3/3"
+    # shards of a job array writing into one folder merge the same way
+    run_benchmark(tiny, [GTMesh()], a, EvalConfig(frame_stride=4), shard=(2, 2), progress=False)
+    assert main(["report", str(a)]) == 0
+    assert len(pd.read_csv(a / "scenes.csv")) == 3
+
+
+def test_a_method_raising_on_one_scene_is_recorded_and_the_run_goes_on(tiny, tmp_path):
+    summary = run_benchmark(tiny, [GTMesh(fail_on={"room1"})], tmp_path, EvalConfig(frame_stride=4), progress=False)
+    by_scene = {r["scene"]: r for r in summary.rows}
+    assert summary.failed == 1
+    assert by_scene["room1"]["status"] == "failed"
+    assert by_scene["room1"]["error"] == "RuntimeError: cannot handle room1"
+    assert by_scene["room0"]["status"] == by_scene["room2"]["status"] == "ok"
+    stored = json.loads((tmp_path / "gt-mesh" / "room1" / "metrics.json").read_text())
+    assert "Traceback" in stored["traceback"]
+    # a failed scene is tried again on the next run
+    again = run_benchmark(tiny, [GTMesh()], tmp_path, EvalConfig(frame_stride=4), progress=False)
+    assert (again.ran, again.skipped, again.failed) == (1, 2, 0)
+
+
+def test_an_empty_mesh_is_a_failed_scene_with_zero_fscore(tiny, tmp_path):
+    import trimesh
+
+    class Empty(GTMesh):
+        name = "empty"
+
+        def reconstruct(self, scene, progress=False):
+            return Reconstruction(mesh=trimesh.Trimesh())
+
+    rows = run_benchmark(tiny, [Empty()], tmp_path, EvalConfig(frame_stride=4), progress=False).rows
+    assert all(r["status"] == "failed" and r["error"] == "method returned an empty mesh" for r in rows)
+    assert all(r["fscore"] == 0.0 for r in rows)
+
+
+class _EntryPoint:
+    def __init__(self, obj):
+        self.obj = obj
+
+    def load(self):
+        return self.obj
+
+
+def test_cli_run_exit_code_says_a_scene_failed(quick_data, tmp_path, monkeypatch):
+    import methods.base as base
+
+    class Flaky(GTMesh):
+        name = "flaky"
+
+        def __init__(self, variant=None, device="cpu", checkpoint=None, config=None):
+            super().__init__(variant, device, checkpoint, config, fail_on={"synth_test_0001"})
+
+    class CudaOnly(GTMesh):
+        name = "cuda-only"
+        needs_cuda = True
+
+    eps = {"flaky": _EntryPoint(Flaky), "cuda-only": _EntryPoint(CudaOnly)}
+    monkeypatch.setattr(base, "_entry_points", lambda: eps)
+    code = main(["run", "--quick", "--data-dir", str(quick_data), "--out", str(tmp_path), "--no-progress",
+                 "--eval-stride", "5"])
+    assert code == 1
+    rows = pd.read_csv(tmp_path / "scenes.csv")
+    assert set(rows["method"]) == {"flaky"}  # the CUDA-only method was skipped on CPU, not run
+    failed = rows[rows["status"] == "failed"]
+    assert list(failed["scene"]) == ["synth_test_0001"]
+    assert "cannot handle synth_test_0001" in (tmp_path / "report.md").read_text()
+    assert "skipped cuda-only: needs CUDA" in (tmp_path / "report.md").read_text()
+
+
+class PlaneDataset:
+    """One scene: five cameras facing the plane z = 2 m (60 x 80 depth)."""
+
+    name = "plane"
+    scene_names = ["plane"]
+
+    def load_scene(self, name):
+        import trimesh
+
+        from geometry.render import MeshRenderer
+        from geometry.types import Frame, Scene
+
+        K = np.array([[80.0, 0, 39.5], [0, 80.0, 29.5], [0, 0, 1]])
+        plane = trimesh.Trimesh([[-5, -5, 2], [5, -5, 2], [5, 5, 2], [-5, 5, 2]], [[0, 1, 2], [0, 2, 3]])
+        r = MeshRenderer(plane)
+        frames, poses = {}, []
+        for i in range(5):
+            T = np.eye(4)
+            T[0, 3] = 0.1 * i
+            frames[str(i)] = Frame(str(i), np.zeros((60, 80, 3), np.uint8), r.depth(K, T, (60, 80)), K, K, T)
+            poses.append(T)
+        return Scene("plane", list(frames), frames.__getitem__, np.stack(poses), (60, 80), (60, 80), K, K, gt_mesh=plane)
+
+
+class ShiftedDepth(GTMesh):
+    """Depth 3 cm behind the GT, predicted at half resolution, for frames 0-3 only."""
+
+    name = "shifted-depth"
+
+    def reconstruct(self, scene, progress=False):
+        from geometry.camera import scale_intrinsics
+        from methods.base import DepthPrediction
+
+        K_half = scale_intrinsics(scene.K_depth, scene.depth_hw, (30, 40))
+        depths = {fid: DepthPrediction(np.full((30, 40), 2.03, np.float32), K_half) for fid in scene.frame_ids[:4]}
+        return Reconstruction(depths=depths)
+
+
+def test_own_depth_is_resampled_to_the_gt_camera_and_scored_there(tmp_path):
+    r = run_benchmark(PlaneDataset(), [ShiftedDepth()], tmp_path, progress=False).rows[0]
+    assert r["status"] == "ok" and r["depth_source"] == "method"
+    assert r["abs_diff"] == pytest.approx(0.03, abs=1e-5)
+    assert r["abs_rel"] == pytest.approx(0.03 / 2.03, rel=1e-4)  # supplement: over the prediction
+    assert r["completeness"] == pytest.approx(4 / 5)  # the frame without a prediction scores as empty
+    assert "predicted depth for 4 of 5" in r["notes"]
+    assert np.isnan(r.get("fscore", np.nan))  # no mesh: no 3D metrics
+    stored = read_depth_png(tmp_path / "shifted-depth" / "plane" / "depth" / "0.png")
+    assert stored.shape == (60, 80) and np.allclose(stored, 2.03)
+    atlas = run_benchmark(PlaneDataset(), [ShiftedDepth()], tmp_path / "a", EvalConfig(convention="atlas"),
+                          progress=False).rows[0]
+    assert atlas["abs_rel"] == pytest.approx(0.03 / 2.0, rel=1e-4)  # Atlas: over the GT
