@@ -39,7 +39,7 @@ def test_depth_65535_is_invalid_and_becomes_zero(tmp_path):
     assert (f.depth[100:120, 200:260] == 0).all() and (f.depth[0] == 0).all()
     assert np.allclose(f.depth[1:100], 1.5) and f.depth.dtype == np.float32
     np.testing.assert_allclose(f.K_depth, [[585, 0, 320], [0, 585, 240], [0, 0, 1]])
-    np.testing.assert_array_equal(f.K_color, f.K_depth)
+    np.testing.assert_allclose(f.K_color, [[525, 0, 320], [0, 525, 240], [0, 0, 1]])
     assert f.color.shape == (*HW, 3) and f.color[0, 0, 0] == 60
     # the plane 1.5 m in front of a camera at z = 0.4 lies at world z = 1.9
     np.testing.assert_allclose(backproject_depth(f.depth, f.K_depth, f.cam_to_world)[:, 2], 1.9, atol=1e-6)
