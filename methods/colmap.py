@@ -1,0 +1,299 @@
+"""`colmap`: COLMAP with the dataset's known poses, through pycolmap (no `colmap` binary).
+
+Sparse: SIFT features, sequential (or, for short scenes, exhaustive) matching, a
+`Reconstruction` built from the known intrinsics and poses, `triangulate_points`.
+Dense: `undistort_images` (pinhole), then depth and normal maps - from COLMAP's
+`patch_match_stereo` where pycolmap has CUDA, else from this package's plane sweep
+(methods.stereo) written in COLMAP's .bin format - then COLMAP's own `stereo_fusion`
+(geometric + photometric consistency) and `poisson_meshing`. The row label says which
+stereo ran: `colmap (patchmatch)` or `colmap (planesweep)`. As Atlas's COLMAP baseline,
+depth beyond 5 m is dropped before fusion. The per-image depth maps that fusion consumed
+(`dense/stereo/depth_maps/*.geometric.bin`, read back) feed the 2D metrics; the Poisson
+mesh feeds the 3D ones.
+"""
+from __future__ import annotations
+
+import shutil
+import tempfile
+import time
+from dataclasses import dataclass, field
+from pathlib import Path
+
+import numpy as np
+import torch
+from PIL import Image as PILImage
+
+from geometry.camera import scale_intrinsics
+from geometry.types import Scene
+from methods.base import DepthPrediction, Method, Reconstruction
+from methods.colmap_io import Workspace, read_dense_map, write_dense_map
+from methods.stereo.config import load_method_config
+from methods.stereo.multiview import scene_depth_maps
+from methods.stereo.plane_sweep import StereoConfig, depth_normals
+
+DEFAULT_CONFIG = Path(__file__).resolve().parents[1] / "configs" / "classical" / "colmap.yaml"
+
+
+@dataclass
+class ColmapConfig:
+    image_height: int = 480  # images given to COLMAP: the paper's 480 x 640 input, Sec. 4.1
+    image_width: int = 640  # (a scene with smaller colour frames keeps its own size)
+    max_num_features: int = 2048  # SIFT features per image (COLMAP: 8192)
+    matching: str = "auto"  # auto | sequential | exhaustive
+    exhaustive_max_frames: int = 30  # auto: exhaustive matching up to this many frames
+    sequential_overlap: int = 10  # sequential matching: each image with the next 10 (quadratic overlap on)
+    tri_min_angle_deg: float = 1.5  # triangulation angle (COLMAP's default)
+    min_points: int = 50  # fewer triangulated points: empty reconstruction with the reason
+    stereo: str = "auto"  # auto (patchmatch with CUDA, else planesweep) | patchmatch | planesweep
+    planesweep: StereoConfig = field(default_factory=StereoConfig)
+    patch_match_max_image_size: int = 640
+    max_depth: float = 5.0  # m; Atlas's COLMAP baseline drops depth beyond 5 m
+    fusion_min_num_pixels: int = 3  # pixels that must agree on a fused point (COLMAP: 5)
+    fusion_max_reproj_error: float = 2.0  # px (COLMAP's default)
+    fusion_max_depth_error: float = 0.01  # relative (COLMAP's default)
+    poisson_depth: int = 10  # octree depth (COLMAP: 13; 10 is ~1 cm cells over a 10 m scene)
+    poisson_trim: float = 5.0  # COLMAP's default 10 trims everything here; 0-5 works
+    workspace: str = ""  # "" = a temporary folder, removed afterwards
+    keep_workspace: bool = False
+
+
+def load_colmap_config(source=None, overrides=()) -> ColmapConfig:
+    if source is None and DEFAULT_CONFIG.exists():
+        source = DEFAULT_CONFIG
+    return load_method_config(ColmapConfig, source, overrides)
+
+
+def _pycolmap():
+    try:
+        import pycolmap
+    except ImportError as e:  # pragma: no cover - a dependency of the package
+        raise ImportError(f"the colmap method needs pycolmap (`pip install pycolmap`, or pycolmap-cuda12): {e}") from e
+    pycolmap.logging.minloglevel = 2  # warnings and errors only
+    return pycolmap
+
+
+def colmap_camera_params(K: np.ndarray) -> list[float]:
+    """PINHOLE (fx, fy, cx, cy) in COLMAP's convention (pixel centres at +0.5) from our K."""
+    return [float(K[0, 0]), float(K[1, 1]), float(K[0, 2]) + 0.5, float(K[1, 2]) + 0.5]
+
+
+def K_from_colmap(params, src_hw: tuple[int, int], dst_hw: tuple[int, int]) -> np.ndarray:
+    """Our 3 x 3 K (OpenCV centres) at dst_hw from PINHOLE params of an image of src_hw."""
+    fx, fy, cx, cy = (float(p) for p in params[:4])
+    K = np.array([[fx, 0, cx - 0.5], [0, fy, cy - 0.5], [0, 0, 1.0]])
+    return scale_intrinsics(K, src_hw, dst_hw)
+
+
+def stereo_kind(cfg: ColmapConfig, has_cuda: bool) -> str:
+    """Which dense stereo runs: 'patchmatch' (CUDA builds) or 'planesweep'."""
+    if cfg.stereo == "auto":
+        return "patchmatch" if has_cuda else "planesweep"
+    if cfg.stereo == "patchmatch" and not has_cuda:
+        raise RuntimeError(
+            "ColmapConfig.stereo=patchmatch needs a CUDA build of pycolmap (pycolmap-cuda12); "
+            "this one has pycolmap.has_cuda = False. Use stereo=auto or stereo=planesweep."
+        )
+    if cfg.stereo not in ("patchmatch", "planesweep"):
+        raise ValueError(f"ColmapConfig.stereo must be auto, patchmatch or planesweep, got {cfg.stereo!r}")
+    return cfg.stereo
+
+
+def write_images(scene: Scene, ws: Workspace, hw: tuple[int, int]) -> tuple[list[str], np.ndarray]:
+    """Frames as PNGs named by index (`00000.png`, ...). Returns (names, K at hw)."""
+    names, K = [], None
+    for i in range(len(scene)):
+        color, K_i = scene.frame(i).color_at(hw)
+        if K is None:
+            K = K_i
+        elif not np.allclose(K_i, K, atol=1e-6):
+            raise ValueError(f"scene {scene.name}: frame {scene.frame_ids[i]} has other intrinsics; one camera expected")
+        name = f"{i:05d}.png"
+        PILImage.fromarray(np.ascontiguousarray(color)).save(ws.images / name)
+        names.append(name)
+    return names, K
+
+
+def sparse_with_known_poses(pycolmap, ws: Workspace, names, K, poses, cfg: ColmapConfig, device):
+    """SIFT + matching into the database, then the known-pose model with its points
+    triangulated (written to ws.sparse). names: the image files, K: 3 x 3 (ours) of all of
+    them, poses: N x 4 x 4 cam_to_world in the order of names. Returns (the
+    pycolmap.Reconstruction, facts for Reconstruction.info)."""
+    reader = pycolmap.ImageReaderOptions()
+    reader.camera_model = "PINHOLE"
+    reader.camera_params = ",".join(f"{p:.9g}" for p in colmap_camera_params(K))
+    extraction = pycolmap.FeatureExtractionOptions()
+    extraction.sift.max_num_features = cfg.max_num_features
+    pycolmap.extract_features(
+        ws.database, ws.images, image_names=names, camera_mode=pycolmap.CameraMode.SINGLE,
+        reader_options=reader, extraction_options=extraction, device=device,
+    )
+    exhaustive = cfg.matching == "exhaustive" or (cfg.matching == "auto" and len(names) <= cfg.exhaustive_max_frames)
+    if cfg.matching not in ("auto", "sequential", "exhaustive"):
+        raise ValueError(f"ColmapConfig.matching must be auto, sequential or exhaustive, got {cfg.matching!r}")
+    if exhaustive:
+        pycolmap.match_exhaustive(ws.database, device=device)
+    else:
+        pairing = pycolmap.SequentialPairingOptions()
+        pairing.overlap = cfg.sequential_overlap
+        pycolmap.match_sequential(ws.database, pairing_options=pairing, device=device)
+    db = pycolmap.Database.open(ws.database)
+    try:
+        cameras, images = db.read_all_cameras(), db.read_all_images()
+        pairs = db.num_verified_image_pairs()
+    finally:
+        db.close()
+    rec = pycolmap.Reconstruction()
+    for cam in cameras:
+        rec.add_camera_with_trivial_rig(cam)
+    index = {n: i for i, n in enumerate(names)}
+    for im in images:
+        world_to_cam = np.linalg.inv(poses[index[im.name]])
+        rec.add_image_with_trivial_frame(
+            pycolmap.Image(name=im.name, camera_id=im.camera_id, image_id=im.image_id),
+            pycolmap.Rigid3d(pycolmap.Rotation3d(world_to_cam[:3, :3]), world_to_cam[:3, 3]),
+        )
+    options = pycolmap.IncrementalPipelineOptions()
+    options.triangulation.min_angle = cfg.tri_min_angle_deg
+    options.mapper.filter_min_tri_angle = cfg.tri_min_angle_deg
+    sparse = pycolmap.triangulate_points(rec, ws.database, ws.images, ws.sparse, options=options)
+    return sparse, {"matching": "exhaustive" if exhaustive else "sequential", "verified_pairs": int(pairs)}
+
+
+def planesweep_into_workspace(scene: Scene, ws: Workspace, names, cfg: ColmapConfig, device: str,
+                              progress: bool = False) -> dict:
+    """Plane-sweep depth and normal maps written as COLMAP's geometric maps."""
+    depths, K, info = scene_depth_maps(scene, cfg.planesweep, device, progress=progress)
+    for i, depth in depths.items():
+        normals = depth_normals(torch.from_numpy(depth), torch.from_numpy(K)).numpy()
+        write_dense_map(ws.depth_map(names[i]), depth)
+        write_dense_map(ws.normal_map(names[i]), normals)
+    return info
+
+
+def patchmatch_into_workspace(pycolmap, ws: Workspace, cfg: ColmapConfig) -> dict:  # pragma: no cover - CUDA only
+    """COLMAP's PatchMatch stereo (photometric then geometric maps) on the GPU."""
+    options = pycolmap.PatchMatchOptions()
+    options.max_image_size = cfg.patch_match_max_image_size
+    options.geom_consistency = True
+    pycolmap.patch_match_stereo(ws.dense, options=options)
+    return {}
+
+
+def drop_far_depth(ws: Workspace, names, max_depth: float) -> None:
+    """Zero every depth beyond max_depth in the geometric maps (Atlas's 5 m rule)."""
+    if max_depth <= 0:
+        return
+    for name in names:
+        path = ws.depth_map(name)
+        if path.exists():
+            d = read_dense_map(path)
+            if (d > max_depth).any():
+                write_dense_map(path, np.where(d > max_depth, 0, d))
+
+
+def fuse_and_mesh(pycolmap, ws: Workspace, cfg: ColmapConfig):
+    """COLMAP's stereo_fusion of the workspace's geometric depth / normal maps into
+    dense/fused.ply, then poisson_meshing into dense/meshed-poisson.ply. Returns
+    (number of fused points, trimesh.Trimesh or None when there is no surface)."""
+    import trimesh
+
+    fusion = pycolmap.StereoFusionOptions()
+    fusion.min_num_pixels = cfg.fusion_min_num_pixels
+    fusion.max_reproj_error = cfg.fusion_max_reproj_error
+    fusion.max_depth_error = cfg.fusion_max_depth_error
+    fused = pycolmap.stereo_fusion(ws.fused, ws.dense, input_type="geometric", options=fusion, output_type="ply")
+    n = int(fused.num_points3D())
+    if n == 0:
+        return 0, None
+    options = pycolmap.PoissonMeshingOptions()
+    options.depth = cfg.poisson_depth
+    options.trim = cfg.poisson_trim
+    pycolmap.poisson_meshing(ws.fused, ws.meshed, options)
+    if not ws.meshed.exists():
+        return n, None
+    mesh = trimesh.load(ws.meshed, process=False, force="mesh")
+    if len(mesh.faces) == 0:
+        return n, None
+    return n, trimesh.Trimesh(np.asarray(mesh.vertices, np.float64), np.asarray(mesh.faces), process=False)
+
+
+class Colmap(Method):
+    name = "colmap"
+    description = "COLMAP via pycolmap with known poses: SIFT, triangulation, dense stereo (PatchMatch on CUDA, else plane sweep), fusion, Poisson"
+
+    def __init__(self, variant=None, device="cpu", checkpoint=None, config=None, overrides=(), **options):
+        if variant is not None:
+            raise ValueError(f"{self.name} has no variants (got {variant!r})")
+        super().__init__(variant, device, checkpoint, load_colmap_config(config, overrides))
+
+    def reconstruct(self, scene: Scene, progress: bool = False) -> Reconstruction:
+        cfg: ColmapConfig = self.config
+        pycolmap = _pycolmap()
+        kind = stereo_kind(cfg, pycolmap.has_cuda)
+        label = f"colmap ({kind})"
+        if cfg.workspace:
+            root = Path(cfg.workspace) / scene.name
+            if root.exists():
+                shutil.rmtree(root)
+            cleanup = False
+        else:
+            root = Path(tempfile.mkdtemp(prefix=f"colmap_{scene.name}_"))
+            cleanup = not cfg.keep_workspace
+        try:
+            return self._run(pycolmap, scene, Workspace(root).make(), kind, label, progress)
+        finally:
+            if cleanup:
+                shutil.rmtree(root, ignore_errors=True)
+
+    def _run(self, pycolmap, scene: Scene, ws: Workspace, kind: str, label: str, progress: bool) -> Reconstruction:
+        cfg: ColmapConfig = self.config
+        info: dict = {"stereo": kind}
+        if cfg.workspace or cfg.keep_workspace:
+            info["workspace"] = str(ws.root)
+        timings = info.setdefault("seconds", {})
+        t = time.perf_counter()
+        hw = (min(cfg.image_height, scene.color_hw[0]), min(cfg.image_width, scene.color_hw[1]))
+        use_cuda = self.device.startswith("cuda") and pycolmap.has_cuda
+        device = pycolmap.Device.cuda if use_cuda else pycolmap.Device.cpu
+        names, K = write_images(scene, ws, hw)
+        sparse, facts = sparse_with_known_poses(pycolmap, ws, names, K, scene.poses, cfg, device)
+        info.update(facts, sparse_points=int(sparse.num_points3D()))
+        timings["sparse"] = time.perf_counter() - t
+        if sparse.num_points3D() < cfg.min_points:
+            info["reason"] = (
+                f"COLMAP triangulated {sparse.num_points3D()} points (< min_points {cfg.min_points}) "
+                f"from {facts['verified_pairs']} verified image pairs: too few matches"
+            )
+            return Reconstruction(label=label, info=info)
+        t = time.perf_counter()
+        pycolmap.undistort_images(ws.dense, ws.sparse, ws.images)
+        if kind == "patchmatch":
+            info.update(patchmatch_into_workspace(pycolmap, ws, cfg))
+        else:
+            info.update(planesweep_into_workspace(scene, ws, names, cfg, self.device, progress))
+        drop_far_depth(ws, names, cfg.max_depth)
+        timings["stereo"] = time.perf_counter() - t
+        t = time.perf_counter()
+        n_fused, mesh = fuse_and_mesh(pycolmap, ws, cfg)
+        info["fused_points"] = n_fused
+        timings["fusion_meshing"] = time.perf_counter() - t
+        depths = self._depth_maps(pycolmap, ws, names, scene)
+        if n_fused == 0:
+            info["reason"] = "stereo fusion kept no point (no depth map agreed with its neighbours)"
+        elif mesh is None:
+            info["reason"] = "Poisson meshing returned no surface"
+        return Reconstruction(mesh=mesh, depths=depths, label=label, info=info)
+
+    def _depth_maps(self, pycolmap, ws: Workspace, names, scene: Scene) -> dict[str, DepthPrediction]:
+        """The geometric depth maps that fusion read, each with K at its resolution."""
+        dense = pycolmap.Reconstruction(ws.dense / "sparse")
+        out = {}
+        for image in dense.images.values():
+            path = ws.depth_map(image.name)
+            if not path.exists():
+                continue
+            depth = read_dense_map(path)
+            cam = dense.camera(image.camera_id)
+            K = K_from_colmap(cam.params, (cam.height, cam.width), depth.shape)
+            out[scene.frame_ids[names.index(image.name)]] = DepthPrediction(depth, K)
+        return out

@@ -1,0 +1,97 @@
+"""`planesweep-tsdf`: classical plane-sweep stereo (ZNCC) fused by TSDF integration.
+
+Per reference frame a plane sweep over the stage-1 hypotheses (methods.stereo), the
+depth maps fused into a 4 cm TSDF with a 3-voxel truncation (geometry.tsdf), and marching
+cubes. Depth maps for the 2D metrics are rendered from the fused mesh at every frame
+(`depth_output: mesh`, as VolumeFusion's "final fused depth"), or are the filtered stereo
+depth maps themselves (`depth_output: stereo`).
+"""
+from __future__ import annotations
+
+from dataclasses import dataclass, field
+from pathlib import Path
+
+import numpy as np
+
+from geometry.render import MeshRenderer
+from geometry.tsdf import fuse_depth_maps, tsdf_to_mesh
+from geometry.types import Scene, TSDFVolume
+from methods.base import DepthPrediction, Method, Reconstruction
+from methods.stereo.config import load_method_config
+from methods.stereo.multiview import scene_depth_maps
+from methods.stereo.plane_sweep import StereoConfig
+
+DEFAULT_CONFIG = Path(__file__).resolve().parents[1] / "configs" / "classical" / "planesweep.yaml"
+
+
+@dataclass
+class PlaneSweepTSDFConfig:
+    stereo: StereoConfig = field(default_factory=StereoConfig)
+    reference_stride: int = 1  # sweep every n-th frame (all frames stay usable as neighbours)
+    voxel_size: float = 0.04  # 4 cm, as VolumeFusion's volumes, Sec. 4.1
+    trunc_voxels: float = 3.0  # truncation of 3 voxels (Atlas's GT TSDF)
+    depth_max: float = 5.0  # m; stereo depth beyond this is not integrated
+    min_weight: float = 1.5  # voxels integrated fewer times count as unobserved (drops one-view floaters)
+    depth_output: str = "mesh"  # mesh | stereo: what feeds the 2D metrics
+
+
+def load_planesweep_config(source=None, overrides=()) -> PlaneSweepTSDFConfig:
+    """The config from an instance, a dict or a YAML path (default: the shipped
+    configs/classical/planesweep.yaml, if present), then key=value overrides."""
+    if source is None and DEFAULT_CONFIG.exists():
+        source = DEFAULT_CONFIG
+    return load_method_config(PlaneSweepTSDFConfig, source, overrides)
+
+
+def filter_weight(volume: TSDFVolume, min_weight: float) -> TSDFVolume:
+    """Voxels with weight below min_weight become unobserved (tsdf 1, weight 0)."""
+    if min_weight <= 0 or volume.weight is None:
+        return volume
+    low = volume.weight < min_weight
+    return TSDFVolume(volume.origin, volume.voxel_size, np.where(low, 1.0, volume.tsdf), np.where(low, 0.0, volume.weight))
+
+
+def fuse_stereo_depths(
+    depths: dict[int, np.ndarray], K: np.ndarray, poses: np.ndarray, cfg: PlaneSweepTSDFConfig, device: str
+) -> tuple[TSDFVolume | None, object | None, str | None]:
+    """TSDF of plane-sweep depth maps and its mesh; (None, None, reason) without depth."""
+    frames = [(d, K, poses[i]) for i, d in depths.items() if (d > 0).any()]
+    if not frames:
+        return None, None, "plane sweep found no reliable depth in any frame"
+    volume = fuse_depth_maps(frames, cfg.voxel_size, cfg.trunc_voxels, cfg.depth_max, device=device)
+    volume = filter_weight(volume, cfg.min_weight)
+    mesh = tsdf_to_mesh(volume)
+    if len(mesh.faces) == 0:
+        return volume, None, "TSDF of the stereo depth has no surface"
+    return volume, mesh, None
+
+
+class PlaneSweepTSDF(Method):
+    name = "planesweep-tsdf"
+    description = "classical plane-sweep stereo (ZNCC, stage-1 planes) + 4 cm TSDF fusion; CPU or CUDA"
+
+    def __init__(self, variant=None, device="cpu", checkpoint=None, config=None, overrides=(), **options):
+        if variant is not None:
+            raise ValueError(f"{self.name} has no variants (got {variant!r})")
+        super().__init__(variant, device, checkpoint, load_planesweep_config(config, overrides))
+        if self.config.depth_output not in ("mesh", "stereo"):
+            raise ValueError(f"PlaneSweepTSDFConfig.depth_output must be 'mesh' or 'stereo', got {self.config.depth_output!r}")
+
+    def reconstruct(self, scene: Scene, progress: bool = False) -> Reconstruction:
+        cfg: PlaneSweepTSDFConfig = self.config
+        refs = list(range(0, len(scene), max(cfg.reference_stride, 1)))
+        depths, K, info = scene_depth_maps(scene, cfg.stereo, self.device, refs, progress)
+        volume, mesh, reason = fuse_stereo_depths(depths, K, scene.poses, cfg, self.device)
+        if reason:
+            info["reason"] = reason
+        out = {}
+        hw = (cfg.stereo.height, cfg.stereo.width)
+        if cfg.depth_output == "mesh":
+            if mesh is not None:
+                renderer = MeshRenderer(mesh)
+                for i, fid in enumerate(scene.frame_ids):
+                    out[fid] = DepthPrediction(renderer.depth(K, scene.poses[i], hw), K)
+        else:  # stereo
+            out = {scene.frame_ids[i]: DepthPrediction(d, K) for i, d in depths.items()}
+        info["depth_output"] = cfg.depth_output
+        return Reconstruction(mesh=mesh, depths=out, tsdf=volume, info=info)

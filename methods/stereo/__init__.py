@@ -1,0 +1,1 @@
+"""Classical stereo shared by the classical methods (planesweep-tsdf, colmap)."""
