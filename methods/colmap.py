@@ -27,7 +27,7 @@ from geometry.camera import scale_intrinsics
 from geometry.types import Scene
 from methods.base import DepthPrediction, Method, Reconstruction
 from methods.colmap_io import Workspace, read_dense_map, write_dense_map
-from methods.stereo.config import load_method_config
+from methods.config import load_config
 from methods.stereo.multiview import scene_depth_maps
 from methods.stereo.plane_sweep import StereoConfig, depth_normals
 
@@ -60,7 +60,7 @@ class ColmapConfig:
 def load_colmap_config(source=None, overrides=()) -> ColmapConfig:
     if source is None and DEFAULT_CONFIG.exists():
         source = DEFAULT_CONFIG
-    return load_method_config(ColmapConfig, source, overrides)
+    return load_config(ColmapConfig, source, overrides)
 
 
 def _pycolmap():

@@ -17,7 +17,7 @@ from geometry.render import MeshRenderer
 from geometry.tsdf import fuse_depth_maps, tsdf_to_mesh
 from geometry.types import Scene, TSDFVolume
 from methods.base import DepthPrediction, Method, Reconstruction
-from methods.stereo.config import load_method_config
+from methods.config import load_config
 from methods.stereo.multiview import scene_depth_maps
 from methods.stereo.plane_sweep import StereoConfig
 
@@ -40,7 +40,7 @@ def load_planesweep_config(source=None, overrides=()) -> PlaneSweepTSDFConfig:
     configs/classical/planesweep.yaml, if present), then key=value overrides."""
     if source is None and DEFAULT_CONFIG.exists():
         source = DEFAULT_CONFIG
-    return load_method_config(PlaneSweepTSDFConfig, source, overrides)
+    return load_config(PlaneSweepTSDFConfig, source, overrides)
 
 
 def filter_weight(volume: TSDFVolume, min_weight: float) -> TSDFVolume:

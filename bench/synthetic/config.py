@@ -3,7 +3,7 @@ from __future__ import annotations
 
 from dataclasses import dataclass
 
-from bench.config import load_config
+from methods.config import load_config
 
 SPLITS = ("train", "val", "test")
 # scene seed = seed * SEED_STRIDE + SPLIT_OFFSET[split] + index (index < SPLIT_STRIDE):

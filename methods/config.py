@@ -1,7 +1,9 @@
 """Typed configuration: dataclasses filled from YAML, then from command-line overrides.
 
-Override order (later wins): the dataclass defaults < the YAML file < `--set a.b=value`
-pairs. YAML is read with `yaml.safe_load`: a config from a stranger never runs code.
+Override order (later wins): the dataclass defaults < the YAML file (or a dict, or an
+instance) < `key=value` pairs (`--set a.b=value` on the CLI). YAML is read with
+`yaml.safe_load`: a config from a stranger never runs code. It lives in methods/ because
+methods load their own configs and may not import bench/; the harness uses it too.
 """
 from __future__ import annotations
 
@@ -91,11 +93,20 @@ def _merge(base: dict, extra: dict) -> dict:
     return out
 
 
-def load_config(cls, path: str | Path | None = None, overrides: typing.Sequence[str] = ()):
-    """Defaults of `cls` < YAML at `path` < overrides like 'stage1.depth_planes=32'."""
+def load_config(cls, path=None, overrides: typing.Sequence[str] = ()):
+    """Defaults of `cls` < `path` (a YAML path or name under configs/, a dict, or an
+    instance of cls) < overrides like 'stage1.depth_planes=32'."""
     data = dataclasses.asdict(cls())
-    if path is not None:
+    where = cls.__name__
+    if isinstance(path, cls):
+        if not overrides:
+            return path
+        data = dataclasses.asdict(path)
+    elif isinstance(path, dict):
+        data = _merge(data, path)
+    elif path is not None:
         p = resolve_config_path(path)
+        where = str(p)
         try:
             loaded = yaml.safe_load(p.read_text()) or {}
         except yaml.YAMLError as e:
@@ -108,7 +119,7 @@ def load_config(cls, path: str | Path | None = None, overrides: typing.Sequence[
             raise ConfigError(f"override {item!r} must look like key=value")
         key, raw = item.split("=", 1)
         _set_dotted(data, key.strip(), yaml.safe_load(raw))
-    return from_dict(cls, data, where=str(path) if path else cls.__name__)
+    return from_dict(cls, data, where=where)
 
 
 def to_dict(cfg) -> dict:
