@@ -134,7 +134,7 @@ def depth_error_plot(df: pd.DataFrame, out: Path, plots: Path, dataset: str, sce
                 pred = read_depth_png(p)
                 ax_d.imshow(np.ma.masked_equal(pred, 0), cmap="turbo", vmin=0, vmax=vmax)
                 err = np.where((pred > 0) & (gt > 0), np.abs(pred - gt), np.nan)
-                im = ax_e.imshow(err, cmap="magma", vmin=0, vmax=max_error_m)
+                ax_e.imshow(err, cmap="magma", vmin=0, vmax=max_error_m)
             else:
                 ax_d.text(0.5, 0.5, "no depth", ha="center", va="center", transform=ax_d.transAxes)
             ax_d.set_title(m, fontsize=8)

@@ -132,7 +132,7 @@ def face_frames(normals: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
 def sample_atlas(atlas: np.ndarray, tex_ids: np.ndarray, uu: np.ndarray, vv: np.ndarray) -> np.ndarray:
     """Bilinear, wrapping lookup in a T x S x S x 3 uint8 atlas: (N,) texture ids and
     texel coordinates (column uu, row vv) -> N x 3 float32 rgb in [0, 1]."""
-    n_tex, size = atlas.shape[0], atlas.shape[1]
+    size = atlas.shape[1]
     flat = atlas.reshape(-1, 3)
     x = np.mod(uu, size).astype(np.float32)
     y = np.mod(vv, size).astype(np.float32)
