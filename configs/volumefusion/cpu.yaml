@@ -13,6 +13,11 @@ stage1:
   mask_threshold: 0.5
   alpha_depth: 1.0
   beta_mask: 0.5
+  smooth_l1_beta: 1.0
+  fusion_voxel_size: 0.04  # as paper (vf-stage1-tsdf)
+  fusion_trunc_voxels: 3.0
+  fusion_depth_max: 5.0
+  fusion_bounds_margin: 0.25
 stage2:
   voxel_size: 0.08         # paper 0.04
   train_volume: [64, 40, 64]     # paper 160 x 64 x 160 (at 4 cm)
@@ -29,6 +34,11 @@ stage2:
   gamma_tsdf: 2.0
   chunk_voxels: 64
   chunk_overlap: 8
+  view_mean: observed     # views per voxel (Atlas's average); "all" divides by N as Sec. 3.2 reads
+  frustum_max_depth: 0.0   # 0 = whole frustum, as Sec. 3.2
+  bounds_margin: 0.2       # test volume margin (m), not in the paper
+  depth_max: 5.0           # predicted depth used for the test bounds (m), not in the paper
+  frames_stride: 1         # every frame is a reference at test time
 train:
   epochs: 20               # paper 100
   lr: 1.0e-3               # paper 1e-4 (smaller batches, shorter schedule)

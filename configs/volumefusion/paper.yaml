@@ -12,6 +12,11 @@ stage1:
   mask_threshold: 0.5      # M~ > 0.5, Sec. 3.1
   alpha_depth: 1.0         # alpha, Sec. 3.3
   beta_mask: 0.5           # beta, Sec. 3.3
+  smooth_l1_beta: 1.0      # smooth L1 of L_Z, Sec. 3.1 (threshold not given: the usual 1.0)
+  fusion_voxel_size: 0.04  # vf-stage1-tsdf: TSDF integration at 4 cm, Sec. 4.1
+  fusion_trunc_voxels: 3.0 # truncation in voxels (Atlas)
+  fusion_depth_max: 5.0    # m, depth beyond is not integrated (as planesweep-tsdf)
+  fusion_bounds_margin: 0.25  # m around the predicted points (as gt-tsdf)
 stage2:
   voxel_size: 0.04         # 4 cm, Sec. 4.1
   train_volume: [160, 64, 160]   # Sec. 4.1 (supplement: 160 x 160 x 48)
@@ -26,6 +31,13 @@ stage2:
   hourglass_stacks: 3
   trunc_voxels: 3.0
   gamma_tsdf: 2.0          # gamma, Sec. 3.3
+  chunk_voxels: 96         # test-time chunks (bounded memory), not in the paper
+  chunk_overlap: 8
+  view_mean: observed     # views per voxel (Atlas's average); "all" divides by N as Sec. 3.2 reads
+  frustum_max_depth: 0.0   # 0 = whole frustum, as Sec. 3.2
+  bounds_margin: 0.2       # test volume margin (m), not in the paper
+  depth_max: 5.0           # predicted depth used for the test bounds (m), not in the paper
+  frames_stride: 1         # every key frame is a reference at test time
 train:
   epochs: 100              # Sec. 4.1
   lr: 1.0e-4               # Adam, Sec. 4.1

@@ -23,6 +23,11 @@ class Stage1Config:
     alpha_depth: float = 1.0  # alpha, weight of L_Z, Sec. 3.3
     beta_mask: float = 0.5  # beta, weight of L_M, Sec. 3.3
     norm: str = "group"  # BatchNorm has no CPU sync for DDP; GroupNorm works everywhere
+    smooth_l1_beta: float = 1.0  # smooth L1 of L_Z, Sec. 3.1 (threshold not given: the usual 1.0)
+    fusion_voxel_size: float = 0.04  # vf-stage1-tsdf: TSDF integration at 4 cm, Sec. 4.1
+    fusion_trunc_voxels: float = 3.0  # truncation of that integration, in voxels (Atlas)
+    fusion_depth_max: float = 5.0  # m; depths beyond are not integrated (as planesweep-tsdf)
+    fusion_bounds_margin: float = 0.25  # m around the predicted points (as gt-tsdf: holds the band)
 
 
 @dataclass
@@ -42,6 +47,11 @@ class Stage2Config:
     gamma_tsdf: float = 2.0  # gamma, weight of L_TSDF, Sec. 3.3
     chunk_voxels: int = 96  # test-time chunk edge (voxels) for bounded memory
     chunk_overlap: int = 8  # overlap between chunks (voxels)
+    view_mean: str = "observed"  # mean over views: observed (views whose frustum holds the voxel, as Atlas) | all (N, Sec. 3.2 literally)
+    frustum_max_depth: float = 0.0  # back-projection depth limit (m); 0 = the whole frustum, as Sec. 3.2
+    bounds_margin: float = 0.2  # test volume: predicted-depth / camera box grown by this (m); not in the paper
+    depth_max: float = 5.0  # predicted depth beyond this is left out of the test bounds (m); not in the paper
+    frames_stride: int = 1  # test time: every k-th frame is a reference view (1 = all)
     norm: str = "group"
 
 

@@ -1,0 +1,104 @@
+"""Training data: scenes of a dataset split, and the stage-1 triplet dataset over them.
+
+Triplets are (n-1, n, n+1) of consecutive frames of a scene (more generally n + each of
+`Stage1Config.neighbours`); the frame spacing is the dataset's key-frame spacing (the
+reader's stride). Only references whose neighbours all exist are used for training.
+"""
+from __future__ import annotations
+
+import numpy as np
+import torch
+from torch.utils.data import Dataset
+
+from bench.training import DataArgs
+from geometry.camera import reproject_depth, scale_intrinsics
+from geometry.types import Scene
+
+# "synthetic-memory": procedural rooms rendered in memory (no files; smoke tests, overfit
+# runs). Train rooms use seeds 0, 1, ...; validation rooms seeds from this offset.
+MEMORY_VAL_SEED = 1000
+MEMORY_DEFAULT_FRAMES = 12
+
+
+def open_scenes(data: DataArgs, split: str, hw: tuple[int, int]) -> list[Scene]:
+    """The scenes of one split, frames capped by data.max_frames (0 = all) and scenes by
+    data.scenes (0 = all). `hw` is only used by "synthetic-memory" (render size)."""
+    if data.dataset == "synthetic-memory":
+        from bench.synthetic import make_scene
+
+        n = data.scenes or 1
+        base = 0 if split == data.split_train else MEMORY_VAL_SEED
+        frames = data.max_frames or MEMORY_DEFAULT_FRAMES
+        return [make_scene(seed=base + i, n_frames=frames, hw=hw) for i in range(n)]
+    from bench.datasets import open_dataset  # the harness's readers
+
+    kwargs = {"split": split, "max_frames": data.max_frames or None}
+    if data.root is not None:
+        kwargs["root"] = data.root
+    if data.data_dir is not None:
+        kwargs["data_dir"] = data.data_dir
+    if data.extra.get("quick"):  # the synthetic benchmark's small quick variant
+        kwargs["quick"] = True
+    ds = open_dataset(data.dataset, **kwargs)
+    names = list(ds.scene_names)
+    if data.scenes:
+        names = names[: data.scenes]
+    return [ds.load_scene(name) for name in names]
+
+
+def ref_to_src_transforms(ref_cam_to_world: np.ndarray, src_cam_to_world: list[np.ndarray]) -> np.ndarray:
+    """S x 4 x 4 float64: world_to_src @ ref_to_world for each neighbour."""
+    return np.stack([np.linalg.inv(T) @ ref_cam_to_world for T in src_cam_to_world])
+
+
+def stage1_sample(ref, srcs, image_hw: tuple[int, int], stride: int) -> dict[str, torch.Tensor]:
+    """One training sample from Frames: ref_img 3 x H x W and src_imgs S x 3 x H x W in
+    [0, 1]; K 3 x 3 at H x W (the reference's; neighbours share the camera); ref_to_src
+    S x 4 x 4; gt_depth h x w (m, the depth camera's map resampled by nearest into the
+    feature-resolution colour camera)."""
+    H, W = image_hw
+    img, K = ref.color_at((H, W))
+    imgs = [img] + [s.color_at((H, W))[0] for s in srcs]
+    imgs = torch.from_numpy(np.stack(imgs)).permute(0, 3, 1, 2).float() / 255.0
+    h, w = H // stride, W // stride
+    K_feat = scale_intrinsics(K, (H, W), (h, w))
+    if ref.depth is None:
+        raise ValueError(f"frame {ref.frame_id} has no GT depth: stage 1 cannot be trained on it")
+    gt = reproject_depth(ref.depth, ref.K_depth, K_feat, (h, w))
+    T = ref_to_src_transforms(ref.cam_to_world, [s.cam_to_world for s in srcs])
+    return {
+        "ref_img": imgs[0],
+        "src_imgs": imgs[1:],
+        "K": torch.from_numpy(np.asarray(K, np.float32)),
+        "ref_to_src": torch.from_numpy(T.astype(np.float32)),
+        "gt_depth": torch.from_numpy(np.asarray(gt, np.float32)),
+    }
+
+
+class TripletDataset(Dataset):
+    """Reference-neighbour samples of `stage1_sample` over scenes (deterministic order:
+    scene by scene, frame by frame). cfg: Stage1Config."""
+
+    def __init__(self, scenes: list[Scene], cfg):
+        self.scenes = scenes
+        self.cfg = cfg
+        offsets = list(cfg.neighbours)
+        self.items: list[tuple[int, int, list[int]]] = []
+        for si, scene in enumerate(scenes):
+            for n in range(len(scene)):
+                nbrs = [n + o for o in offsets]
+                if all(0 <= i < len(scene) for i in nbrs):
+                    self.items.append((si, n, nbrs))
+
+    def __len__(self) -> int:
+        return len(self.items)
+
+    def __getitem__(self, i: int) -> dict[str, torch.Tensor]:
+        si, n, nbrs = self.items[i]
+        scene = self.scenes[si]
+        sample = stage1_sample(
+            scene.frame(n), [scene.frame(j) for j in nbrs], (self.cfg.image_height, self.cfg.image_width),
+            self.cfg.feature_stride,
+        )
+        sample["index"] = torch.tensor([si, n])
+        return sample

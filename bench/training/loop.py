@@ -1,0 +1,337 @@
+"""The generic training loop shared by every learned method (see bench/training/__init__.py).
+
+Seeded (same seed: same initial weights, same batches, same loss at step k); Adam at
+cfg.train.lr, halved from epoch round(epochs * lr_halve_at) on (the paper: 1e-4, halved
+after 50 of 100 epochs); validation loss every epoch; `log.csv` (one row per epoch),
+`curves.png`, `config.yaml`, `last.pt` (every epoch and at a --max-steps stop) and
+`best.pt` (lowest validation loss) under the output folder; exact resume from `last.pt`,
+also mid-epoch.
+
+Distributed data parallel when launched by torchrun (WORLD_SIZE > 1): gloo on CPU, nccl
+on CUDA (device cuda:LOCAL_RANK), a DistributedSampler per split; rank 0 writes the files.
+At the end each rank's weight digest is gathered into `ddp_replicas.json`.
+"""
+from __future__ import annotations
+
+import contextlib
+import csv
+import dataclasses
+import hashlib
+import io
+import json
+import math
+import os
+import tempfile
+import time
+from pathlib import Path
+
+import torch
+import torch.distributed as dist
+import yaml
+from torch.utils.data import DataLoader, DistributedSampler
+from tqdm import tqdm
+
+from bench.training import DataArgs, TrainTask
+from methods.checkpoint import check_config, load_checkpoint, load_model_state, save_checkpoint
+
+
+def plain_config(cfg) -> dict:
+    """The config as plain YAML/weights_only-safe containers (tuples become lists)."""
+    return json.loads(json.dumps(dataclasses.asdict(cfg)))
+
+
+def state_digest(model: torch.nn.Module) -> str:
+    """SHA-256 (16 hex) of a model's parameters and buffers, in state_dict order."""
+    h = hashlib.sha256()
+    for k, v in model.state_dict().items():
+        h.update(k.encode())
+        h.update(v.detach().cpu().contiguous().numpy().tobytes())
+    return h.hexdigest()[:16]
+
+
+def lr_at_epoch(cfg, epoch: int) -> float:
+    """Adam's learning rate in epoch `epoch` (0-based): halved once the first
+    round(epochs * lr_halve_at) epochs are done (paper: after 50 of 100)."""
+    halve = int(round(cfg.train.epochs * cfg.train.lr_halve_at))
+    return cfg.train.lr * (0.5 if epoch >= halve else 1.0)
+
+
+def _atomic_write(path: Path, data: bytes) -> None:
+    fd, tmp = tempfile.mkstemp(dir=path.parent, suffix=path.suffix + ".tmp")
+    try:
+        with os.fdopen(fd, "wb") as f:
+            f.write(data)
+        os.chmod(tmp, 0o644)  # mkstemp makes 0600
+        os.replace(tmp, path)
+    except BaseException:
+        Path(tmp).unlink(missing_ok=True)
+        raise
+
+
+def write_csv(path: Path, rows: list[dict]) -> None:
+    fields: list[str] = []
+    for r in rows:
+        fields += [k for k in r if k not in fields]
+    buf = io.StringIO()
+    w = csv.DictWriter(buf, fieldnames=fields)
+    w.writeheader()
+    w.writerows(rows)
+    _atomic_write(path, buf.getvalue().encode())
+
+
+def read_csv(path: Path) -> list[dict]:
+    if not path.exists():
+        return []
+    with open(path, newline="") as f:
+        return list(csv.DictReader(f))
+
+
+def plot_curves(path: Path, rows: list[dict]) -> None:
+    """Train and validation loss per epoch (matplotlib, Agg)."""
+    import matplotlib
+
+    matplotlib.use("Agg")
+    import matplotlib.pyplot as plt
+
+    ep = [float(r["epoch"]) for r in rows]
+    fig, ax = plt.subplots(figsize=(5, 3.2))
+    for key, label in (("train_loss", "train"), ("val_loss", "validation")):
+        ys = [float(r[key]) if r.get(key) not in (None, "", "nan") else math.nan for r in rows]
+        ax.plot(ep, ys, marker="o", label=label)
+    ax.set_xlabel("epoch")
+    ax.set_ylabel("loss")
+    ax.legend()
+    fig.tight_layout()
+    buf = io.BytesIO()
+    fig.savefig(buf, format="png", dpi=100)
+    plt.close(fig)
+    _atomic_write(path, buf.getvalue())
+
+
+def _to_device(batch, device):
+    if isinstance(batch, dict):
+        return {k: _to_device(v, device) for k, v in batch.items()}
+    if torch.is_tensor(batch):
+        return batch.to(device, non_blocking=True)
+    return batch
+
+
+class Trainer:
+    """Train `task` with config `cfg` on `data`, writing into `out`.
+
+    device: 'cpu', 'cuda' or 'cuda:N' (under torchrun each rank takes cuda:LOCAL_RANK);
+    resume: continue from out/last.pt when it exists; max_steps: stop after this many
+    optimiser steps in total (0 = run every epoch); progress: tqdm bars (rank 0).
+    """
+
+    def __init__(self, task: TrainTask, cfg, data: DataArgs, out: str | Path, device: str = "cpu",
+                 resume: bool = False, max_steps: int = 0, progress: bool = True):
+        self.task, self.cfg, self.data = task, cfg, data
+        self.out = Path(out)
+        self.resume = resume
+        self.max_steps = int(max_steps)
+        self.world = int(os.environ.get("WORLD_SIZE", "1"))
+        self.rank = int(os.environ.get("RANK", "0"))
+        local = int(os.environ.get("LOCAL_RANK", "0"))
+        if device.startswith("cuda"):
+            if not torch.cuda.is_available():
+                raise ValueError("--device cuda: no CUDA device is available here")
+            if self.world > 1:
+                device = f"cuda:{local}"
+            torch.cuda.set_device(torch.device(device))
+        self.device = torch.device(device)
+        self.progress = progress and self.rank == 0
+        self.amp = bool(cfg.train.amp) and self.device.type == "cuda"
+
+    # ------------------------------------------------------------------ set-up
+    def _init_distributed(self) -> None:
+        if self.world > 1 and not dist.is_initialized():
+            dist.init_process_group(backend="nccl" if self.device.type == "cuda" else "gloo")
+
+    def _reduce_mean(self, values: dict[str, float], count: float) -> tuple[dict[str, float], float]:
+        """Sum of value*count and count over ranks -> global means."""
+        keys = sorted(values)
+        t = torch.tensor([values[k] * count for k in keys] + [count], dtype=torch.float64, device=self.device)
+        if self.world > 1:
+            dist.all_reduce(t)
+        n = float(t[-1])
+        return ({k: float(t[i]) / n if n > 0 else math.nan for i, k in enumerate(keys)}, n)
+
+    def _loader(self, dataset, epoch: int, shuffle: bool, skip_batches: int = 0) -> tuple[DataLoader, int]:
+        sampler = DistributedSampler(
+            dataset, num_replicas=self.world, rank=self.rank, shuffle=shuffle, seed=self.cfg.train.seed, drop_last=False
+        )
+        sampler.set_epoch(epoch)
+        bs = self.cfg.train.batch_size
+        indices = list(sampler)
+        n_batches = math.ceil(len(indices) / bs)
+        indices = indices[skip_batches * bs:]
+        loader = DataLoader(dataset, batch_size=bs, sampler=indices, num_workers=self.cfg.train.num_workers,
+                            pin_memory=self.device.type == "cuda")
+        return loader, n_batches
+
+    # ------------------------------------------------------------------ checkpoints
+    def _save(self, name: str, model, optimizer, scaler, epoch: int, batch_in_epoch: int, step: int, best: float):
+        extra = {
+            "optimizer": optimizer.state_dict(),
+            "scaler": scaler.state_dict(),
+            "epoch": epoch,
+            "batch_in_epoch": batch_in_epoch,
+            "step": step,
+            "best_val": best,
+            "rng_cpu": torch.get_rng_state(),
+        }
+        if self.device.type == "cuda":
+            extra["rng_cuda"] = torch.cuda.get_rng_state(self.device)
+        save_checkpoint(self.out / name, task=self.task.name, config=plain_config(self.cfg),
+                        model=model.state_dict(), **extra)
+
+    def _check_fits(self, ckpt: dict, path: Path) -> None:
+        fields = getattr(self.task, "arch_fields", None)
+        current = plain_config(self.cfg)
+        if fields is None:  # no declared architecture fields: every non-training field
+            fields = {s: tuple(v) for s, v in current.items() if s != "train" and isinstance(v, dict)}
+        check_config(path, ckpt["config"], current, fields)
+
+    # ------------------------------------------------------------------ the loop
+    def run(self) -> dict:
+        cfg = self.cfg
+        self._init_distributed()
+        try:
+            return self._run(cfg)
+        finally:
+            if self.world > 1 and dist.is_initialized():
+                dist.destroy_process_group()
+
+    def _run(self, cfg) -> dict:
+        if self.rank == 0:
+            self.out.mkdir(parents=True, exist_ok=True)
+            _atomic_write(self.out / "config.yaml", yaml.safe_dump(plain_config(cfg), sort_keys=False).encode())
+        torch.manual_seed(cfg.train.seed)  # same initial weights on every rank
+        train_ds, val_ds = self.task.build_datasets(cfg, self.data)
+        model = self.task.build_model(cfg).to(self.device)
+        optimizer = torch.optim.Adam(model.parameters(), lr=cfg.train.lr)
+        scaler = torch.amp.GradScaler("cuda", enabled=self.amp)
+        epoch, skip, step, best = 0, 0, 0, math.inf
+        rows: list[dict] = []
+        last = self.out / "last.pt"
+        if self.resume and last.exists():
+            ckpt = load_checkpoint(last, task=self.task.name, map_location=self.device)
+            self._check_fits(ckpt, last)
+            load_model_state(model, ckpt["model"], last)
+            optimizer.load_state_dict(ckpt["optimizer"])
+            scaler.load_state_dict(ckpt["scaler"])
+            epoch, skip, step = int(ckpt["epoch"]), int(ckpt["batch_in_epoch"]), int(ckpt["step"])
+            best = float(ckpt["best_val"])
+            torch.set_rng_state(ckpt["rng_cpu"].cpu())
+            if self.device.type == "cuda" and "rng_cuda" in ckpt:
+                torch.cuda.set_rng_state(ckpt["rng_cuda"].cpu(), self.device)
+            rows = read_csv(self.out / "log.csv")
+            if self.progress:
+                print(f"resuming from {last}: epoch {epoch}, step {step}")
+        elif self.resume and self.rank == 0:
+            print(f"--resume: no {last} yet, starting from scratch")
+        net = model
+        if self.world > 1:
+            net = torch.nn.parallel.DistributedDataParallel(
+                model, device_ids=[self.device.index] if self.device.type == "cuda" else None
+            )
+        summary = {"steps": step, "epochs_done": epoch}
+        stopped = False
+        while epoch < cfg.train.epochs and not stopped:
+            lr = lr_at_epoch(cfg, epoch)
+            for g in optimizer.param_groups:
+                g["lr"] = lr
+            loader, n_batches = self._loader(train_ds, epoch, shuffle=True, skip_batches=skip)
+            net.train()
+            sums: dict[str, float] = {}
+            count, seen = 0, 0
+            t0 = time.perf_counter()
+            bar = tqdm(loader, total=n_batches, initial=skip, desc=f"epoch {epoch + 1}/{cfg.train.epochs}",
+                       unit="batch", disable=not self.progress, leave=False)
+            b = skip
+            for batch in bar:
+                batch = _to_device(batch, self.device)
+                with torch.autocast("cuda") if self.amp else contextlib.nullcontext():
+                    loss, parts = self.task.compute_loss(net, batch, cfg)
+                if not torch.isfinite(loss):
+                    raise FloatingPointError(f"non-finite training loss at step {step} (epoch {epoch + 1})")
+                optimizer.zero_grad(set_to_none=True)
+                scaler.scale(loss).backward()
+                if cfg.train.grad_clip > 0:
+                    scaler.unscale_(optimizer)
+                    torch.nn.utils.clip_grad_norm_(model.parameters(), cfg.train.grad_clip)
+                scaler.step(optimizer)
+                scaler.update()
+                step += 1
+                b += 1
+                n = int(next(iter(batch.values())).shape[0])
+                seen += n
+                for k, v in {"loss": float(loss.detach()), **parts}.items():
+                    sums[k] = sums.get(k, 0.0) + v
+                count += 1
+                bar.set_postfix(loss=f"{float(loss.detach()):.4f}")
+                if self.max_steps and step >= self.max_steps:
+                    stopped = True
+                    break
+            bar.close()
+            seconds = time.perf_counter() - t0
+            train_means, _ = self._reduce_mean({k: v / max(count, 1) for k, v in sums.items()}, float(count))
+            _, total_seen = self._reduce_mean({"n": 1.0}, float(seen))  # samples of all ranks
+            epoch_done = b >= n_batches
+            val = self.validate(net, val_ds, epoch)
+            row = {"epoch": epoch + (1 if epoch_done else b / n_batches), "step": step, "lr": lr,
+                   "train_loss": train_means.get("loss", math.nan)}
+            row.update({f"train_{k}": v for k, v in train_means.items() if k != "loss"})
+            row["val_loss"] = val.get("loss", math.nan)
+            row.update({f"val_{k}": v for k, v in val.items() if k != "loss"})
+            row["seconds"] = round(seconds, 3)
+            row["samples_per_s"] = round(total_seen / seconds, 4) if seconds > 0 else math.nan
+            rows.append(row)
+            next_epoch, next_skip = (epoch + 1, 0) if epoch_done else (epoch, b)
+            improved = math.isfinite(row["val_loss"]) and row["val_loss"] < best
+            if improved:
+                best = row["val_loss"]
+            if self.rank == 0:
+                self._save("last.pt", model, optimizer, scaler, next_epoch, next_skip, step, best)
+                if improved:
+                    self._save("best.pt", model, optimizer, scaler, next_epoch, next_skip, step, best)
+                write_csv(self.out / "log.csv", rows)
+                plot_curves(self.out / "curves.png", rows)
+                if self.progress:
+                    print(f"epoch {row['epoch']:.2f}: train {row['train_loss']:.4f} val {row['val_loss']:.4f} "
+                          f"({row['samples_per_s']:.2f} samples/s)")
+            epoch, skip = next_epoch, next_skip
+            summary.update(steps=step, epochs_done=epoch, train_loss=row["train_loss"], val_loss=row["val_loss"],
+                           samples_per_s=row["samples_per_s"])
+        if self.world > 1:
+            digests = [None] * self.world
+            dist.all_gather_object(digests, state_digest(model))
+            if self.rank == 0:
+                _atomic_write(self.out / "ddp_replicas.json", json.dumps({"digests": digests}).encode())
+                if len(set(digests)) != 1:
+                    print(f"warning: DDP replicas disagree: {digests}")
+            summary["replica_digests"] = digests
+        summary["digest"] = state_digest(model)
+        self.model = model
+        return summary
+
+    @torch.no_grad()
+    def validate(self, net, dataset, epoch: int) -> dict[str, float]:
+        """Mean validation loss (and parts) over the whole split, all ranks together."""
+        if len(dataset) == 0:
+            return {}
+        net.eval()
+        loader, n_batches = self._loader(dataset, epoch, shuffle=False)
+        sums: dict[str, float] = {}
+        count = 0
+        module = net.module if hasattr(net, "module") else net
+        for batch in tqdm(loader, total=n_batches, desc="validation", unit="batch", disable=not self.progress,
+                          leave=False):
+            batch = _to_device(batch, self.device)
+            loss, parts = self.task.compute_loss(module, batch, self.cfg)
+            for k, v in {"loss": float(loss), **parts}.items():
+                sums[k] = sums.get(k, 0.0) + v
+            count += 1
+        means, _ = self._reduce_mean({k: v / max(count, 1) for k, v in sums.items()}, float(count))
+        return means

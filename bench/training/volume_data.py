@@ -1,0 +1,152 @@
+"""Stage-2 / Atlas training samples: a crop of a scene's GT TSDF and the reference frames
+looking into it, each with its neighbours (Sec. 4.1: a 160 x 64 x 160 volume and 15
+references + 30 neighbours per sample).
+
+GT TSDF: the scene's own `gt_tsdf` when GT preparation attached one, else the TSDF fusion
+of its GT depth maps at the config's voxel size (as Atlas builds its GT). Crops are centred
+on a random surface voxel; voxels of a crop outside the GT volume are unobserved (1).
+A frame looks into a crop when the crop's centre projects inside its image, in front of it
+and nearer than `Stage2Config.depth_max`; the references are spread evenly over those.
+"""
+from __future__ import annotations
+
+import numpy as np
+import torch
+from torch.utils.data import Dataset
+
+from bench.training.data import stage1_sample
+from geometry.camera import invert_pose, project_points
+from geometry.tsdf import fuse_depth_maps
+from geometry.types import Scene, TSDFVolume
+from methods.volumefusion.stage1 import neighbour_indices
+
+
+def scene_gt_tsdf(scene: Scene, voxel_size: float, trunc_voxels: float, depth_max: float) -> TSDFVolume:
+    """The scene's GT TSDF at `voxel_size`: its attached one when it matches, else fused."""
+    gt = scene.gt_tsdf
+    if gt is not None and abs(gt.voxel_size - voxel_size) < 1e-9:
+        return gt
+    frames = []
+    for frame in scene:
+        if frame.depth is None:
+            raise ValueError(f"scene {scene.name} frame {frame.frame_id} has no GT depth: no GT TSDF to train on")
+        frames.append((frame.depth, frame.K_depth, frame.cam_to_world))
+    return fuse_depth_maps(frames, voxel_size, trunc_voxels, depth_max)
+
+
+def crop_tsdf(gt: TSDFVolume, start: np.ndarray, shape: tuple[int, int, int]) -> np.ndarray:
+    """X x Y x Z crop of gt.tsdf from voxel index `start` (may lie outside; filled with 1)."""
+    out = np.ones(shape, np.float32)
+    src_lo = np.maximum(start, 0)
+    src_hi = np.minimum(start + np.asarray(shape), gt.shape)
+    if np.any(src_hi <= src_lo):
+        return out
+    dst_lo = src_lo - start
+    dst_hi = dst_lo + (src_hi - src_lo)
+    out[dst_lo[0]:dst_hi[0], dst_lo[1]:dst_hi[1], dst_lo[2]:dst_hi[2]] = gt.tsdf[
+        src_lo[0]:src_hi[0], src_lo[1]:src_hi[1], src_lo[2]:src_hi[2]
+    ]
+    return out
+
+
+def views_into(scene: Scene, point: np.ndarray, depth_max: float) -> list[int]:
+    """Frames whose image holds `point` (world xyz) in front of the camera, nearer than depth_max."""
+    h, w = scene.depth_hw
+    out = []
+    for i, T in enumerate(scene.poses):
+        uv, z = project_points(point[None], scene.K_depth, invert_pose(T))
+        if 0 < z[0] < depth_max and -0.5 <= uv[0, 0] < w - 0.5 and -0.5 <= uv[0, 1] < h - 0.5:
+            out.append(i)
+    return out
+
+
+def spread(items: list[int], k: int) -> list[int]:
+    """k items spread evenly over a list (all when it has at most k)."""
+    if len(items) <= k:
+        return list(items)
+    idx = np.linspace(0, len(items) - 1, k).round().astype(int)
+    return [items[i] for i in idx]
+
+
+class VolumeDataset(Dataset):
+    """`samples_per_scene` crops per scene; item i is the same sample whenever it is read
+    (seeded by cfg.train.seed and i). cfg: VolumeFusionConfig.
+
+    Items: images V x (1 + S) x 3 x H x W in [0, 1] (reference then neighbours); K V x 3 x 3
+    at H x W; cam_to_world V x (1 + S) x 4 x 4 (float64); gt_depth V x h x w at the
+    feature resolution; gt_tsdf X x Y x Z; grid_origin (3,) float64 (voxel (0, 0, 0)'s
+    centre); voxel_size () float64."""
+
+    def __init__(self, scenes: list[Scene], cfg, samples_per_scene: int = 4, seed_offset: int = 0):
+        self.scenes, self.cfg = scenes, cfg
+        self.samples_per_scene = samples_per_scene
+        self.seed = cfg.train.seed + seed_offset
+        s2 = cfg.stage2
+        self.gt = [scene_gt_tsdf(s, s2.voxel_size, s2.trunc_voxels, s2.depth_max) for s in scenes]
+        self.surface = []
+        for gt, scene in zip(self.gt, scenes):
+            idx = np.argwhere((np.abs(gt.tsdf) < 0.5) & gt.observed)
+            if len(idx) == 0:
+                raise ValueError(f"scene {scene.name}: its GT TSDF has no surface voxel to centre a crop on")
+            self.surface.append(idx)
+
+    def __len__(self) -> int:
+        return len(self.scenes) * self.samples_per_scene
+
+    def __getitem__(self, i: int) -> dict[str, torch.Tensor]:
+        si = i // self.samples_per_scene
+        scene, gt, surface = self.scenes[si], self.gt[si], self.surface[si]
+        s1, s2 = self.cfg.stage1, self.cfg.stage2
+        rng = np.random.default_rng([self.seed, i])
+        shape = tuple(int(v) for v in s2.train_volume)
+        views: list[int] = []
+        for _ in range(20):  # a centre that some frame looks at (always true for surface voxels seen by GT)
+            centre_idx = surface[rng.integers(len(surface))]
+            centre = gt.origin + centre_idx * gt.voxel_size
+            views = views_into(scene, centre, s2.depth_max)
+            if views:
+                break
+        if not views:
+            raise ValueError(f"scene {scene.name}: no frame looks into the training crop")
+        refs = spread(views, s2.views_per_volume)
+        start = centre_idx - np.asarray(shape) // 2
+        tsdf = crop_tsdf(gt, start, shape)
+        hw = (s1.image_height, s1.image_width)
+        imgs, Ks, poses, depths = [], [], [], []
+        for n in refs:
+            nbrs = neighbour_indices(n, len(scene), tuple(s1.neighbours))
+            ref, srcs = scene.frame(n), [scene.frame(j) for j in nbrs]
+            sample = stage1_sample(ref, srcs, hw, s1.feature_stride)
+            imgs.append(torch.cat([sample["ref_img"][None], sample["src_imgs"]]))
+            Ks.append(sample["K"])
+            depths.append(sample["gt_depth"])
+            poses.append(torch.from_numpy(np.stack([ref.cam_to_world] + [s.cam_to_world for s in srcs])))
+        return {
+            "images": torch.stack(imgs),
+            "K": torch.stack(Ks),
+            "cam_to_world": torch.stack(poses),
+            "gt_depth": torch.stack(depths),
+            "gt_tsdf": torch.from_numpy(tsdf),
+            "grid_origin": torch.from_numpy(gt.origin + start * gt.voxel_size),
+            "voxel_size": torch.tensor(gt.voxel_size, dtype=torch.float64),
+        }
+
+
+def batch_grid(batch: dict):
+    """The VoxelGrid of a (collated, batch size 1) sample."""
+    from methods.volumefusion.volume import VoxelGrid
+
+    origin = batch["grid_origin"].reshape(-1, 3)[0]
+    vs = batch["voxel_size"].reshape(-1)[0]
+    shape = tuple(batch["gt_tsdf"].shape[-3:])
+    return VoxelGrid(tuple(float(x) for x in origin), float(vs), shape)
+
+
+def unbatch(batch: dict) -> dict:
+    """Drop the collate's leading batch dimension of 1 (a sample is one scene volume)."""
+    b = batch["gt_tsdf"]
+    if b.dim() == 4:
+        if b.shape[0] != 1:
+            raise ValueError(f"stage-2 training takes train.batch_size = 1 volume per step, got {b.shape[0]}")
+        return {k: v[0] for k, v in batch.items()}
+    return batch

@@ -1,0 +1,134 @@
+"""`atlas`: the single-stage baseline as Atlas (Murez et al., ECCV 2020) builds it, in the
+sizes of VolumeFusion so that the ablation "single stage" is a fair comparison.
+
+2D features of every frame (the same FeatureExtractor as VolumeFusion's stage 1, C =
+stage1.feature_channels at 1/stage1.feature_stride resolution) are back-projected into the
+voxel grid and averaged over the views whose frustum holds each voxel; a stacked
+hourglass 3D CNN (stage2.hourglass_channels / hourglass_stacks, as VolumeFusion's TSDF
+head) regresses the TSDF through tanh. Trained with L_TSDF only (`reconbench train
+--method atlas`). No stereo, no depth, no kernel rotation.
+"""
+from __future__ import annotations
+
+import torch
+import torch.nn as nn
+
+from geometry.types import Scene
+from methods.base import Method, Reconstruction
+from methods.volumefusion.cost_volume import scale_K_torch
+from methods.volumefusion.features import FeatureExtractor
+from methods.volumefusion.hourglass import StackedHourglass3D
+from methods.volumefusion.volume import VoxelGrid, backproject_features, project_voxels
+
+ARCH_FIELDS = {
+    "stage1": ("feature_stride", "feature_channels", "norm"),
+    "stage2": ("hourglass_channels", "hourglass_stacks", "norm"),
+}
+
+
+class AtlasNet(nn.Module):
+    """forward(images V x 3 x H x W in [0, 1], K V x 3 x 3 at H x W, cam_to_world V x 4 x 4,
+    grid) -> {'tsdf': X x Y x Z in [-1, 1], 'count': X x Y x Z views per voxel}."""
+
+    def __init__(self, cfg):
+        super().__init__()
+        self.cfg = cfg
+        c = cfg.stage1.feature_channels
+        self.features = FeatureExtractor(c, cfg.stage1.feature_stride, cfg.stage1.norm)
+        s2 = cfg.stage2
+        self.head = StackedHourglass3D(c, s2.hourglass_channels, s2.hourglass_stacks, {"tsdf": 1}, s2.norm)
+
+    def image_features(self, images, K):
+        """(features V x C x h x w, K_feat V x 3 x 3)."""
+        f = self.features(images)
+        return f, scale_K_torch(K.to(f.dtype), tuple(images.shape[-2:]), tuple(f.shape[-2:]))
+
+    def volume(self, features, K_feat, cam_to_world, grid: VoxelGrid, views=None):
+        """Mean back-projected features (C x X x Y x Z) and the view count."""
+        dt = features.dtype
+        acc = torch.zeros((features.shape[1],) + tuple(grid.shape), device=features.device, dtype=dt)
+        count = torch.zeros(grid.shape, device=features.device, dtype=dt)
+        for n in range(features.shape[0]) if views is None else views:
+            vol, valid = backproject_features(features[n], K_feat[n], cam_to_world[n], grid, self.cfg.stage2.frustum_max_depth)
+            acc = acc + vol
+            count = count + valid.to(dt)
+        return acc / count.clamp(min=1), count
+
+    def forward(self, images, K, cam_to_world, grid: VoxelGrid) -> dict:
+        f, K_feat = self.image_features(images, K)
+        vol, count = self.volume(f, K_feat, cam_to_world, grid)
+        return {"tsdf": torch.tanh(self.head(vol.unsqueeze(0))["tsdf"][0, 0]), "count": count}
+
+    @torch.no_grad()
+    def infer(self, features, K_feat, cam_to_world, grid: VoxelGrid, chunks, progress: bool = False) -> dict:
+        """Chunked whole-scene TSDF, as Stage2Net.infer (peak memory bounded by the chunk)."""
+        from tqdm import tqdm
+
+        tsdf = torch.ones(grid.shape)
+        count = torch.zeros(grid.shape)
+        h, w = features.shape[-2:]
+        for ch in tqdm(chunks, desc="atlas chunks", disable=not progress, leave=False):
+            sub = grid.sub(ch.box)
+            coarse = VoxelGrid(sub.origin, 2 * sub.voxel_size, tuple(max((s + 1) // 2, 1) for s in sub.shape))
+            views = [
+                n for n in range(features.shape[0])
+                if bool(project_voxels(coarse, K_feat[n], cam_to_world[n], (h, w), self.cfg.stage2.frustum_max_depth)[1].any())
+            ]
+            if not views:
+                continue
+            vol, cnt = self.volume(features, K_feat, cam_to_world, sub, views)
+            out = torch.tanh(self.head(vol.unsqueeze(0))["tsdf"][0, 0])
+            tsdf[ch.core] = out[ch.core_in_chunk].float().cpu()
+            count[ch.core] = cnt[ch.core_in_chunk].float().cpu()
+        return {"tsdf": tsdf, "count": count}
+
+
+class Atlas(Method):
+    name = "atlas"
+    description = "Atlas-style single stage: back-projected 2D features averaged over views, 3D CNN, TSDF (L_TSDF only)"
+    task = "atlas"
+    arch_fields = ARCH_FIELDS
+    checkpoint_stem = "atlas"
+
+    def __init__(self, variant=None, device="cpu", checkpoint=None, config=None, config_path=None, **options):
+        from methods.volumefusion import vf_method
+
+        if variant is not None:
+            raise ValueError(f"atlas has no variants (got {variant!r})")
+        cfg, ckpt_path, state = vf_method.resolve_config_and_checkpoint(self, checkpoint, config, config_path, options)
+        super().__init__(variant, device, ckpt_path, cfg)
+        self._state = state
+
+    @classmethod
+    def availability(cls, device: str = "cpu") -> tuple[bool, str]:
+        from methods.volumefusion.vf_method import default_checkpoint
+
+        path = default_checkpoint(cls.checkpoint_stem)
+        if not path.is_file():
+            return False, f"no checkpoint: train one (`reconbench train --method atlas`) and pass --checkpoint, or ship {path}"
+        return True, ""
+
+    def build(self) -> AtlasNet:
+        from methods.checkpoint import load_model_state
+
+        net = AtlasNet(self.config)
+        load_model_state(net, self._state, self.checkpoint)
+        return net.to(self.device).eval()
+
+    def reconstruct(self, scene: Scene, progress: bool = False) -> Reconstruction:
+        from methods.volumefusion import vf_method
+
+        cfg = self.config
+        net = self.build()
+        views = vf_method.load_views(scene, cfg, self.device)
+        with torch.no_grad():
+            feats, K_feat = [], []
+            for i in range(views.images.shape[0]):
+                f, k = net.image_features(views.images[i : i + 1], views.K[i : i + 1])
+                feats.append(f)
+                K_feat.append(k)
+            feats, K_feat = torch.cat(feats), torch.cat(K_feat)
+        grid = vf_method.frustum_grid(views.cam_to_world.cpu().numpy(), views.K_np, views.hw, cfg.stage2)
+        out = net.infer(feats, K_feat, views.cam_to_world.to(feats.dtype), grid,
+                        vf_method.scene_chunks(grid, cfg.stage2), progress)
+        return vf_method.finish(scene, views, grid, out, info={"frames": len(views.frame_ids)})

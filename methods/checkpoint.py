@@ -1,0 +1,111 @@
+"""Checkpoints of learned methods: a versioned, code-free file format.
+
+A checkpoint is a dict saved by `torch.save` and read back with
+`torch.load(..., weights_only=True)`, so a file from a stranger can hold tensors and plain
+containers but never runs code. Keys:
+
+    format_version  int, FORMAT_VERSION when written
+    task            str, the training task / network it belongs to ("volumefusion-stage1")
+    config          dict, the full config (dataclasses.asdict) the network was built from
+    model           state_dict
+    ... anything else plain (optimizer state, epoch, step, RNG states as tensors)
+"""
+from __future__ import annotations
+
+import os
+import tempfile
+from pathlib import Path
+
+import torch
+
+FORMAT_VERSION = 1
+
+
+class CheckpointError(ValueError):
+    """A checkpoint that cannot be used: unreadable, old format, wrong task or config."""
+
+
+def save_checkpoint(path: str | os.PathLike, *, task: str, config: dict, model: dict, **extra) -> Path:
+    """Write a checkpoint atomically (temp file + os.replace). `model` is a state_dict."""
+    path = Path(path)
+    path.parent.mkdir(parents=True, exist_ok=True)
+    payload = {"format_version": FORMAT_VERSION, "task": task, "config": config, "model": model, **extra}
+    fd, tmp = tempfile.mkstemp(dir=path.parent, suffix=".pt.tmp")
+    try:
+        with os.fdopen(fd, "wb") as f:
+            torch.save(payload, f)
+        os.chmod(tmp, 0o644)  # mkstemp makes 0600; a checkpoint is meant to be shared
+        os.replace(tmp, path)
+    except BaseException:
+        Path(tmp).unlink(missing_ok=True)
+        raise
+    return path
+
+
+def load_checkpoint(path: str | os.PathLike, task: str | None = None, map_location="cpu") -> dict:
+    """Read a checkpoint safely (weights_only=True) and check its format version and task."""
+    path = Path(path)
+    if not path.is_file():
+        raise CheckpointError(f"checkpoint {path} does not exist")
+    try:
+        ckpt = torch.load(path, map_location=map_location, weights_only=True)
+    except Exception as e:  # noqa: BLE001 - any unpickling failure is a bad file
+        raise CheckpointError(f"checkpoint {path} cannot be read safely ({type(e).__name__}: {e})") from e
+    if not isinstance(ckpt, dict) or "format_version" not in ckpt:
+        raise CheckpointError(f"checkpoint {path} is not a reconbench checkpoint (no format_version)")
+    version = ckpt["format_version"]
+    if version != FORMAT_VERSION:
+        raise CheckpointError(
+            f"checkpoint {path} has format version {version}, this reconbench reads version "
+            f"{FORMAT_VERSION}: retrain it with `reconbench train`"
+        )
+    for key in ("task", "config", "model"):
+        if key not in ckpt:
+            raise CheckpointError(f"checkpoint {path} lacks {key!r}")
+    if task is not None and ckpt["task"] != task:
+        raise CheckpointError(f"checkpoint {path} belongs to task {ckpt['task']!r}, expected {task!r}")
+    return ckpt
+
+
+def config_mismatch(saved: dict, current: dict, fields: dict[str, tuple[str, ...]]) -> list[str]:
+    """Differences between two config dicts on the named fields ({section: (field, ...)}),
+    as 'section.field: checkpoint X, config Y' lines (empty when they agree)."""
+    out = []
+    for section, names in fields.items():
+        a, b = saved.get(section, {}) or {}, current.get(section, {}) or {}
+        for name in names:
+            va, vb = a.get(name), b.get(name)
+            if isinstance(va, (list, tuple)):
+                va = list(va)
+            if isinstance(vb, (list, tuple)):
+                vb = list(vb)
+            if va != vb:
+                out.append(f"{section}.{name}: checkpoint {va!r}, config {vb!r}")
+    return out
+
+
+def check_config(path, saved: dict, current: dict, fields: dict[str, tuple[str, ...]]) -> None:
+    """Raise CheckpointError naming every architecture field where the checkpoint's config
+    and the current one disagree."""
+    diffs = config_mismatch(saved, current, fields)
+    if diffs:
+        raise CheckpointError(f"checkpoint {path} does not fit the config: " + "; ".join(diffs))
+
+
+def load_model_state(model: torch.nn.Module, state: dict, path) -> None:
+    """model.load_state_dict(state) with a clear error instead of PyTorch's wall of text."""
+    own = model.state_dict()
+    missing = sorted(set(own) - set(state))
+    unexpected = sorted(set(state) - set(own))
+    wrong = sorted(k for k in set(own) & set(state) if tuple(own[k].shape) != tuple(state[k].shape))
+    if missing or unexpected or wrong:
+        parts = []
+        if missing:
+            parts.append(f"missing {len(missing)} tensors (e.g. {missing[0]})")
+        if unexpected:
+            parts.append(f"{len(unexpected)} unexpected tensors (e.g. {unexpected[0]})")
+        if wrong:
+            k = wrong[0]
+            parts.append(f"{len(wrong)} shape mismatches (e.g. {k}: {tuple(state[k].shape)} vs {tuple(own[k].shape)})")
+        raise CheckpointError(f"checkpoint {path} does not fit the model: " + ", ".join(parts))
+    model.load_state_dict(state)

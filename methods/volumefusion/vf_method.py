@@ -1,0 +1,197 @@
+"""`volumefusion`: the paper's two-stage network as a benchmark method.
+
+Variants (the paper's ablations) are config overrides of Stage2Config:
+`volumefusion` (PosedConv, depth + mask), `volumefusion:conv3d` (rotation none),
+`volumefusion:rot-interp` (rotation interp), `volumefusion:no-mask` (unmasked depth
+embedded), `volumefusion:no-depth` (features only). Each has its own default checkpoint,
+methods/checkpoints/volumefusion[_variant]_cpu.pt; `--checkpoint` overrides it.
+
+Test time (Sec. 4.1, PAPER.md "output"): stage 1 on every reference frame (every
+`frames_stride`-th frame with its neighbours), the grid from the cameras and the predicted
+depth (volume.scene_grid, capped at test_volume), stage 2 in overlapping chunks, marching
+cubes at level 0, and depth rendered from the mesh at each reference frame for the 2D
+metrics ("the inferred depth map of our method is the final fused depth").
+"""
+from __future__ import annotations
+
+from dataclasses import dataclass, replace
+from pathlib import Path
+
+import numpy as np
+import torch
+
+from geometry.render import MeshRenderer
+from geometry.tsdf import tsdf_to_mesh
+from geometry.types import Scene, TSDFVolume
+from methods.base import DepthPrediction, Method, Reconstruction
+from methods.volumefusion.config import Stage2Config, VolumeFusionConfig
+from methods.volumefusion.stage1 import ARCH_FIELDS as STAGE1_FIELDS
+from methods.volumefusion.stage2 import ARCH_FIELDS as STAGE2_FIELDS
+from methods.volumefusion.volume import VoxelGrid, chunks, scene_grid
+
+CHECKPOINT_DIR = Path(__file__).resolve().parents[1] / "checkpoints"
+DEFAULT_CONFIG = "volumefusion/cpu.yaml"
+VARIANTS: dict[str | None, dict] = {
+    None: {},
+    "conv3d": {"rotation": "none"},
+    "rot-interp": {"rotation": "interp"},
+    "no-mask": {"use_mask": False},
+    "no-depth": {"use_depth": False},
+}
+
+
+def default_checkpoint(stem: str) -> Path:
+    return CHECKPOINT_DIR / f"{stem}_cpu.pt"
+
+
+def _variant_stem(variant: str | None) -> str:
+    return "volumefusion" if variant is None else f"volumefusion_{variant.replace('-', '_')}"
+
+
+def resolve_config_and_checkpoint(method, checkpoint, config, config_path, options: dict):
+    """(config, checkpoint path or None, model state or None) of a learned method.
+
+    The config is, in order: `config` when given (a VolumeFusionConfig, or a YAML path);
+    else the checkpoint's own; else `config_path` / the cpu config. Variant overrides of
+    Stage2Config apply on top and must agree with a checkpoint's architecture."""
+    from methods.checkpoint import check_config, load_checkpoint
+    from methods.config import from_dict, load_config
+
+    if options:
+        raise ValueError(f"{method.name}: unknown options {sorted(options)}")
+    path = Path(checkpoint) if checkpoint else default_checkpoint(getattr(method, "checkpoint_stem", None) or _variant_stem(method.variant))
+    ckpt = load_checkpoint(path, task=method.task) if (checkpoint or path.is_file()) else None
+    if isinstance(config, VolumeFusionConfig):
+        cfg = config
+    elif isinstance(config, (str, Path)):
+        cfg = load_config(VolumeFusionConfig, config)
+    elif ckpt is not None:
+        cfg = from_dict(VolumeFusionConfig, ckpt["config"], where=str(path))
+    else:
+        cfg = load_config(VolumeFusionConfig, config_path or DEFAULT_CONFIG)
+    overrides = VARIANTS.get(method.variant, {}) if method.task == "volumefusion" else {}
+    if overrides:
+        cfg = replace(cfg, stage2=replace(cfg.stage2, **overrides))
+    if ckpt is not None:
+        from dataclasses import asdict
+
+        check_config(path, ckpt["config"], asdict(cfg), method.arch_fields)
+    return cfg, (str(path) if ckpt is not None else None), (ckpt["model"] if ckpt is not None else None)
+
+
+@dataclass
+class Views:
+    """The reference views of a scene at the network's input size: images V x 3 x H x W in
+    [0, 1], K V x 3 x 3 at H x W (torch and numpy), cam_to_world V x 4 x 4 (float64)."""
+
+    frame_ids: list[str]
+    images: torch.Tensor
+    K: torch.Tensor
+    K_np: np.ndarray
+    cam_to_world: torch.Tensor
+    hw: tuple[int, int]
+
+
+def load_views(scene: Scene, cfg: VolumeFusionConfig, device: str, stride: int | None = None) -> Views:
+    stride = stride or cfg.stage2.frames_stride
+    idx = list(range(0, len(scene), max(stride, 1)))
+    if len(idx) < 1 + len(cfg.stage1.neighbours):
+        raise ValueError(f"scene {scene.name}: {len(idx)} frames, VolumeFusion needs at least {1 + len(cfg.stage1.neighbours)}")
+    hw = (cfg.stage1.image_height, cfg.stage1.image_width)
+    imgs, Ks, poses, ids = [], [], [], []
+    for i in idx:
+        f = scene.frame(i)
+        img, K = f.color_at(hw)
+        imgs.append(torch.tensor(np.asarray(img)).permute(2, 0, 1).float() / 255.0)
+        Ks.append(K)
+        poses.append(f.cam_to_world)
+        ids.append(f.frame_id)
+    K_np = np.stack(Ks)
+    return Views(ids, torch.stack(imgs).to(device), torch.from_numpy(K_np).float().to(device), K_np,
+                 torch.from_numpy(np.stack(poses)).to(device), hw)
+
+
+def scene_chunks(grid: VoxelGrid, s2: Stage2Config):
+    return chunks(grid.shape, s2.chunk_voxels, s2.chunk_overlap)
+
+
+def frustum_grid(cam_to_world: np.ndarray, K: np.ndarray, hw, s2: Stage2Config) -> VoxelGrid:
+    """A grid without depth (Atlas): the cameras' frusta to s2.depth_max, capped at test_volume."""
+    h, w = hw
+    depths = []
+    for T, k in zip(cam_to_world, K):
+        d = np.zeros((h, w), np.float32)
+        d[:: max(h // 8, 1), :: max(w // 8, 1)] = s2.depth_max * 0.999
+        depths.append((d, k, T))
+    return scene_grid(cam_to_world, depths, s2.voxel_size, s2.bounds_margin, s2.depth_max, s2.test_volume)
+
+
+def finish(scene: Scene, views: Views, grid: VoxelGrid, out: dict, info: dict) -> Reconstruction:
+    """TSDFVolume (weight = views per voxel), marching cubes, depth rendered from the mesh."""
+    vol = TSDFVolume(np.asarray(grid.origin), grid.voxel_size, out["tsdf"].numpy(), out["count"].numpy())
+    mesh = tsdf_to_mesh(vol)
+    renderer = MeshRenderer(mesh)
+    depths = {}
+    for fid, K, T in zip(views.frame_ids, views.K_np, views.cam_to_world.cpu().numpy()):
+        depths[fid] = DepthPrediction(renderer.depth(K, T, views.hw), K)
+    info = {**info, "grid": list(grid.shape), "voxel_size": grid.voxel_size}
+    return Reconstruction(mesh=mesh, depths=depths, tsdf=vol, info=info)
+
+
+class VolumeFusion(Method):
+    name = "volumefusion"
+    description = "VolumeFusion (ICCV 2021): stage-1 MVS with overlap mask, PosedConv volumetric fusion to a TSDF"
+    task = "volumefusion"
+    arch_fields = {"stage1": STAGE1_FIELDS, "stage2": STAGE2_FIELDS}  # a checkpoint must match these
+
+    def __init__(self, variant=None, device="cpu", checkpoint=None, config=None, config_path=None, **options):
+        if variant not in VARIANTS:
+            raise ValueError(f"volumefusion: unknown variant {variant!r}; known: {', '.join(v for v in VARIANTS if v)}")
+        self.variant = variant
+        cfg, ckpt_path, state = resolve_config_and_checkpoint(self, checkpoint, config, config_path, options)
+        super().__init__(variant, device, ckpt_path, cfg)
+        self._state = state
+
+    @classmethod
+    def availability(cls, device: str = "cpu") -> tuple[bool, str]:
+        path = default_checkpoint("volumefusion")
+        if not path.is_file():
+            return False, f"no checkpoint: train one (`reconbench train --method volumefusion`) and pass --checkpoint, or ship {path}"
+        return True, ""
+
+    def build(self):
+        from methods.checkpoint import load_model_state
+        from methods.volumefusion.model import VolumeFusionNet
+
+        if self._state is None:
+            raise ValueError(f"{self.display_name}: no checkpoint ({default_checkpoint(_variant_stem(self.variant))} is absent); pass one")
+        net = VolumeFusionNet(self.config)
+        load_model_state(net, self._state, self.checkpoint)
+        return net.to(self.device).eval()
+
+    @torch.no_grad()
+    def reconstruct(self, scene: Scene, progress: bool = False) -> Reconstruction:
+        from methods.volumefusion.stage1 import neighbour_indices
+
+        cfg = self.config
+        net = self.build()
+        views = load_views(scene, cfg, self.device)
+        V = len(views.frame_ids)
+        feats, K_feat, depths, masked = [], [], [], []
+        for n in range(V):
+            nb = neighbour_indices(n, V, tuple(cfg.stage1.neighbours))
+            imgs = views.images[[n] + nb].unsqueeze(0)
+            poses = views.cam_to_world[[n] + nb].unsqueeze(0)
+            s1 = net.run_stage1(imgs, views.K[n : n + 1], poses)
+            feats.append(s1["features"])
+            K_feat.append(s1["K_feat"])
+            depths.append(net.embedded_depth(s1))
+            masked.append(s1["masked_depth"])
+        feats, K_feat = torch.cat(feats), torch.cat(K_feat)
+        depths, masked = torch.cat(depths), torch.cat(masked)
+        T = views.cam_to_world.cpu().numpy()
+        kf = K_feat.double().cpu().numpy()
+        grid = scene_grid(T, [(d, k, t) for d, k, t in zip(masked.cpu().numpy(), kf, T)],
+                          cfg.stage2.voxel_size, cfg.stage2.bounds_margin, cfg.stage2.depth_max, cfg.stage2.test_volume)
+        out = net.stage2.infer(feats, K_feat, views.cam_to_world.to(feats.dtype), depths, grid, scene_chunks(grid, cfg.stage2), progress)
+        return finish(scene, views, grid, out, info={"frames": V, "stage1_masked_fraction": float((masked > 0).float().mean())})

@@ -1,0 +1,165 @@
+"""PosedConv (supplement, Algorithms 1-4, with PAPER.md's reading of the discrete rotation)."""
+import numpy as np
+import pytest
+import torch
+import torch.nn.functional as F
+from scipy.spatial.transform import Rotation
+
+from methods.volumefusion.posed_conv import PosedConv, interpolation_matrix, sample_points
+
+torch.set_num_threads(1)
+
+
+def rot_about(axis: int, quarter_turns: int) -> np.ndarray:
+    vec = np.zeros(3)
+    vec[axis] = quarter_turns * np.pi / 2
+    return Rotation.from_rotvec(vec).as_matrix()
+
+
+def rotate_kernel(W: np.ndarray, R: np.ndarray, mode: str) -> np.ndarray:
+    w = W.shape[-1]
+    A = interpolation_matrix(R, w, mode)
+    flat = W.reshape(W.shape[0], W.shape[1], -1)
+    return (flat @ A.T).reshape(W.shape)
+
+
+@pytest.mark.parametrize("mode", ["discrete", "interp"])
+def test_identity_rotation_returns_the_reservoir_kernel_exactly(mode, rng):
+    W = rng.standard_normal((4, 3, 3, 3, 3))
+    assert np.array_equal(rotate_kernel(W, np.eye(3), mode), W)
+
+
+@pytest.mark.parametrize("mode", ["discrete", "interp"])
+@pytest.mark.parametrize("axis", [0, 1, 2])
+@pytest.mark.parametrize("turns", [1, 2, 3])
+@pytest.mark.parametrize("w", [3, 5])
+def test_quarter_turns_permute_the_kernel_like_numpy_rot90(mode, axis, turns, w, rng):
+    W = rng.standard_normal((2, 2, w, w, w))
+    R = rot_about(axis, turns)
+    got = rotate_kernel(W, R, mode)  # got(p) = W(R p): W sampled in reverse
+    # np.rot90(m, 1, axes=(a, b)) is out(p) = m(Q p) with Q: e_a -> -e_b, e_b -> e_a
+    # (centred kernel coordinates); find the k whose Q^k is R and compare with rot90 by k
+    a, b = [d for d in range(3) if d != axis]
+    Q = np.eye(3)
+    Q[[a, a, b, b], [a, b, a, b]] = [0.0, 1.0, -1.0, 0.0]
+    k = next(k for k in range(4) if np.allclose(np.linalg.matrix_power(Q, k), R))
+    assert k == turns % 4 or k == (-turns) % 4
+    assert np.array_equal(got, np.rot90(W, k, axes=(2 + a, 2 + b)))
+
+
+def test_discrete_rotation_never_samples_outside_the_kernel():
+    rots = Rotation.random(1000, random_state=0).as_matrix()
+    for w in (3, 5):
+        for R in rots:
+            q = sample_points(R, w, "discrete")
+            assert q.min() >= 0.0 and q.max() <= w - 1
+
+
+def test_interp_rotation_leaves_the_kernel_before_clamping():
+    # the contrast with `discrete`: a 45 degree turn takes corner voxels outside
+    R = Rotation.from_rotvec([0, 0, np.pi / 4]).as_matrix()
+    p = np.array([1.0, 1.0, 1.0])
+    assert np.abs(R @ p).max() > 1.0
+    q = sample_points(R, 3, "interp")
+    assert q.min() >= 0 and q.max() <= 2
+
+
+@pytest.mark.parametrize("mode", ["discrete", "interp", "none"])
+def test_posedconv_equals_conv3d_when_all_cameras_share_orientation(mode):
+    torch.manual_seed(0)
+    layer = PosedConv(3, 5, 3, rotation=mode).double()
+    layer.tile = 2  # many tiles on this small grid: the frustum-restricted (tiled) path
+    R = Rotation.random(random_state=1).as_matrix()
+    rots = np.stack([R] * 4)
+    views = torch.randn(4, 3, 7, 6, 8, dtype=torch.float64)
+    views[1, :, :3] = 0  # frusta that cover part of the grid (the cropped path)
+    views[2, :, :, 4:] = 0
+    views[3] = 0  # two small blobs in opposite corners: most tiles skipped
+    views[3, :, :2, :2, :2] = torch.randn(3, 2, 2, 2, dtype=torch.float64)
+    views[3, :, -1:, -1:, -2:] = torch.randn(3, 1, 1, 2, dtype=torch.float64)
+    got = layer(views, rots)
+    want = F.conv3d(views, layer.weight, padding=1).mean(0) + layer.bias.view(-1, 1, 1, 1)
+    torch.testing.assert_close(got, want, rtol=1e-12, atol=1e-12)
+
+
+def test_none_mode_ignores_the_camera_rotations():
+    torch.manual_seed(0)
+    layer = PosedConv(2, 2, 3, rotation="none").double()
+    rots = Rotation.random(3, random_state=2).as_matrix()
+    views = torch.randn(3, 2, 5, 5, 5, dtype=torch.float64)
+    want = F.conv3d(views, layer.weight, padding=1).mean(0) + layer.bias.view(-1, 1, 1, 1)
+    torch.testing.assert_close(layer(views, rots), want)
+
+
+def test_each_view_convolves_with_its_own_rotated_kernel():
+    torch.manual_seed(0)
+    layer = PosedConv(2, 3, 3, rotation="discrete").double()
+    rots = Rotation.random(3, random_state=3).as_matrix()
+    views = torch.randn(3, 2, 6, 6, 6, dtype=torch.float64)
+    K = layer.rotated_kernels(rots)
+    want = sum(F.conv3d(views[n : n + 1], K[n], padding=1)[0] for n in range(3)) / 3
+    torch.testing.assert_close(layer(views, rots) - layer.bias.view(-1, 1, 1, 1), want)
+    # the first camera defines the world: its kernel is W itself
+    torch.testing.assert_close(K[0], layer.weight)
+    assert not torch.allclose(K[1], layer.weight)
+
+
+def test_a_camera_turned_by_90_degrees_gets_the_rot90_kernel():
+    torch.manual_seed(0)
+    layer = PosedConv(1, 1, 3, rotation="discrete").double()
+    R1 = np.eye(3)
+    R2 = rot_about(1, 1)  # second camera turned 90 degrees about world y
+    K = layer.rotated_kernels(np.stack([R1, R2]))
+    W = layer.weight.detach().numpy()
+    cands = [np.rot90(W, k, axes=(2, 4)) for k in (1, -1)]
+    assert any(np.array_equal(K[1].detach().numpy(), c) for c in cands)
+
+
+def test_count_normalises_by_the_views_that_see_each_voxel():
+    torch.manual_seed(0)
+    layer = PosedConv(1, 1, 1, rotation="none", bias=False).double()
+    with torch.no_grad():
+        layer.weight.fill_(1.0)
+    views = torch.zeros(3, 1, 2, 2, 2, dtype=torch.float64)
+    views[0, 0, 0] = 2.0
+    views[1, 0, 0] = 4.0
+    count = (views != 0).any(1).sum(0).double()
+    out = layer(views, np.stack([np.eye(3)] * 3), count=count)
+    assert torch.allclose(out[0, 0], torch.full((2, 2), 3.0, dtype=torch.float64))
+    assert torch.all(out[0, 1] == 0)
+
+
+@pytest.mark.parametrize("mode", ["discrete", "interp"])
+def test_gradients_reach_the_reservoir_kernel_through_the_interpolation(mode):
+    torch.manual_seed(0)
+    layer = PosedConv(2, 2, 3, rotation=mode).double()
+    layer.tile = 2  # the tiled path for the sparse view
+    rots = Rotation.random(2, random_state=4).as_matrix()
+    # each view is zero outside its frustum (mask), as stage 2 builds it: the layer treats
+    # a view's zeros as outside its support, so the input checked is the masked volume
+    values = torch.randn(2, 2, 5, 5, 5, dtype=torch.float64, requires_grad=True)
+    mask = torch.ones(2, 1, 5, 5, 5, dtype=torch.float64)
+    mask[1, :, 1:] = 0  # view 1 is sparse (a slab and one voxel)
+    mask[1, :, 4, 4, 4] = 1.0
+
+    def f(weight, vals):
+        K = torch.einsum(
+            "oci,nti->noct", weight.reshape(2, 2, 27), layer.interpolation_matrices(rots)
+        ).reshape(-1, 2, 2, 3, 3, 3)
+        return layer.accumulate(vals * mask, K)
+
+    weight = layer.weight.detach().clone().requires_grad_(True)
+    assert torch.autograd.gradcheck(f, (weight, values), eps=1e-6, atol=1e-6)
+    views = (values * mask).detach()
+    # and through the module's own forward
+    layer.weight.grad = None
+    layer(views, rots).sum().backward()
+    assert layer.weight.grad is not None and torch.isfinite(layer.weight.grad).all()
+    assert layer.weight.grad.abs().sum() > 0
+
+
+def test_even_kernel_and_unknown_mode_are_refused():
+    with pytest.raises(ValueError, match="odd"):
+        PosedConv(1, 1, 4)
+    with pytest.raises(ValueError, match="rotation"):
+        PosedConv(1, 1, 3, rotation="spin")

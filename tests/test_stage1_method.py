@@ -1,0 +1,76 @@
+"""`vf-stage1-tsdf`: stage-1 masked depths of every frame fused by TSDF integration."""
+import dataclasses
+
+import numpy as np
+import pytest
+import torch
+
+from geometry.camera import backproject_depth, scale_intrinsics
+from methods.checkpoint import CheckpointError, save_checkpoint
+from methods.volumefusion import method as vf_method
+from methods.volumefusion.config import Stage1Config, VolumeFusionConfig
+from methods.volumefusion.method import Stage1TSDF
+from methods.volumefusion.stage1 import Stage1Net
+
+TINY = Stage1Config(image_height=32, image_width=48, feature_channels=4, depth_planes=8, hourglass_channels=4,
+                    hourglass_stacks=1, fusion_voxel_size=0.08)
+
+
+@pytest.fixture(scope="module")
+def confident_checkpoint(tmp_path_factory):
+    """An untrained net whose overlap head says 'overlap' everywhere (bias +-10)."""
+    torch.manual_seed(0)
+    net = Stage1Net(TINY)
+    head = net.aggregate.heads["overlap"][-1]
+    with torch.no_grad():
+        head.weight.zero_()
+        head.bias.copy_(torch.tensor([-10.0, 10.0]))
+    cfg = dataclasses.asdict(VolumeFusionConfig(stage1=TINY))
+    cfg = {k: {f: list(v) if isinstance(v, tuple) else v for f, v in s.items()} for k, s in cfg.items()}
+    path = tmp_path_factory.mktemp("ckpt") / "s1.pt"
+    save_checkpoint(path, task="volumefusion-stage1", config=cfg, model=net.state_dict())
+    return path
+
+
+@pytest.fixture(scope="module")
+def scene():
+    from bench.synthetic import make_scene
+
+    return make_scene(seed=3, n_frames=5, hw=(64, 96))
+
+
+def test_every_frame_gets_a_masked_depth_at_feature_resolution_and_a_fused_tsdf(confident_checkpoint, scene):
+    method = Stage1TSDF(checkpoint=str(confident_checkpoint))
+    rec = method.reconstruct(scene)
+    assert list(rec.depths) == scene.frame_ids  # the first and last frames too
+    K_feat = scale_intrinsics(scene.K_color, scene.color_hw, (8, 12))
+    pts = []
+    for fid, pred in rec.depths.items():
+        assert pred.depth_m.shape == (8, 12) and pred.depth_m.dtype == np.float32
+        np.testing.assert_allclose(pred.K, K_feat, atol=1e-5)
+        assert (pred.depth_m > 0).all()  # the mask says overlap everywhere
+        pts.append(backproject_depth(pred.depth_m, pred.K, scene.poses[scene.frame_ids.index(fid)]))
+    assert rec.tsdf is not None and rec.tsdf.voxel_size == pytest.approx(0.08)
+    assert rec.info["masked_fraction"] == pytest.approx(1.0)
+    # bounds come from the predicted points (within depth_max), not from the GT
+    pts = np.concatenate(pts)
+    pts = pts[np.concatenate([p.depth_m.ravel() for p in rec.depths.values()]) < TINY.fusion_depth_max]
+    lo = rec.tsdf.origin
+    assert np.all(lo >= pts.min(0) - TINY.fusion_bounds_margin - 2 * 0.08 - 1e-6)
+    assert np.all(lo <= np.quantile(pts, 0.01, axis=0))
+    assert rec.mesh is not None and len(rec.mesh.faces) > 0
+
+
+def test_a_checkpoint_that_does_not_fit_the_config_is_a_clear_error(confident_checkpoint):
+    with pytest.raises(CheckpointError, match="stage1.depth_planes: checkpoint 8, config 16"):
+        Stage1TSDF(checkpoint=str(confident_checkpoint), config=dataclasses.replace(TINY, depth_planes=16))
+    with pytest.raises(ValueError, match="fixed by the checkpoint"):
+        Stage1TSDF(checkpoint=str(confident_checkpoint), feature_channels=8)
+
+
+def test_without_the_default_checkpoint_availability_says_how_to_train(monkeypatch, tmp_path):
+    monkeypatch.setattr(vf_method, "STAGE1_CHECKPOINT", tmp_path / "absent.pt")
+    ok, why = Stage1TSDF.availability()
+    assert not ok and why.startswith("no checkpoint") and "reconbench train" in why and "--checkpoint" in why
+    with pytest.raises(FileNotFoundError, match="no checkpoint"):
+        Stage1TSDF()

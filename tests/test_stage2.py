@@ -1,0 +1,119 @@
+"""Stage 2 as a network and as a method: the unified volume, chunked inference, variants."""
+from dataclasses import asdict, replace
+
+import numpy as np
+import pytest
+import torch
+
+from methods.config import load_config
+from methods.volumefusion.config import VolumeFusionConfig
+from methods.volumefusion.stage2 import Stage2Net
+from methods.volumefusion.volume import VoxelGrid, chunks
+
+torch.set_num_threads(1)
+
+K = torch.tensor([[8.0, 0, 7.5], [0, 8.0, 5.5], [0, 0, 1]]).expand(2, 3, 3)  # 12 x 16 feature maps, 2 views
+GRID = VoxelGrid((-1.0, -0.8, 0.2), 0.1, (20, 16, 16))
+
+
+def small_stage2(**over):
+    cfg = load_config(VolumeFusionConfig, "volumefusion/cpu.yaml", ["stage2.hourglass_stacks=1"])
+    return replace(cfg.stage2, **over)
+
+
+def two_cameras():
+    T = torch.eye(4, dtype=torch.float64).expand(2, 4, 4).clone()
+    T[1, 0, 3] = 0.3  # the second camera 30 cm to the right, same orientation
+    return T
+
+
+def test_unified_volume_is_mean_posedconv_features_and_the_mean_depth_hits():
+    torch.manual_seed(0)
+    net = Stage2Net(small_stage2(view_mean="all"), 4).double()
+    feats = torch.randn(2, 4, 12, 16, dtype=torch.float64)
+    depths = torch.zeros(2, 12, 16, dtype=torch.float64)
+    depths[0] = 1.0  # view 0 sees a plane at z = 1 m (grid z index 8); view 1 no depth
+    vu, count = net.unified_volume(feats, K.double(), two_cameras(), depths, GRID)
+    assert vu.shape == (5, 20, 16, 16)  # C + 1 channels
+    d = vu[4]
+    assert set(torch.unique(d).tolist()) == {0.0, 0.5}  # +1 per hit, divided by N = 2
+    assert torch.all(d[..., :8] == 0) and torch.all(d[..., 9:] == 0) and d[..., 8].sum() > 0
+    # same orientations: the feature part is Conv3d of the view sum with W, over N
+    from methods.volumefusion.volume import backproject_features
+
+    vols = torch.stack([backproject_features(feats[n], K[n].double(), two_cameras()[n], GRID)[0] for n in range(2)])
+    want = torch.nn.functional.conv3d(vols.sum(0, keepdim=True), net.posed_conv.weight, net.posed_conv.bias * 2, padding=1)[0] / 2
+    torch.testing.assert_close(vu[:4], want)
+
+
+def test_observed_view_mean_divides_by_the_views_whose_frustum_holds_the_voxel():
+    net = Stage2Net(small_stage2(view_mean="observed"), 4).double()
+    depths = torch.full((2, 12, 16), 1.0, dtype=torch.float64)
+    vu, count = net.unified_volume(torch.zeros(2, 4, 12, 16, dtype=torch.float64), K.double(), two_cameras(), depths, GRID)
+    assert count.max() == 2 and count.min() == 0
+    # a voxel hit by both views' planes has depth channel 2 / 2 = 1
+    assert vu[4].max() == 1.0
+
+
+def test_no_depth_variant_has_only_the_feature_channels():
+    net = Stage2Net(small_stage2(use_depth=False), 4)
+    vu, _ = net.unified_volume(torch.randn(2, 4, 12, 16), K, two_cameras().float(), torch.ones(2, 12, 16), GRID)
+    assert vu.shape[0] == 4
+
+
+def test_chunked_inference_equals_one_forward_when_one_chunk_covers_the_scene():
+    torch.manual_seed(0)
+    net = Stage2Net(small_stage2(), 4).eval()
+    feats = torch.randn(2, 4, 12, 16)
+    depths = torch.full((2, 12, 16), 1.0)
+    T = two_cameras().float()
+    with torch.no_grad():
+        whole = net(feats, K, T, depths, GRID)["tsdf"]
+    out = net.infer(feats, K, T, depths, GRID, chunks(GRID.shape, 24, 2))
+    torch.testing.assert_close(out["tsdf"], whole)
+    # small chunks: every voxel is written, values stay in the TSDF range
+    out2 = net.infer(feats, K, T, depths, GRID, chunks(GRID.shape, 12, 2))
+    seen = out2["count"] > 0
+    assert seen.any() and torch.all(out2["tsdf"][seen].abs() <= 1)
+    assert torch.all(out2["count"] == out["count"])
+
+
+def test_variants_are_config_overrides_of_stage2():
+    from methods.volumefusion.vf_method import VolumeFusion
+
+    cfg = load_config(VolumeFusionConfig, "volumefusion/cpu.yaml")
+    assert VolumeFusion("conv3d", config=cfg, checkpoint=None).config.stage2.rotation == "none"
+    assert VolumeFusion("rot-interp", config=cfg).config.stage2.rotation == "interp"
+    assert VolumeFusion("no-mask", config=cfg).config.stage2.use_mask is False
+    assert VolumeFusion("no-depth", config=cfg).config.stage2.use_depth is False
+    assert VolumeFusion(None, config=cfg).config.stage2.rotation == "discrete"
+    with pytest.raises(ValueError, match="unknown variant"):
+        VolumeFusion("spin", config=cfg)
+
+
+TINY = ["stage1.image_height=48", "stage1.image_width=64", "stage1.depth_planes=8", "stage1.hourglass_stacks=1",
+        "stage2.hourglass_stacks=1", "stage2.voxel_size=0.16", "stage2.test_volume=[40,20,40]",
+        "stage2.chunk_voxels=24", "stage2.chunk_overlap=4"]
+
+
+def test_method_reconstructs_a_scene_from_a_checkpoint_and_refuses_a_mismatched_one(tmp_path):
+    from bench.synthetic import make_scene
+    from methods.base import load_method
+    from methods.checkpoint import CheckpointError, save_checkpoint
+    from methods.volumefusion.model import VolumeFusionNet
+
+    cfg = load_config(VolumeFusionConfig, "volumefusion/cpu.yaml", TINY)
+    torch.manual_seed(0)
+    path = save_checkpoint(tmp_path / "vf.pt", task="volumefusion", config=asdict(cfg), model=VolumeFusionNet(cfg).state_dict())
+    scene = make_scene(seed=3, n_frames=5, hw=(48, 64))
+    rec = load_method("volumefusion", checkpoint=str(path)).reconstruct(scene)
+    assert rec.tsdf is not None and rec.tsdf.voxel_size == pytest.approx(0.16)
+    assert tuple(rec.tsdf.shape) == tuple(rec.info["grid"]) and all(s <= c for s, c in zip(rec.tsdf.shape, (40, 20, 40)))
+    assert set(rec.depths) == set(scene.frame_ids)
+    assert all(d.depth_m.shape == (48, 64) for d in rec.depths.values())
+    # the grid holds every camera (it follows the scene, never the GT)
+    lo = rec.tsdf.origin - 1e-6
+    hi = rec.tsdf.origin + (np.asarray(rec.tsdf.shape) - 1) * 0.16 + 1e-6
+    assert np.all((scene.poses[:, :3, 3] >= lo) & (scene.poses[:, :3, 3] <= hi))
+    with pytest.raises(CheckpointError, match="rotation"):
+        load_method("volumefusion:conv3d", checkpoint=str(path))

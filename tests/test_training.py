@@ -1,0 +1,122 @@
+"""The shared training loop: seeded, exact resume, lr halving, files written, clear errors."""
+import csv
+import math
+
+import pytest
+import torch
+import yaml
+
+from methods.config import load_config
+from bench.training import DataArgs, TrainTask, get_task
+from bench.training.loop import Trainer, lr_at_epoch
+from methods.checkpoint import CheckpointError, load_checkpoint
+from methods.volumefusion.config import VolumeFusionConfig
+
+TINY = [
+    "stage1.image_height=32", "stage1.image_width=48", "stage1.feature_channels=4", "stage1.depth_planes=8",
+    "stage1.hourglass_channels=4", "stage1.hourglass_stacks=1", "train.epochs=3",
+]
+DATA = DataArgs(dataset="synthetic-memory", scenes=1, max_frames=4)  # 2 triplets per split
+
+
+def _train(out, max_steps=0, resume=False, extra=()):
+    torch.set_num_threads(1)
+    cfg = load_config(VolumeFusionConfig, "volumefusion/cpu.yaml", TINY + list(extra))
+    trainer = Trainer(get_task("volumefusion-stage1"), cfg, DATA, out, resume=resume, max_steps=max_steps,
+                      progress=False)
+    return trainer.run()
+
+
+def _log(out):
+    with open(out / "log.csv", newline="") as f:
+        return list(csv.DictReader(f))
+
+
+def test_stage1_task_follows_the_train_task_protocol():
+    assert isinstance(get_task("volumefusion-stage1"), TrainTask)
+    with pytest.raises(KeyError, match="unknown training task"):
+        get_task("nope")
+
+
+def test_same_seed_gives_the_same_loss_at_step_k(tmp_path):
+    a = _train(tmp_path / "a", max_steps=3)
+    b = _train(tmp_path / "b", max_steps=3)
+    assert a["steps"] == b["steps"] == 3
+    assert [r["train_loss"] for r in _log(tmp_path / "a")] == [r["train_loss"] for r in _log(tmp_path / "b")]
+    assert a["digest"] == b["digest"]
+    c = _train(tmp_path / "c", max_steps=3, extra=["train.seed=1"])
+    assert c["digest"] != a["digest"]
+
+
+def test_resume_mid_epoch_continues_exactly(tmp_path):
+    straight = _train(tmp_path / "s", max_steps=3)
+    _train(tmp_path / "r", max_steps=1)  # stops inside the first epoch (2 batches each)
+    assert load_checkpoint(tmp_path / "r" / "last.pt")["batch_in_epoch"] == 1
+    resumed = _train(tmp_path / "r", max_steps=3, resume=True)
+    assert resumed["steps"] == 3 and resumed["digest"] == straight["digest"]
+
+
+def test_run_writes_checkpoints_log_config_and_curves_and_halves_lr(tmp_path):
+    out = tmp_path / "run"
+    summary = _train(out, extra=["train.epochs=2"])
+    assert summary["steps"] == 4 and summary["epochs_done"] == 2
+    rows = _log(out)
+    assert [float(r["epoch"]) for r in rows] == [1.0, 2.0]
+    assert [float(r["lr"]) for r in rows] == [1e-3, 5e-4]  # cpu.yaml lr, halved after half the epochs
+    for key in ("train_loss", "train_loss_depth", "train_loss_mask", "val_loss", "val_loss_mask", "samples_per_s"):
+        assert math.isfinite(float(rows[-1][key])), key
+    ck = load_checkpoint(out / "last.pt", task="volumefusion-stage1")
+    assert ck["epoch"] == 2 and ck["step"] == 4 and ck["config"]["stage1"]["depth_planes"] == 8
+    assert load_checkpoint(out / "best.pt")["best_val"] == min(float(r["val_loss"]) for r in rows)
+    cfg = yaml.safe_load((out / "config.yaml").read_text())
+    assert cfg["stage1"]["image_height"] == 32 and cfg["train"]["epochs"] == 2
+    assert (out / "curves.png").read_bytes()[:8] == b"\x89PNG\r\n\x1a\n"
+
+
+def test_lr_schedule_of_the_paper():
+    cfg = load_config(VolumeFusionConfig, "volumefusion/paper.yaml")
+    assert lr_at_epoch(cfg, 0) == 1e-4 and lr_at_epoch(cfg, 49) == 1e-4
+    assert lr_at_epoch(cfg, 50) == 5e-5 and lr_at_epoch(cfg, 99) == 5e-5
+
+
+def test_resume_with_a_config_that_does_not_fit_is_a_clear_error(tmp_path):
+    _train(tmp_path / "x", max_steps=1)
+    with pytest.raises(CheckpointError, match=r"last.pt does not fit the config: stage1.depth_planes: checkpoint 8, config 16"):
+        _train(tmp_path / "x", max_steps=2, resume=True, extra=["stage1.depth_planes=16"])
+
+
+def test_train_command_line(tmp_path, capsys):
+    from bench.cli import main
+
+    args = ["train", "--method", "volumefusion-stage1", "--dataset", "synthetic-memory", "--scenes", "1",
+            "--max-frames", "4", "--out", str(tmp_path / "cli"), "--max-steps", "1", "--no-progress", "--threads", "1"]
+    for s in TINY:
+        args += ["--set", s]
+    assert main(args) == 0
+    assert (tmp_path / "cli" / "last.pt").is_file()
+    # a bad override is a one-line error, no traceback
+    assert main(args + ["--set", "stage1.nope=1"]) == 2
+    assert "unknown field(s) ['nope']" in capsys.readouterr().err
+
+
+def test_training_reads_a_synthetic_split_written_on_disk(tmp_path):
+    """The real reader path: colour 64 x 96 and depth 32 x 48 (its own K), ScanNet layout."""
+    from bench.synthetic import SyntheticConfig, generate_split
+
+    scfg = SyntheticConfig(train_scenes=1, val_scenes=1, test_scenes=0, frames=4, color_hw=(64, 96),
+                           depth_hw=(32, 48), gt_ray_hw=(16, 24))
+    for split in ("train", "val"):
+        generate_split(tmp_path / "synth", split, scfg, progress=False)
+    cfg = load_config(VolumeFusionConfig, "volumefusion/cpu.yaml", TINY)
+    task = get_task("volumefusion-stage1")
+    train, val = task.build_datasets(cfg, DataArgs(dataset="synthetic", root=tmp_path / "synth"))
+    assert len(train) == len(val) == 2  # 4 frames: references 1 and 2
+    s = train[0]
+    assert s["ref_img"].shape == (3, 32, 48) and s["src_imgs"].shape == (2, 3, 32, 48)
+    assert s["gt_depth"].shape == (8, 12) and float((s["gt_depth"] > 0).float().mean()) > 0.9
+    # ref_to_src maps the reference camera centre to the neighbour's position seen from it
+    assert float(s["ref_to_src"][0, :3, 3].norm()) > 0.01
+    torch.set_num_threads(1)
+    summary = Trainer(task, cfg, DataArgs(dataset="synthetic", root=tmp_path / "synth"), tmp_path / "out",
+                      max_steps=2, progress=False).run()
+    assert summary["steps"] == 2 and math.isfinite(summary["val_loss"])
