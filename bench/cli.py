@@ -13,6 +13,13 @@ import sys
 COMMANDS: dict[str, tuple[str, str]] = {
     "methods": ("bench.commands.methods", "list registered methods and whether each can run here"),
     "perf": ("bench.commands.perf", "speed and memory benchmarks"),
+    "run": ("bench.commands.run", "run methods on a dataset's scenes and print the leaderboard"),
+    "report": ("bench.commands.report", "rebuild leaderboards, plots and report.md from stored results"),
+    "check-metrics": ("bench.commands.check_metrics", "run the analytic metric cases against a metric function"),
+    "train": ("bench.commands.train", "train a learned method (VolumeFusion stage 1, ...); DDP under torchrun"),
+    "info": ("bench.commands.info", "list a dataset's scenes: frame counts, image sizes, intrinsics"),
+    "synth": ("bench.commands.synth", "write synthetic scenes (procedural rooms) in ScanNet's layout"),
+    "prepare": ("bench.commands.prepare", "GT TSDFs at 4/8/16 cm by fusing GT depth, as Atlas prepares ScanNet"),
 }
 
 

@@ -7,7 +7,15 @@ from __future__ import annotations
 import importlib
 
 # target -> module
-TARGETS: dict[str, str] = {}
+TARGETS: dict[str, str] = {
+    "metrics": "bench.perf.metrics",
+    "posedconv": "bench.perf.posedconv",
+    "inference": "bench.perf.inference",
+    "synthetic": "bench.perf.synthetic",
+    "harness": "bench.perf.harness",
+    "planesweep": "bench.perf.planesweep",
+    "train-stage1": "bench.training.perf",
+}
 
 
 def add_arguments(p) -> None:
