@@ -25,7 +25,9 @@ def add_arguments(p) -> None:
     p.add_argument("--out", default=DEFAULT_OUT, help=f"results folder (default: {DEFAULT_OUT})")
     p.add_argument("--quick", action="store_true", help="the quick synthetic benchmark (2 small scenes)")
     p.add_argument("--shard", default=None, help="K/N: run every N-th scene starting at the K-th (cluster job arrays)")
-    p.add_argument("--checkpoint", default=None, help="checkpoint of the (single) learned method to run")
+    p.add_argument("--checkpoint", default=None,
+                   help="checkpoint of the one learned method named by --methods, or NAME=PATH pairs "
+                        "separated by commas (volumefusion=a.pt,atlas=b.pt)")
     p.add_argument("--stride", type=int, default=1, help="use every k-th frame of each recording")
     p.add_argument("--max-frames", type=int, default=None, help="at most this many frames per scene")
     p.add_argument("--eval-stride", type=int, default=1, help="score every k-th frame in 2D (default: all)")
@@ -35,7 +37,27 @@ def add_arguments(p) -> None:
     p.add_argument("--debug", action="store_true", help="tracebacks instead of one-line errors")
 
 
-def select_methods(names: list[str] | None, device: str, checkpoint: str | None) -> tuple[list, list[str], bool]:
+def parse_checkpoints(spec: str | None, names: list[str] | None) -> dict[str, str]:
+    """--checkpoint as {method name: path}: a bare path belongs to the one named method."""
+    if not spec:
+        return {}
+    if "=" not in spec:
+        if names is None or len(names) != 1:
+            raise ValueError("--checkpoint PATH belongs to one method: name it with --methods NAME, "
+                             "or give NAME=PATH pairs")
+        return {names[0]: spec}
+    out = {}
+    for item in spec.split(","):
+        name, sep, path = item.partition("=")
+        if not sep or not name.strip() or not path.strip():
+            raise ValueError(f"--checkpoint: {item!r} is not NAME=PATH")
+        if names is not None and name.strip() not in names:
+            raise ValueError(f"--checkpoint names {name.strip()!r}, which --methods does not run")
+        out[name.strip()] = path.strip()
+    return out
+
+
+def select_methods(names: list[str] | None, device: str, checkpoints: dict[str, str]) -> tuple[list, list[str], bool]:
     """(methods, skipped reasons, whether a requested one failed). Without names: every
     registered method that loads and whose availability() is OK on `device`."""
     from methods.base import available_methods, load_method
@@ -56,13 +78,14 @@ def select_methods(names: list[str] | None, device: str, checkpoint: str | None)
             skipped.append(f"{name}: failed to load ({type(cls).__name__}: {cls})")
             failed |= explicit
             continue
+        checkpoint = checkpoints.get(name)
         ok, why = cls.availability(device)
-        if not ok and not (explicit and checkpoint):
+        if not ok and not checkpoint:
             skipped.append(f"{name}: {why}")
             failed |= explicit
             continue
         try:
-            methods.append(load_method(name, device=device, checkpoint=checkpoint if explicit else None))
+            methods.append(load_method(name, device=device, checkpoint=checkpoint))
         except Exception as e:  # noqa: BLE001 - a method that cannot start is reported, not fatal
             skipped.append(f"{name}: cannot start ({type(e).__name__}: {e})")
             failed |= explicit
@@ -77,10 +100,9 @@ def main(args) -> int:
 
     shard = parse_shard(args.shard)
     names = [n.strip() for n in args.methods.split(",") if n.strip()] if args.methods else None
-    if args.checkpoint and (names is None or len(names) != 1):
-        raise ValueError("--checkpoint belongs to one method: name it with --methods NAME")
+    checkpoints = parse_checkpoints(args.checkpoint, names)
     eval_cfg = EvalConfig(protocol=args.protocol, convention=args.convention, frame_stride=args.eval_stride)
-    methods, skipped, load_failed = select_methods(names, args.device, args.checkpoint)
+    methods, skipped, load_failed = select_methods(names, args.device, checkpoints)
     for line in skipped:
         print(f"skipped {line}", file=sys.stderr)
     if not methods:
