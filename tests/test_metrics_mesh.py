@@ -200,6 +200,8 @@ def test_on_a_rendered_room_atlas_keeps_unseen_gt_while_culled_drops_it(tiny_syn
     # visible GT sample within 5 cm
     assert culled["fscore"] > 0.999 and culled["n_pred_dropped"] > 0  # 20 frames miss some of the room
     atlas = mesh_metrics(gt, gt, "atlas", cams)
-    assert atlas["prec"] == 1.0
+    # the trim re-fuses the rendered mesh at 4 cm: a projective TSDF seen at grazing angles
+    # puts a handful of vertices (here 8 of 12 788) more than 5 cm off; everything else is on it
+    assert atlas["prec"] > 0.999 and atlas["acc"] < 0.012
     # Atlas trims the prediction only: GT surfaces no camera saw count as missed
     assert 0.8 < atlas["recall"] < 1.0
