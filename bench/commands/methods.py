@@ -12,13 +12,14 @@ def main(args) -> int:
     rows = []
     for name, cls in available_methods().items():
         if isinstance(cls, Exception):
-            rows.append((name, f"no: failed to load ({type(cls).__name__}: {cls})", ""))
+            rows.append((name, "no", "", f"failed to load ({type(cls).__name__}: {cls})"))
             continue
         ok, why = cls.availability(args.device)
-        rows.append((name, "yes" if ok else f"no: {why}", cls.description))
-    width = max((len(r[0]) for r in rows), default=4)
-    wide = max((len(r[1]) for r in rows), default=3)
-    print(f"{'method':<{width}}  {'runs here':<{wide}}  description")
-    for name, ok, desc in rows:
-        print(f"{name:<{width}}  {ok:<{wide}}  {desc}")
+        rows.append((name, "yes" if ok else "no", cls.description, why))
+    width = max((len(r[0]) for r in rows), default=6)
+    print(f"{'method':<{width}}  runs here  description")
+    for name, ok, desc, why in rows:
+        print(f"{name:<{width}}  {ok:<9}  {desc}")
+        if why:
+            print(f"{'':<{width}}  {'':<9}  why not: {why}")
     return 0
