@@ -9,8 +9,7 @@ from bench.training import DataArgs
 from bench.training.data import open_scenes
 from bench.training.volume_data import VolumeDataset, batch_grid, unbatch
 from methods.volumefusion.model import VolumeFusionNet, volumefusion_loss
-from methods.volumefusion.stage1 import ARCH_FIELDS as STAGE1_FIELDS
-from methods.volumefusion.stage2 import ARCH_FIELDS as STAGE2_FIELDS
+from methods.volumefusion.vf_method import VolumeFusion
 
 SAMPLES_PER_SCENE = 4  # crops per scene and epoch
 VAL_SEED_OFFSET = 7919  # validation crops differ from training crops
@@ -31,7 +30,7 @@ def volume_datasets(cfg, data: DataArgs):
 
 class Stage2Task:
     name = "volumefusion"
-    arch_fields = {"stage1": STAGE1_FIELDS, "stage2": STAGE2_FIELDS}
+    arch_fields = VolumeFusion.arch_fields  # what a checkpoint must match, one definition
 
     def build_model(self, cfg) -> torch.nn.Module:
         return VolumeFusionNet(cfg)
