@@ -2,9 +2,10 @@
 
 Per reference frame a plane sweep over the stage-1 hypotheses (methods.stereo), the
 depth maps fused into a 4 cm TSDF with a 3-voxel truncation (geometry.tsdf), and marching
-cubes. Depth maps for the 2D metrics are rendered from the fused mesh at every frame
-(`depth_output: mesh`, as VolumeFusion's "final fused depth"), or are the filtered stereo
-depth maps themselves (`depth_output: stereo`).
+cubes. The depth maps it returns for the 2D metrics are the filtered stereo depth maps
+themselves (`depth_output: stereo`, the default: like vf-stage1-tsdf's masked depths and
+COLMAP's fused maps, and the harness scores the depth rendered from the mesh for every
+method anyway, as `mesh_*`), or depth rendered from the fused mesh (`depth_output: mesh`).
 """
 from __future__ import annotations
 
@@ -32,7 +33,7 @@ class PlaneSweepTSDFConfig:
     trunc_voxels: float = 3.0  # truncation of 3 voxels (Atlas's GT TSDF)
     depth_max: float = 5.0  # m; stereo depth beyond this is not integrated
     min_weight: float = 1.5  # voxels integrated fewer times count as unobserved (drops one-view floaters)
-    depth_output: str = "mesh"  # mesh | stereo: what feeds the 2D metrics
+    depth_output: str = "stereo"  # stereo | mesh: what feeds the 2D metrics
 
 
 def load_planesweep_config(source=None, overrides=()) -> PlaneSweepTSDFConfig:
@@ -92,6 +93,7 @@ class PlaneSweepTSDF(Method):
                 for i, fid in enumerate(scene.frame_ids):
                     out[fid] = DepthPrediction(renderer.depth(K, scene.poses[i], hw), K)
         else:  # stereo
-            out = {scene.frame_ids[i]: DepthPrediction(d, K) for i, d in depths.items()}
+            # a frame with no reliable pixel is left out (the harness scores it as empty)
+            out = {scene.frame_ids[i]: DepthPrediction(d, K) for i, d in depths.items() if (d > 0).any()}
         info["depth_output"] = cfg.depth_output
         return Reconstruction(mesh=mesh, depths=out, tsdf=volume, info=info)

@@ -24,4 +24,4 @@ voxel_size: 0.04           # 4 cm, Sec. 4.1
 trunc_voxels: 3.0          # 3-voxel truncation (Atlas)
 depth_max: 5.0             # m, stereo depth beyond this is not integrated
 min_weight: 1.5            # voxels seen by a single frame are dropped (floaters)
-depth_output: mesh         # mesh (depth rendered from the fused mesh) | stereo
+depth_output: stereo       # stereo (the filtered depth maps) | mesh (rendered from the fused mesh)
