@@ -51,6 +51,23 @@ def open3d_intrinsics(K: np.ndarray) -> np.ndarray:
     return K2
 
 
+def look_at(eye, target, up=(0.0, 0.0, 1.0)) -> np.ndarray:
+    """cam_to_world (OpenCV axes: z forward, y down) of a camera at `eye` looking at
+    `target`, its x axis level with respect to `up` (another up is used when looking
+    along it)."""
+    eye = np.asarray(eye, dtype=np.float64)
+    z = np.asarray(target, dtype=np.float64) - eye
+    z /= np.linalg.norm(z)
+    up = np.asarray(up, dtype=np.float64)
+    if abs(np.dot(z, up)) > 0.9 * np.linalg.norm(up):
+        up = np.roll(up, 1)
+    x = np.cross(z, up)
+    x /= np.linalg.norm(x)
+    T = np.eye(4)
+    T[:3, 0], T[:3, 1], T[:3, 2], T[:3, 3] = x, np.cross(z, x), z, eye
+    return T
+
+
 def invert_pose(T: np.ndarray) -> np.ndarray:
     """Inverse of a rigid 4x4 transform."""
     R, t = T[:3, :3], T[:3, 3]

@@ -155,3 +155,16 @@ def test_loading_a_file_that_is_not_a_volume_names_it(tmp_path):
     np.savez(p, something=np.zeros(3))
     with pytest.raises(ValueError, match="bad.npz.*missing"):
         TSDFVolume.load(p)
+
+
+def test_look_at_points_z_at_the_target_with_y_down():
+    from geometry.camera import look_at
+
+    T = look_at([0, 0, 1.5], [2, 0, 1.5], up=(0, 0, 1))
+    np.testing.assert_allclose(T[:3, 2], [1, 0, 0], atol=1e-12)  # forward
+    np.testing.assert_allclose(T[:3, 1], [0, 0, -1], atol=1e-12)  # image down = world down
+    np.testing.assert_allclose(T[:3, :3] @ T[:3, :3].T, np.eye(3), atol=1e-12)
+    assert np.linalg.det(T[:3, :3]) == pytest.approx(1.0)
+    # looking straight along `up` still gives a rotation
+    T = look_at([0, 0, 0], [0, 0, 1], up=(0, 0, 1))
+    assert np.linalg.det(T[:3, :3]) == pytest.approx(1.0)

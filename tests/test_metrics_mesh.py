@@ -2,6 +2,7 @@ import numpy as np
 import pytest
 import trimesh
 
+from geometry.camera import look_at
 from metrics import fixtures
 from metrics.mesh import AtlasProtocol, CulledProtocol, mesh_metrics, point_metrics
 from metrics.points import nearest_distances
@@ -10,19 +11,6 @@ MESH_CASES = list(fixtures.cases("mesh"))
 K = np.array([[100.0, 0, 79.5], [0, 100.0, 59.5], [0, 0, 1]])
 # the culled protocol's sampling, made smaller to keep the tests quick
 FEW = 40_000
-
-
-def look_at(eye, target=(0.0, 0.0, 0.0)):
-    """cam_to_world (4x4) of a camera at eye looking at target (OpenCV axes)."""
-    eye = np.asarray(eye, float)
-    f = np.asarray(target, float) - eye
-    f /= np.linalg.norm(f)
-    up = np.array([0.0, 0.0, 1.0]) if abs(f[2]) < 0.9 else np.array([0.0, 1.0, 0.0])
-    r = np.cross(f, up)
-    r /= np.linalg.norm(r)
-    T = np.eye(4)
-    T[:3, 0], T[:3, 1], T[:3, 2], T[:3, 3] = r, np.cross(f, r), f, eye
-    return T
 
 
 def cameras_around(centre, distance):

@@ -13,6 +13,8 @@ import time
 
 import numpy as np
 
+from geometry.camera import look_at
+
 TOL = 1e-9  # distances of the two paths must agree to this (m)
 
 
@@ -67,16 +69,6 @@ def _report(label: str, res: dict, extra_s: float = 0.0) -> bool:
     return ok
 
 
-def _look_at(eye: np.ndarray) -> np.ndarray:
-    f = -eye / np.linalg.norm(eye)
-    up = np.array([0.0, 0.0, 1.0]) if abs(f[2]) < 0.9 else np.array([0.0, 1.0, 0.0])
-    r = np.cross(f, up)
-    r /= np.linalg.norm(r)
-    T = np.eye(4)
-    T[:3, 0], T[:3, 1], T[:3, 2], T[:3, 3] = r, np.cross(f, r), f, eye
-    return T
-
-
 def main(args) -> int:
     import trimesh
 
@@ -100,7 +92,7 @@ def main(args) -> int:
     bumpy.vertices = bumpy.vertices * (1 + 0.01 * np.sin(5 * bumpy.vertices[:, :1]))
     dirs = np.concatenate([np.eye(3), -np.eye(3), np.array(list(itertools.product([-1, 1], repeat=3))) / np.sqrt(3)])
     K = np.array([[240.0, 0, 159.5], [0, 240.0, 119.5], [0, 0, 1]])
-    cameras = [(K, _look_at(6.0 * d), (240, 320)) for d in dirs]
+    cameras = [(K, look_at(6.0 * d, np.zeros(3)), (240, 320)) for d in dirs]
     t0 = time.perf_counter()
     p, g = atlas_points(bumpy, sphere, cameras, AtlasProtocol())
     prep = time.perf_counter() - t0

@@ -15,6 +15,8 @@ import numpy as np
 import torch
 import torch.nn.functional as F
 
+from geometry.camera import look_at
+
 
 def add_arguments(p) -> None:
     p.add_argument("--channels", type=int, default=32, help="C_in = C_out (paper: C = 32)")
@@ -27,16 +29,6 @@ def add_arguments(p) -> None:
     p.add_argument("--threads", type=int, default=2)
     p.add_argument("--device", default="cpu")
     p.add_argument("--seed", type=int, default=0)
-
-
-def look_at(eye: np.ndarray, target: np.ndarray, up=np.array([0.0, -1.0, 0.0])) -> np.ndarray:
-    """cam_to_world (OpenCV axes) of a camera at `eye` looking at `target`; world up is -y."""
-    z = (target - eye) / np.linalg.norm(target - eye)
-    x = np.cross(z, up)
-    x = x / np.linalg.norm(x) if np.linalg.norm(x) > 1e-6 else np.array([1.0, 0.0, 0.0])
-    T = np.eye(4)
-    T[:3, 0], T[:3, 1], T[:3, 2], T[:3, 3] = x, np.cross(z, x), z, eye
-    return T
 
 
 def intrinsics(hw) -> np.ndarray:
@@ -58,7 +50,7 @@ def cameras_into(shape, voxel_size: float, n: int, seed: int, hw=(24, 32)):
         yaw, pitch = rng.uniform(0, 2 * np.pi), rng.uniform(-0.3, 0.3)
         fwd = np.array([np.cos(yaw) * np.cos(pitch), np.sin(pitch), np.sin(yaw) * np.cos(pitch)])
         target = centre + rng.uniform(-0.25, 0.25, 3) * extent
-        poses.append(look_at(target - 1.5 * fwd, target))
+        poses.append(look_at(target - 1.5 * fwd, target, up=(0.0, -1.0, 0.0)))
     return np.stack(poses), intrinsics(hw), hw
 
 
