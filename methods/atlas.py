@@ -18,7 +18,7 @@ from methods.base import Method, Reconstruction
 from methods.volumefusion.cost_volume import scale_K_torch
 from methods.volumefusion.features import FeatureExtractor
 from methods.volumefusion.hourglass import StackedHourglass3D
-from methods.volumefusion.volume import VoxelGrid, backproject_features, project_voxels
+from methods.volumefusion.volume import VoxelGrid, backproject_features, views_seeing
 
 ARCH_FIELDS = {
     "stage1": ("feature_stride", "feature_channels", "norm"),
@@ -69,11 +69,7 @@ class AtlasNet(nn.Module):
         h, w = features.shape[-2:]
         for ch in tqdm(chunks, desc="atlas chunks", disable=not progress, leave=False):
             sub = grid.sub(ch.box)
-            coarse = VoxelGrid(sub.origin, 2 * sub.voxel_size, tuple(max((s + 1) // 2, 1) for s in sub.shape))
-            views = [
-                n for n in range(features.shape[0])
-                if bool(project_voxels(coarse, K_feat[n], cam_to_world[n], (h, w), self.cfg.stage2.frustum_max_depth)[1].any())
-            ]
+            views = views_seeing(sub, K_feat, cam_to_world, (h, w), self.cfg.stage2.frustum_max_depth)
             if not views:
                 continue
             vol, cnt = self.volume(features, K_feat, cam_to_world, sub, views)

@@ -25,7 +25,7 @@ from methods.volumefusion.config import Stage2Config
 from methods.volumefusion.cost_volume import scale_K_torch
 from methods.volumefusion.hourglass import StackedHourglass3D
 from methods.volumefusion.posed_conv import PosedConv
-from methods.volumefusion.volume import VoxelGrid, backproject_features, depth_hits, project_voxels
+from methods.volumefusion.volume import VoxelGrid, backproject_features, depth_hits, views_seeing
 
 # Stage2Config fields that shape the weights or their meaning (checked against checkpoints)
 ARCH_FIELDS = ("kernel_size", "rotation", "use_depth", "hourglass_channels", "hourglass_stacks", "norm", "view_mean", "depth_splat")
@@ -101,11 +101,7 @@ class Stage2Net(nn.Module):
         h, w = features.shape[-2:]
         for ch in tqdm(chunks, desc="stage 2 chunks", disable=not progress, leave=False):
             sub = grid.sub(ch.box)
-            coarse = VoxelGrid(sub.origin, 2 * sub.voxel_size, tuple(max((s + 1) // 2, 1) for s in sub.shape))
-            views = [
-                n for n in range(features.shape[0])
-                if bool(project_voxels(coarse, K_feat[n], cam_to_world[n], (h, w), self.cfg.frustum_max_depth)[1].any())
-            ]
+            views = views_seeing(sub, K_feat, cam_to_world, (h, w), self.cfg.frustum_max_depth)
             if not views:
                 continue
             vu, cnt = self.unified_volume(features, K_feat, cam_to_world, depths, sub, kernels, views)

@@ -58,6 +58,15 @@ def project_voxels(grid: VoxelGrid, K: torch.Tensor, cam_to_world: torch.Tensor,
     return torch.stack([u, v], dim=-1), valid
 
 
+def views_seeing(grid: VoxelGrid, K: torch.Tensor, cam_to_world: torch.Tensor, hw: tuple[int, int],
+                 max_depth: float = 0.0) -> list[int]:
+    """Indices of the views (K: V x 3 x 3, cam_to_world: V x 4 x 4) whose frustum holds
+    some voxel of `grid`, tested on the grid at half resolution (cheap, and a chunk's
+    corners are never all a view sees)."""
+    coarse = VoxelGrid(grid.origin, 2 * grid.voxel_size, tuple(max((s + 1) // 2, 1) for s in grid.shape))
+    return [n for n in range(K.shape[0]) if bool(project_voxels(coarse, K[n], cam_to_world[n], hw, max_depth)[1].any())]
+
+
 def backproject_features(features: torch.Tensor, K: torch.Tensor, cam_to_world: torch.Tensor, grid: VoxelGrid, max_depth: float = 0.0):
     """Feature volume V^F_n of one view: each voxel samples the C x h x w feature map
     bilinearly at its projection; zero outside the frustum or behind the camera.
