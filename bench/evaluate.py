@@ -117,7 +117,9 @@ def evaluate(recon, scene: Scene, cfg: EvalConfig = EvalConfig(), device: str = 
 
     eval_idx = set(eval_frame_indices(scene, cfg))
     # frames stream through: only per-frame rows are kept, never a scene's depth maps
-    source = "method" if recon.depths else ("mesh" if has_mesh else "none")
+    source = recon.depth_source or ("method" if recon.depths else ("mesh" if has_mesh else "none"))
+    if source not in ("method", "mesh", "none") or (source == "mesh" and not has_mesh):
+        raise ValueError(f"Reconstruction.depth_source {source!r}: expected 'method', or 'mesh' with a mesh")
     own_rows, mesh_rows, cameras = [], [], []
     n_own = 0
     for i, frame in enumerate(tqdm(scene, total=len(scene), desc=f"evaluate {scene.name}", leave=False, disable=not progress)):
@@ -144,9 +146,9 @@ def evaluate(recon, scene: Scene, cfg: EvalConfig = EvalConfig(), device: str = 
                 own[fid] = reproject_depth(p.depth_m, p.K, frame.K_depth, frame.depth.shape)
                 n_own += 1
             own_rows += evaluate_depth_maps(own, gt, cfg.convention, cfg.max_depth)[1]
-            if save_depth is not None and own:
+            if save_depth is not None and own and source == "method":
                 save_depth(fid, own[fid])
-        elif save_depth is not None and rendered is not None:
+        if save_depth is not None and rendered is not None and source == "mesh":
             save_depth(fid, rendered)
 
     m = ev.metrics

@@ -127,4 +127,4 @@ class Atlas(Method):
         grid = vf_method.frustum_grid(views.cam_to_world.cpu().numpy(), views.K_np, views.hw, cfg.stage2)
         out = net.infer(feats, K_feat, views.cam_to_world.to(feats.dtype), grid,
                         vf_method.scene_chunks(grid, cfg.stage2), progress)
-        return vf_method.finish(scene, views, grid, out, info={"frames": len(views.frame_ids)})
+        return vf_method.finish(grid, out, info={"frames": len(views.frame_ids)})

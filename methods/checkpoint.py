@@ -109,3 +109,23 @@ def load_model_state(model: torch.nn.Module, state: dict, path) -> None:
             parts.append(f"{len(wrong)} shape mismatches (e.g. {k}: {tuple(state[k].shape)} vs {tuple(own[k].shape)})")
         raise CheckpointError(f"checkpoint {path} does not fit the model: " + ", ".join(parts))
     model.load_state_dict(state)
+
+
+def load_matching_state(model: torch.nn.Module, state: dict, path) -> tuple[int, str]:
+    """Copy into `model` the tensors of `state` (another network's weights, e.g. a stage-1
+    checkpoint into VolumeFusionNet or AtlasNet) whose names match under one prefix ("" or a
+    child module's name, e.g. "stage1."), choosing the prefix that matches most tensors.
+    Shapes must agree. Returns (tensors copied, prefix); none matching is an error."""
+    own = model.state_dict()
+    prefixes = [""] + [f"{name}." for name, _ in model.named_children()]
+    best = max(prefixes, key=lambda p: sum(p + k in own for k in state))
+    matched = {best + k: v for k, v in state.items() if best + k in own}
+    if not matched:
+        raise CheckpointError(f"checkpoint {path}: none of its tensors has a name of this model's")
+    wrong = [k for k, v in matched.items() if tuple(v.shape) != tuple(own[k].shape)]
+    if wrong:
+        k = wrong[0]
+        raise CheckpointError(f"checkpoint {path}: {len(wrong)} tensors differ in shape "
+                              f"(e.g. {k}: {tuple(matched[k].shape)} vs {tuple(own[k].shape)})")
+    model.load_state_dict(matched, strict=False)
+    return len(matched), best

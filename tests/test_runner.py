@@ -304,3 +304,40 @@ def test_own_depth_is_resampled_to_the_gt_camera_and_scored_there(tmp_path):
     atlas = run_benchmark(PlaneDataset(), [ShiftedDepth()], tmp_path / "a", EvalConfig(convention="atlas"),
                           progress=False).rows[0]
     assert atlas["abs_rel"] == pytest.approx(0.03 / 2.0, rel=1e-4)  # Atlas: over the GT
+
+
+class MeshAndDepthBefore(GTMesh):
+    """The GT plane as its mesh (after fusion) and depth 3 cm behind it (before fusion),
+    with depth_source 'mesh', as VolumeFusion returns them."""
+
+    name = "mesh-and-before"
+
+    def reconstruct(self, scene, progress=False):
+        from methods.base import DepthPrediction
+
+        depths = {fid: DepthPrediction(np.full(scene.depth_hw, 2.03, np.float32), scene.K_depth) for fid in scene.frame_ids}
+        return Reconstruction(mesh=scene.mesh(), depths=depths, depth_source="mesh")
+
+
+def test_depth_source_mesh_scores_the_mesh_and_keeps_the_depth_before_fusion(tmp_path):
+    from reports.leaderboard import scene_frame
+
+    r = run_benchmark(PlaneDataset(), [MeshAndDepthBefore()], tmp_path, progress=False).rows[0]
+    assert r["status"] == "ok" and r["depth_source"] == "mesh"
+    assert r["abs_diff"] == pytest.approx(0.03, abs=1e-5)  # the depth before fusion, kept in the row
+    assert r["mesh_abs_diff"] < 1e-3  # the mesh is the plane
+    df = scene_frame([r])
+    assert df["abs_diff"].iloc[0] < 1e-3 and df["own_abs_diff"].iloc[0] == pytest.approx(0.03, abs=1e-5)
+    stored = read_depth_png(tmp_path / "mesh-and-before" / "plane" / "depth" / "0.png")
+    assert np.allclose(stored[stored > 0], 2.0, atol=1e-3)  # the stored depth is the scored one: the mesh's
+
+
+def test_cli_paper_runs_the_methods_and_writes_the_tables(quick_data, tmp_path):
+    code = main(["paper", "--quick", "--data-dir", str(quick_data), "--out", str(tmp_path), "--no-progress",
+                 "--eval-stride", "5", "--methods", "gt-tsdf"])
+    assert code == 0
+    md = (tmp_path / "paper.md").read_text()
+    assert "gt-tsdf (oracle: GT depth fused)" in md and "`volumefusion` (not run)" in md
+    assert "**two stage is better than single stage (Atlas)** (`volumefusion` vs `atlas`): **not run**" in md
+    assert '<i style="color:grey">' in (tmp_path / "paper.html").read_text()
+    assert (tmp_path / "report.md").exists()  # the usual report comes with it

@@ -120,3 +120,45 @@ def test_training_reads_a_synthetic_split_written_on_disk(tmp_path):
     summary = Trainer(task, cfg, DataArgs(dataset="synthetic", root=tmp_path / "synth"), tmp_path / "out",
                       max_steps=2, progress=False).run()
     assert summary["steps"] == 2 and math.isfinite(summary["val_loss"])
+
+
+def test_warm_start_copies_stage1_weights_into_volumefusion_and_the_backbone_into_atlas(tmp_path):
+    from methods.checkpoint import load_matching_state, save_checkpoint
+    from methods.atlas import AtlasNet
+    from methods.volumefusion.model import VolumeFusionNet
+    from methods.volumefusion.stage1 import Stage1Net
+
+    cfg = load_config(VolumeFusionConfig, "volumefusion/cpu.yaml", TINY)
+    torch.manual_seed(5)
+    s1 = Stage1Net(cfg.stage1)
+    path = save_checkpoint(tmp_path / "s1.pt", task="volumefusion-stage1", config={}, model=s1.state_dict())
+    state = load_checkpoint(path)["model"]
+    torch.manual_seed(6)
+    vf = VolumeFusionNet(cfg)
+    n, prefix = load_matching_state(vf, state, path)
+    assert (n, prefix) == (len(s1.state_dict()), "stage1.")
+    for k, v in s1.state_dict().items():
+        assert torch.equal(vf.state_dict()["stage1." + k], v)
+    atlas = AtlasNet(cfg)
+    n, prefix = load_matching_state(atlas, state, path)
+    feats = {k: v for k, v in s1.state_dict().items() if k.startswith("features.")}
+    assert prefix == "" and n == len(feats) > 0
+    for k, v in feats.items():
+        assert torch.equal(atlas.state_dict()[k], v)
+    with pytest.raises(CheckpointError, match="none of its tensors"):
+        load_matching_state(torch.nn.Linear(2, 2), state, path)
+
+
+def test_train_init_warm_starts_the_run_and_is_recorded_in_its_config(tmp_path):
+    _train(tmp_path / "a", max_steps=1)
+    src = load_checkpoint(tmp_path / "a" / "last.pt")["model"]
+    _train(tmp_path / "b", max_steps=0, extra=["train.epochs=0", f"train.init={tmp_path / 'a' / 'last.pt'}"])
+    # zero epochs: the saved config says where the weights came from; one step: they start there
+    saved = yaml.safe_load((tmp_path / "b" / "config.yaml").read_text())
+    assert saved["train"]["init"] == str(tmp_path / "a" / "last.pt")
+    torch.set_num_threads(1)
+    cfg = load_config(VolumeFusionConfig, "volumefusion/cpu.yaml", TINY + [f"train.init={tmp_path / 'a' / 'last.pt'}",
+                                                                          "train.lr=0"])
+    Trainer(get_task("volumefusion-stage1"), cfg, DATA, tmp_path / "c", max_steps=1, progress=False).run()
+    after = load_checkpoint(tmp_path / "c" / "last.pt")["model"]
+    assert all(torch.equal(after[k], v) for k, v in src.items())  # lr 0: still exactly the initial weights

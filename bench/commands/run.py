@@ -92,14 +92,15 @@ def select_methods(names: list[str] | None, device: str, checkpoints: dict[str, 
     return methods, skipped, failed
 
 
-def main(args) -> int:
+def run_methods(args, names: list[str] | None) -> tuple[int, Path, dict]:
+    """Run `names` (None: every method that runs here) as `args` say; write the report.
+    Returns (exit code, results folder, the report's dict)."""
     from bench.datasets import open_dataset
     from bench.evaluate import EvalConfig
     from bench.runner import parse_shard, run_benchmark
     from reports.page import write_report
 
     shard = parse_shard(args.shard)
-    names = [n.strip() for n in args.methods.split(",") if n.strip()] if args.methods else None
     checkpoints = parse_checkpoints(args.checkpoint, names)
     eval_cfg = EvalConfig(protocol=args.protocol, convention=args.convention, frame_stride=args.eval_stride)
     methods, skipped, load_failed = select_methods(names, args.device, checkpoints)
@@ -119,10 +120,17 @@ def main(args) -> int:
     out = Path(args.out)
     summary = run_benchmark(dataset, methods, out, eval_cfg, shard=shard, progress=not args.no_progress)
     report = write_report(out, renderer=args.renderer, skipped=skipped)
-    print(report["leaderboard_md"])
+    report["dataset"] = dataset.name
     print(f"ran {summary.ran}, cached {summary.skipped}, failed {summary.failed}; results in {out}/ "
           f"(report.md, leaderboard.md, leaderboard.csv, scenes.csv, plots/)", file=sys.stderr)
     for row in summary.rows:
         if row.get("status") != "ok":
             print(f"FAILED {row['method']} on {row['scene']}: {row.get('error', '')}", file=sys.stderr)
-    return 1 if summary.failed or load_failed else 0
+    return (1 if summary.failed or load_failed else 0), out, report
+
+
+def main(args) -> int:
+    names = [n.strip() for n in args.methods.split(",") if n.strip()] if args.methods else None
+    code, _, report = run_methods(args, names)
+    print(report["leaderboard_md"])
+    return code

@@ -13,7 +13,6 @@ import time
 
 import numpy as np
 import torch
-import torch.nn.functional as F
 
 from geometry.camera import look_at
 
@@ -65,6 +64,7 @@ def _timed(fn, repeats: int) -> float:
 
 def main(args) -> int:
     from bench.runner import PeakMemory
+    from methods.volumefusion.conv3d import conv3d
     from methods.volumefusion.posed_conv import PosedConv
     from methods.volumefusion.volume import VoxelGrid, project_voxels
 
@@ -97,7 +97,8 @@ def main(args) -> int:
     w = layer.weight
     if args.backward:
         x_full.requires_grad_(False)
-    t_one = _timed(run(lambda: F.conv3d(x_full, w, padding=1)), args.repeats)
+    # the fastest single Conv3d here (a batch-of-one volume on CPU otherwise takes PyTorch's slow path)
+    t_one = _timed(run(lambda: conv3d(x_full, w, padding=1)), args.repeats)
     mode = "fwd+bwd" if args.backward else "fwd"
     print(f"PosedConv benchmark ({mode}): C = {C}, volume {shape} at {args.voxel_size} m, rotation {args.rotation}, "
           f"{args.threads} threads, device {args.device}")
@@ -110,7 +111,7 @@ def main(args) -> int:
 
         def naive():
             K_rot = layer.rotated_kernels(R)
-            return sum(F.conv3d(v.unsqueeze(0), K_rot[i], padding=1) for i, v in enumerate(vols)) / n
+            return sum(conv3d(v.unsqueeze(0), K_rot[i], padding=1) for i, v in enumerate(vols)) / n
 
         def posed():
             return layer.accumulate(vols, layer.rotated_kernels(R), supports=masks[:n]) / n

@@ -32,7 +32,7 @@ from torch.utils.data import DataLoader, DistributedSampler
 from tqdm import tqdm
 
 from bench.training import DataArgs, TrainTask
-from methods.checkpoint import check_config, load_checkpoint, load_model_state, save_checkpoint
+from methods.checkpoint import check_config, load_checkpoint, load_matching_state, load_model_state, save_checkpoint
 
 
 def plain_config(cfg) -> dict:
@@ -209,7 +209,14 @@ class Trainer:
             _atomic_write(self.out / "config.yaml", yaml.safe_dump(plain_config(cfg), sort_keys=False).encode())
         torch.manual_seed(cfg.train.seed)  # same initial weights on every rank
         train_ds, val_ds = self.task.build_datasets(cfg, self.data)
-        model = self.task.build_model(cfg).to(self.device)
+        model = self.task.build_model(cfg)
+        if cfg.train.init and not (self.resume and (self.out / "last.pt").exists()):
+            init = load_checkpoint(cfg.train.init, map_location="cpu")
+            n, prefix = load_matching_state(model, init["model"], cfg.train.init)
+            if self.rank == 0:
+                print(f"initialised {n} of {len(model.state_dict())} tensors from {cfg.train.init}"
+                      + (f" (as {prefix}*)" if prefix else ""))
+        model = model.to(self.device)
         optimizer = torch.optim.Adam(model.parameters(), lr=cfg.train.lr)
         scaler = torch.amp.GradScaler("cuda", enabled=self.amp)
         epoch, skip, step, best = 0, 0, 0, math.inf

@@ -68,6 +68,7 @@ class TrainConfig:
     amp: bool = False  # mixed precision (CUDA only)
     grad_clip: float = 0.0
     frames_per_scene: int = 0  # 0 = all frames
+    init: str = ""  # warm start: a checkpoint whose matching tensors initialise the model (e.g. stage 1); "" = none
 
 
 @dataclass

@@ -11,6 +11,8 @@ import torch
 import torch.nn as nn
 import torch.nn.functional as F
 
+from methods.volumefusion.conv3d import Conv3d
+
 
 def make_norm(kind: str, channels: int, dims: int) -> nn.Module:
     """'group' (GroupNorm, up to 8 groups that divide `channels`), 'batch', or 'none'."""
@@ -25,7 +27,7 @@ def make_norm(kind: str, channels: int, dims: int) -> nn.Module:
 
 
 def conv3d(cin: int, cout: int, norm: str, stride: int = 1, relu: bool = True) -> nn.Sequential:
-    layers = [nn.Conv3d(cin, cout, 3, stride=stride, padding=1, bias=False), make_norm(norm, cout, 3)]
+    layers = [Conv3d(cin, cout, 3, stride=stride, padding=1, bias=False), make_norm(norm, cout, 3)]
     if relu:
         layers.append(nn.ReLU(inplace=True))
     return nn.Sequential(*layers)
@@ -71,7 +73,7 @@ class StackedHourglass3D(nn.Module):
         self.stacks = nn.ModuleList(Hourglass3D(width, norm) for _ in range(stacks))
         self.heads = nn.ModuleDict(
             {
-                name: nn.Sequential(conv3d(width, width, norm), nn.Conv3d(width, ch, 3, padding=1, bias=True))
+                name: nn.Sequential(conv3d(width, width, norm), Conv3d(width, ch, 3, padding=1, bias=True))
                 for name, ch in heads.items()
             }
         )

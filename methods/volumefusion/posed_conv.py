@@ -38,6 +38,8 @@ import torch
 import torch.nn as nn
 import torch.nn.functional as F
 
+from methods.volumefusion.conv3d import conv3d
+
 ROTATIONS = ("discrete", "interp", "none")
 _SNAP = 1e-6
 
@@ -199,7 +201,7 @@ class PosedConv(nn.Module):
                 lo = (hit.min(0).values * T).tolist()
                 hi = [min((int(m) + 1) * T, n) for m, n in zip(hit.max(0).values, shape)]
                 src = tuple(slice(max(a - r, 0), min(b + r, n)) for a, b, n in zip(lo, hi, shape))
-                y = F.conv3d(V[(slice(None),) + src].unsqueeze(0), K, padding=r)[0]
+                y = conv3d(V[(slice(None),) + src].unsqueeze(0), K, padding=r)[0]
                 y = y[(slice(None),) + tuple(slice(a - s_.start, b - s_.start) for a, b, s_ in zip(lo, hi, src))]
                 if dense is None:
                     dense = V.new_zeros((self.out_channels,) + shape)
@@ -223,5 +225,5 @@ class PosedConv(nn.Module):
             dense = vol if dense is None else dense + vol
         return dense
 
-    tile = 16  # tile edge (voxels) of the frustum-restricted convolution
+    tile = 8  # tile edge (voxels) of the frustum-restricted convolution (8 beat 12 and 16: `reconbench perf posedconv`)
     dense_fraction = 0.25  # above this share of the tiles, a view is convolved densely (over their box)

@@ -9,8 +9,9 @@ methods/checkpoints/volumefusion[_variant]_cpu.pt; `--checkpoint` overrides it.
 Test time (Sec. 4.1, PAPER.md "output"): stage 1 on every reference frame (every
 `frames_stride`-th frame with its neighbours), the grid from the cameras and the predicted
 depth (volume.scene_grid, capped at test_volume), stage 2 in overlapping chunks, marching
-cubes at level 0, and depth rendered from the mesh at each reference frame for the 2D
-metrics ("the inferred depth map of our method is the final fused depth").
+cubes at level 0. The 2D columns score depth rendered from the mesh ("the inferred depth
+map of our method is the final fused depth"); stage 1's depth Z~ is scored beside it
+(own_* columns: "before fusion").
 """
 from __future__ import annotations
 
@@ -20,7 +21,6 @@ from pathlib import Path
 import numpy as np
 import torch
 
-from geometry.render import MeshRenderer
 from geometry.tsdf import tsdf_to_mesh
 from geometry.types import Scene, TSDFVolume
 from methods.base import DepthPrediction, Method, Reconstruction
@@ -126,16 +126,13 @@ def frustum_grid(cam_to_world: np.ndarray, K: np.ndarray, hw, s2: Stage2Config) 
     return scene_grid(cam_to_world, depths, s2.voxel_size, s2.bounds_margin, s2.depth_max, s2.test_volume)
 
 
-def finish(scene: Scene, views: Views, grid: VoxelGrid, out: dict, info: dict) -> Reconstruction:
-    """TSDFVolume (weight = views per voxel), marching cubes, depth rendered from the mesh."""
+def finish(grid: VoxelGrid, out: dict, info: dict, depths: dict | None = None) -> Reconstruction:
+    """TSDFVolume (weight = views per voxel) and its marching-cubes mesh. The 2D columns score
+    depth rendered from the mesh (the evaluator renders it at the GT cameras: the paper's
+    "after fusion"); `depths` (VolumeFusion's stage-1 Z~, "before fusion") are scored beside."""
     vol = TSDFVolume(np.asarray(grid.origin), grid.voxel_size, out["tsdf"].numpy(), out["count"].numpy())
-    mesh = tsdf_to_mesh(vol)
-    renderer = MeshRenderer(mesh)
-    depths = {}
-    for fid, K, T in zip(views.frame_ids, views.K_np, views.cam_to_world.cpu().numpy()):
-        depths[fid] = DepthPrediction(renderer.depth(K, T, views.hw), K)
     info = {**info, "grid": list(grid.shape), "voxel_size": grid.voxel_size}
-    return Reconstruction(mesh=mesh, depths=depths, tsdf=vol, info=info)
+    return Reconstruction(mesh=tsdf_to_mesh(vol), depths=depths or {}, tsdf=vol, info=info, depth_source="mesh")
 
 
 class VolumeFusion(Method):
@@ -177,7 +174,7 @@ class VolumeFusion(Method):
         net = self.build()
         views = load_views(scene, cfg, self.device)
         V = len(views.frame_ids)
-        feats, K_feat, depths, masked = [], [], [], []
+        feats, K_feat, depths, masked, stage1_depth = [], [], [], [], []
         for n in range(V):
             nb = neighbour_indices(n, V, tuple(cfg.stage1.neighbours))
             imgs = views.images[[n] + nb].unsqueeze(0)
@@ -187,6 +184,7 @@ class VolumeFusion(Method):
             K_feat.append(s1["K_feat"])
             depths.append(net.embedded_depth(s1))
             masked.append(s1["masked_depth"])
+            stage1_depth.append(s1["depth"])
         feats, K_feat = torch.cat(feats), torch.cat(K_feat)
         depths, masked = torch.cat(depths), torch.cat(masked)
         T = views.cam_to_world.cpu().numpy()
@@ -194,4 +192,6 @@ class VolumeFusion(Method):
         grid = scene_grid(T, [(d, k, t) for d, k, t in zip(masked.cpu().numpy(), kf, T)],
                           cfg.stage2.voxel_size, cfg.stage2.bounds_margin, cfg.stage2.depth_max, cfg.stage2.test_volume)
         out = net.stage2.infer(feats, K_feat, views.cam_to_world.to(feats.dtype), depths, grid, scene_chunks(grid, cfg.stage2), progress)
-        return finish(scene, views, grid, out, info={"frames": V, "stage1_masked_fraction": float((masked > 0).float().mean())})
+        # stage 1's own depth Z~ at the feature resolution: the paper's "before fusion"
+        before = {fid: DepthPrediction(d, k) for fid, d, k in zip(views.frame_ids, torch.cat(stage1_depth).float().cpu().numpy(), kf)}
+        return finish(grid, out, info={"frames": V, "stage1_masked_fraction": float((masked > 0).float().mean())}, depths=before)

@@ -1,0 +1,311 @@
+"""The paper's tables from stored rows: the main comparison (Table 1), the PosedConv,
+depth-fusion and overlap-mask ablations, the merged ablation (supplement) and depth before
+vs after fusion, each beside the paper's ScanNet figures, and a verdict on each of the
+paper's claims for this run (`reconbench paper`).
+
+The paper's figures are those of ../shared/PAPER.md (ScanNet test, 100 scenes, Atlas's
+protocol). They are printed for reference only, in grey, labelled as the paper's: they
+come from another dataset, at another scale of network and training.
+"""
+from __future__ import annotations
+
+import html
+from dataclasses import dataclass
+
+import numpy as np
+import pandas as pd
+
+from reports.leaderboard import scene_frame
+
+# --------------------------------------------------------------------------- the paper's figures
+PAPER_SOURCE = "VolumeFusion paper, ScanNet test (100 scenes)"
+
+# Table 1: method -> {metric key: value}
+PAPER_MAIN = {
+    "COLMAP": dict(abs_rel=.137, abs_diff=.264, sq_rel=.138, rmse=.502, l1=.599, acc=.069, comp=.135, fscore=.558),
+    "MVDepthNet": dict(abs_rel=.098, abs_diff=.191, sq_rel=.061, rmse=.293, l1=.518, acc=.040, comp=.240, fscore=.329),
+    "GPMVS": dict(abs_rel=.130, abs_diff=.239, sq_rel=.339, rmse=.472, l1=.475, acc=.031, comp=.879, fscore=.304),
+    "DPSNet": dict(abs_rel=.087, abs_diff=.158, sq_rel=.035, rmse=.232, l1=.421, acc=.045, comp=.284, fscore=.344),
+    "Atlas": dict(abs_rel=.061, abs_diff=.120, sq_rel=.042, rmse=.248, l1=.162, acc=.065, comp=.130, fscore=.499),
+    "VolumeFusion": dict(abs_rel=.049, abs_diff=.084, sq_rel=.021, rmse=.164, l1=.141, acc=.038, comp=.125, fscore=.508),
+}
+_VF = PAPER_MAIN["VolumeFusion"]
+_FULL = {k: _VF[k] for k in ("abs_rel", "rmse", "l1", "fscore")}
+
+# --------------------------------------------------------------------------- methods and tables
+MAIN_METHODS = ["colmap", "planesweep-tsdf", "vf-stage1-tsdf", "atlas", "volumefusion"]
+ORACLE = "gt-tsdf"  # GT depth fused: the ceiling of the protocol, shown under the main table
+VARIANTS = ["volumefusion:conv3d", "volumefusion:rot-interp", "volumefusion:no-mask", "volumefusion:no-depth"]
+PAPER_METHODS = MAIN_METHODS + VARIANTS + [ORACLE]
+
+HEADERS = {"abs_rel": "AbsRel", "abs_diff": "AbsDiff", "sq_rel": "SqRel", "rmse": "RMSE", "l1": "L1",
+           "acc": "Acc", "comp": "Comp", "fscore": "F-score"}
+HIGHER_IS_BETTER = {"fscore"}
+
+
+@dataclass(frozen=True)
+class AblationRow:
+    label: str  # the paper's row name
+    method: str  # our method that plays it
+    paper: dict  # the paper's figures of that row
+    marks: tuple = ()  # merged table: (depth fusion, Conv, PosedConv, overlap mask)
+
+
+@dataclass(frozen=True)
+class Ablation:
+    title: str
+    columns: tuple
+    rows: tuple
+    note: str = ""
+
+
+ABLATIONS = (
+    Ablation("PosedConv ablation (supplement; main text without Rot interp)", ("abs_rel", "rmse", "l1", "fscore"), (
+        AblationRow("3D Conv", "volumefusion:conv3d", dict(abs_rel=.058, rmse=.231, l1=.166, fscore=.460)),
+        AblationRow("Rot interp", "volumefusion:rot-interp", dict(abs_rel=.056, rmse=.223, l1=.159, fscore=.487)),
+        AblationRow("PosedConv (Disc K Rot)", "volumefusion", _FULL),
+    )),
+    Ablation("Depth-fusion ablation", ("rmse", "l1"), (
+        AblationRow("Single stage (Atlas)", "atlas", dict(rmse=.248, l1=.162)),
+        AblationRow("w/o depth", "volumefusion:no-depth", dict(rmse=.236, l1=.159)),
+        AblationRow("Two stage (ours)", "volumefusion", dict(rmse=.164, l1=.141)),
+    )),
+    Ablation("Overlap-mask ablation", ("abs_rel", "rmse", "l1", "fscore"), (
+        AblationRow("w/o overlap mask", "volumefusion:no-mask", dict(abs_rel=.060, rmse=.238, l1=.162, fscore=.475)),
+        AblationRow("w/ overlap mask", "volumefusion", _FULL),
+    )),
+    Ablation("Merged ablation (supplement)", ("abs_rel", "rmse", "l1", "fscore"), (
+        AblationRow("Atlas-style single stage", "atlas", dict(abs_rel=.061, rmse=.248, l1=.162, fscore=.499), ("", "", "", "")),
+        AblationRow("w/o depth", "volumefusion:no-depth", dict(abs_rel=.060, rmse=.245, l1=.160, fscore=.495), ("", "", "x", "")),
+        AblationRow("w/o overlap mask", "volumefusion:no-mask", dict(abs_rel=.060, rmse=.238, l1=.162, fscore=.475), ("x", "", "x", "")),
+        AblationRow("3D Conv", "volumefusion:conv3d", dict(abs_rel=.058, rmse=.231, l1=.166, fscore=.460), ("x", "x", "", "x")),
+        AblationRow("VolumeFusion", "volumefusion", _FULL, ("x", "", "x", "x")),
+    ), "The paper's own tables disagree on w/o depth: RMSE .236 / L1 .159 in the main text, .245 / .160 here."),
+)
+MARK_HEADERS = ("Depth fusion", "Conv", "PosedConv", "Overlap")
+DEPTH_KEYS = ("abs_rel", "abs_diff", "sq_rel", "rmse")
+
+
+@dataclass(frozen=True)
+class Claim:
+    text: str
+    better: str  # method (or "volumefusion@before" for stage-1 depth before fusion)
+    worse: str
+    metrics: tuple
+
+
+CLAIMS = (
+    Claim("fused depth (after fusion) is better than stage-1 depth (before fusion)",
+          "volumefusion", "volumefusion@before", DEPTH_KEYS),
+    Claim("two stage is better than single stage (Atlas)", "volumefusion", "atlas", ("rmse", "l1")),
+    Claim("PosedConv is better than Rot interp", "volumefusion", "volumefusion:rot-interp", ("abs_rel", "rmse", "l1", "fscore")),
+    Claim("Rot interp is better than 3D Conv", "volumefusion:rot-interp", "volumefusion:conv3d", ("abs_rel", "rmse", "l1", "fscore")),
+    Claim("the overlap mask helps", "volumefusion", "volumefusion:no-mask", ("abs_rel", "rmse", "l1", "fscore")),
+    Claim("the depth embedding helps", "volumefusion", "volumefusion:no-depth", ("rmse", "l1")),
+)
+
+
+# --------------------------------------------------------------------------- numbers of a run
+def method_scores(rows: list[dict]) -> pd.DataFrame:
+    """Per-scene scores, one row per (method, scene) of the ok rows, with the 2D columns the
+    leaderboard reads, plus 'volumefusion@before' rows holding VolumeFusion's stage-1 depth
+    (its own_* columns) as the 2D columns."""
+    df = scene_frame(rows)
+    if df.empty:
+        return df
+    df = df[df["status"] == "ok"].copy()
+    vf = df[df["method"] == "volumefusion"]
+    if len(vf) and vf[[f"own_{k}" for k in DEPTH_KEYS]].notna().any().any():
+        before = vf.copy()
+        before["method"] = "volumefusion@before"
+        before["label"] = "VolumeFusion stage-1 depth Z~ (before fusion)"
+        for k in DEPTH_KEYS:
+            before[k] = before[f"own_{k}"]
+        for k in ("l1", "acc", "comp", "fscore", "prec", "recall"):
+            before[k] = np.nan
+        df = pd.concat([df, before], ignore_index=True)
+    return df
+
+
+def _means(scores: pd.DataFrame) -> dict[str, dict]:
+    out = {}
+    for method, g in scores.groupby("method"):
+        vals = {k: float(g[k].replace([np.inf, -np.inf], np.nan).mean()) for k in HEADERS}
+        vals["label"] = str(g["label"].dropna().iloc[0]) if g["label"].notna().any() else method
+        vals["scenes"] = len(g)
+        out[method] = vals
+    return out
+
+
+# --------------------------------------------------------------------------- rendering
+def _f(v) -> str:
+    """Three decimals, the leading zero dropped as the paper prints them (.049)."""
+    if v is None or not np.isfinite(v):
+        return "-"
+    text = f"{v:.3f}"
+    return text[1:] if text.startswith("0.") else text
+
+
+def _grey(text: str) -> str:
+    # <i> survives renderers that drop the colour (GitHub): the paper's cells stay marked
+    return f'<i style="color:grey">{text}</i>' if text else text
+
+
+def _table(header: list[str], body: list[list[str]]) -> str:
+    lines = ["| " + " | ".join(header) + " |", "|" + "---|" * len(header)]
+    lines += ["| " + " | ".join(r) + " |" for r in body]
+    return "\n".join(lines)
+
+
+def _bold_best(values: list[float], key: str) -> list[str]:
+    finite = [v for v in values if v is not None and np.isfinite(v)]
+    best = (max(finite) if key in HIGHER_IS_BETTER else min(finite)) if len(finite) > 1 else None
+    return [f"**{_f(v)}**" if best is not None and v == best else _f(v) for v in values]
+
+
+def main_table(means: dict[str, dict]) -> str:
+    keys = list(HEADERS)
+    ours = [m for m in MAIN_METHODS if m in means] + [m for m in means if m not in PAPER_METHODS and "@" not in m]
+    cols = {k: _bold_best([means[m][k] for m in ours], k) for k in keys}
+    body = [[means[m]["label"]] + [cols[k][i] for k in keys] + [str(means[m]["scenes"])] for i, m in enumerate(ours)]
+    if ORACLE in means:
+        body.append([f"{means[ORACLE]['label']} (oracle: GT depth fused)"] + [_f(means[ORACLE][k]) for k in keys]
+                    + [str(means[ORACLE]["scenes"])])
+    body += [[_grey(f"{name} (paper, ScanNet)")] + [_grey(_f(v[k])) for k in keys] + [""] for name, v in PAPER_MAIN.items()]
+    return _table(["method"] + [HEADERS[k] for k in keys] + ["scenes"], body)
+
+
+def ablation_table(ab: Ablation, means: dict[str, dict]) -> str:
+    keys = list(ab.columns)
+    merged = any(r.marks for r in ab.rows)
+    ours = [means.get(r.method, {}) for r in ab.rows]
+    cols = {k: _bold_best([o.get(k, np.nan) for o in ours], k) for k in keys}
+    header = (list(MARK_HEADERS) if merged else ["row"]) + ["ours: method"] + [HEADERS[k] for k in keys] + \
+        [_grey(f"paper {HEADERS[k]}") for k in keys]
+    body = []
+    for i, r in enumerate(ab.rows):
+        lead = [("x" if m else "") for m in r.marks] if merged else [r.label]
+        ran = r.method in means
+        body.append(lead + [f"`{r.method}`" + ("" if ran else " (not run)")] + [cols[k][i] if ran else "-" for k in keys]
+                    + [_grey(_f(r.paper.get(k))) for k in keys])
+    return _table(header, body) + (f"\n\n{ab.note}" if ab.note else "")
+
+
+def before_after_table(means: dict[str, dict]) -> str:
+    rows = [("VolumeFusion stage 1, Z~ (before fusion)", "volumefusion@before"),
+            ("VolumeFusion, mesh-rendered (after fusion)", "volumefusion")]
+    keys = list(DEPTH_KEYS)
+    present = [m for _, m in rows if m in means]
+    if len(present) < 2:
+        return "Not available: needs `volumefusion` with its stage-1 depths in the rows."
+    cols = {k: _bold_best([means[m][k] for _, m in rows], k) for k in keys}
+    body = [[label] + [cols[k][i] for k in keys] for i, (label, _) in enumerate(rows)]
+    return _table(["depth"] + [HEADERS[k] for k in keys], body) + \
+        "\n\nThe paper shows this comparison as a figure (Fig. 6), without numbers."
+
+
+def claim_verdicts(scores: pd.DataFrame) -> list[dict]:
+    """For each claim: per metric, the two means, whether the direction holds on the means,
+    and on how many of the paired scenes it holds."""
+    out = []
+    for c in CLAIMS:
+        a = scores[scores["method"] == c.better].set_index("scene")
+        b = scores[scores["method"] == c.worse].set_index("scene")
+        if a.empty or b.empty:
+            out.append({"claim": c, "status": "not run", "metrics": []})
+            continue
+        common = a.index.intersection(b.index)
+        per = []
+        for k in c.metrics:
+            x = a.loc[common, k].replace([np.inf, -np.inf], np.nan).astype(float)
+            y = b.loc[common, k].replace([np.inf, -np.inf], np.nan).astype(float)
+            ok = x.notna() & y.notna()
+            if not ok.any():
+                continue
+            sign = 1.0 if k in HIGHER_IS_BETTER else -1.0
+            holds_scene = (sign * (x[ok] - y[ok]) > 0)
+            mx, my = float(x[ok].mean()), float(y[ok].mean())
+            per.append({"metric": k, "better": mx, "worse": my, "holds": sign * (mx - my) > 0,
+                        "scenes": int(holds_scene.sum()), "of": int(ok.sum())})
+        n = sum(p["holds"] for p in per)
+        status = "reproduced" if per and n == len(per) else ("not reproduced" if n == 0 else "partly reproduced")
+        out.append({"claim": c, "status": status if per else "not run", "metrics": per})
+    return out
+
+
+def claims_markdown(verdicts: list[dict]) -> str:
+    lines = []
+    for v in verdicts:
+        c = v["claim"]
+        lines.append(f"- **{c.text}** (`{c.better}` vs `{c.worse}`): **{v['status']}**")
+        for p in v["metrics"]:
+            rel = ">" if p["better"] > p["worse"] else "<" if p["better"] < p["worse"] else "="
+            lines.append(f"  - {HEADERS[p['metric']]}: {_f(p['better'])} {rel} {_f(p['worse'])} "
+                         f"({'holds' if p['holds'] else 'does not hold'}; holds on {p['scenes']} of {p['of']} scenes)")
+    return "\n".join(lines)
+
+
+def paper_markdown(rows: list[dict], title: str) -> tuple[str, list[dict]]:
+    """(paper.md text, claim verdicts) of the stored rows of one dataset/protocol/convention."""
+    scores = method_scores(rows)
+    if scores.empty:
+        return f"# {title}\n\nNo successful rows.\n", []
+    means = _means(scores)
+    verdicts = claim_verdicts(scores)
+    grey = _grey(PAPER_SOURCE)
+    parts = [
+        f"# {title}\n",
+        f"Our figures are means over this run's scenes; the figures in grey italics are the paper's ({grey}), "
+        "for reference only: another dataset, a larger network trained far longer. Compare directions, not values. "
+        "Best of ours per column in bold.\n",
+        "## Main comparison (the paper's Table 1 layout)\n", main_table(means), "",
+        "2D columns: depth rendered from each method's mesh, except planesweep-tsdf and vf-stage1-tsdf, which score "
+        "their own (masked) depth maps, as in the leaderboard.\n",
+    ]
+    for ab in ABLATIONS:
+        parts += [f"## {ab.title}\n", ablation_table(ab, means), ""]
+    parts += ["## Depth before and after fusion\n", before_after_table(means), "",
+              "## The paper's claims on this run\n", claims_markdown(verdicts), ""]
+    return "\n".join(parts), verdicts
+
+
+def markdown_to_html(md: str, title: str) -> str:
+    """A self-contained page of paper.md (tables and lists only; what paper.md uses)."""
+    import re
+
+    def inline(s: str) -> str:
+        keep = re.split(r'(<i style="color:grey">.*?</i>)', s)
+        out = []
+        for part in keep:
+            if part.startswith("<i "):
+                out.append(part)
+                continue
+            t = html.escape(part)
+            t = re.sub(r"\*\*(.+?)\*\*", r"<b>\1</b>", t)
+            t = re.sub(r"`(.+?)`", r"<code>\1</code>", t)
+            out.append(t)
+        return "".join(out)
+
+    body, table = [], []
+    for line in md.splitlines() + [""]:
+        if line.startswith("|"):
+            if not set(line) <= set("|-"):
+                table.append([inline(c.strip()) for c in line.strip("|").split("|")])
+            continue
+        if table:
+            head, *rest = table
+            body.append("<table><tr>" + "".join(f"<th>{c}</th>" for c in head) + "</tr>"
+                        + "".join("<tr>" + "".join(f"<td>{c}</td>" for c in r) + "</tr>" for r in rest) + "</table>")
+            table = []
+        if line.startswith("#"):
+            level = len(line) - len(line.lstrip("#"))
+            body.append(f"<h{level}>{inline(line.lstrip('#').strip())}</h{level}>")
+        elif line.lstrip().startswith("- "):
+            indent = "margin-left:2em;" if line.startswith("  ") else ""
+            body.append(f'<div style="{indent}">&bull; {inline(line.lstrip()[2:])}</div>')
+        elif line.strip():
+            body.append(f"<p>{inline(line)}</p>")
+    style = ("body{font-family:sans-serif;max-width:75em;margin:2em auto}table{border-collapse:collapse;margin:1em 0}"
+             "td,th{border:1px solid #ccc;padding:.2em .6em;text-align:right}td:first-child{text-align:left}")
+    return (f"<!doctype html><html><head><meta charset='utf-8'><title>{html.escape(title)}</title>"
+            f"<style>{style}</style></head><body>{''.join(body)}</body></html>\n")

@@ -1,0 +1,44 @@
+"""The slab-split 3D convolution (methods/volumefusion/conv3d.py) computes F.conv3d exactly:
+values and gradients, for stride 1 and 2, even and odd sizes, with and without bias."""
+import pytest
+import torch
+import torch.nn.functional as F
+
+from methods.volumefusion.conv3d import Conv3d, conv3d
+
+
+@pytest.mark.parametrize("shape,stride,bias", [
+    ((8, 20, 12, 16), 1, True),
+    ((8, 21, 11, 15), 1, False),
+    ((16, 20, 12, 16), 2, False),
+    ((16, 19, 13, 9), 2, True),
+    ((4, 3, 5, 6), 2, True),   # two output slices: one each
+    ((4, 2, 5, 6), 2, False),  # one output slice: passed through
+])
+def test_slab_split_equals_conv3d_in_values_and_gradients(shape, stride, bias):
+    torch.manual_seed(0)
+    c = shape[0]
+    x = torch.randn(1, *shape, dtype=torch.float32, requires_grad=True)
+    w = torch.randn(5, c, 3, 3, 3, requires_grad=True)
+    b = torch.randn(5, requires_grad=True) if bias else None
+    ref = F.conv3d(x, w, b, stride, 1)
+    out = conv3d(x, w, b, stride, 1)
+    assert out.shape == ref.shape
+    torch.testing.assert_close(out, ref, rtol=1e-5, atol=1e-4)
+    g = torch.randn_like(ref)
+    inputs = [x, w] + ([b] if bias else [])
+    g_ref = torch.autograd.grad(ref, inputs, g)
+    g_out = torch.autograd.grad(out, inputs, g)
+    for a, e in zip(g_out, g_ref):
+        torch.testing.assert_close(a, e, rtol=1e-5, atol=1e-3)
+
+
+def test_the_module_is_a_drop_in_conv3d_and_float64_takes_the_plain_path():
+    torch.manual_seed(1)
+    m = Conv3d(3, 4, 3, stride=2, padding=1)
+    ref = torch.nn.Conv3d(3, 4, 3, stride=2, padding=1)
+    ref.load_state_dict(m.state_dict())
+    x = torch.randn(1, 3, 17, 10, 12)
+    torch.testing.assert_close(m(x), ref(x), rtol=1e-5, atol=1e-5)
+    xd = x.double()
+    assert torch.equal(m.double()(xd), ref.double()(xd))  # float64: F.conv3d itself
