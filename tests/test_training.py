@@ -162,3 +162,21 @@ def test_train_init_warm_starts_the_run_and_is_recorded_in_its_config(tmp_path):
     Trainer(get_task("volumefusion-stage1"), cfg, DATA, tmp_path / "c", max_steps=1, progress=False).run()
     after = load_checkpoint(tmp_path / "c" / "last.pt")["model"]
     assert all(torch.equal(after[k], v) for k, v in src.items())  # lr 0: still exactly the initial weights
+
+
+STAGE2_TINY = TINY + ["stage2.hourglass_stacks=1", "stage2.hourglass_channels=4", "stage2.train_volume=[16,16,16]",
+                      "stage2.views_per_volume=2", "train.epochs=1"]
+
+
+@pytest.mark.parametrize("task", ["volumefusion", "atlas"])
+def test_stage2_and_atlas_training_give_the_same_loss_at_step_k_with_one_seed(tmp_path, task):
+    torch.set_num_threads(1)
+    cfg = load_config(VolumeFusionConfig, "volumefusion/cpu.yaml", STAGE2_TINY)
+    data = DataArgs(dataset="synthetic-memory", scenes=1, max_frames=6, extra={"samples_per_scene": 3})
+    runs = []
+    for name in ("a", "b"):
+        Trainer(get_task(task), cfg, data, tmp_path / name, max_steps=3, progress=False).run()
+        runs.append(load_checkpoint(tmp_path / name / "last.pt"))
+    assert runs[0]["step"] == runs[1]["step"] == 3
+    for k, v in runs[0]["model"].items():
+        assert torch.equal(v, runs[1]["model"][k]), k
