@@ -68,6 +68,7 @@ class Method(ABC):
     name: str = ""
     description: str = ""
     needs_cuda: bool = False
+    variant_names: tuple[str, ...] = ()  # what `name:variant` accepts (listed by `reconbench methods`)
 
     def __init__(self, variant: str | None = None, device: str = "cpu", checkpoint: str | None = None, config=None):
         self.variant = variant

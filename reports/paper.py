@@ -133,6 +133,8 @@ def _means(scores: pd.DataFrame) -> dict[str, dict]:
         vals = {k: float(g[k].replace([np.inf, -np.inf], np.nan).mean()) for k in HEADERS}
         vals["label"] = str(g["label"].dropna().iloc[0]) if g["label"].notna().any() else method
         vals["scenes"] = len(g)
+        sources = set(g["depth_source"].dropna())
+        vals["depth_from"] = {"method": "own depth", "mesh": "mesh"}.get(sources.pop(), "?") if len(sources) == 1 else "mixed"
         out[method] = vals
     return out
 
@@ -167,12 +169,14 @@ def main_table(means: dict[str, dict]) -> str:
     keys = list(HEADERS)
     ours = [m for m in MAIN_METHODS if m in means] + [m for m in means if m not in PAPER_METHODS and "@" not in m]
     cols = {k: _bold_best([means[m][k] for m in ours], k) for k in keys}
-    body = [[means[m]["label"]] + [cols[k][i] for k in keys] + [str(means[m]["scenes"])] for i, m in enumerate(ours)]
+    def tail(m):
+        return [means[m]["depth_from"], str(means[m]["scenes"])]
+
+    body = [[means[m]["label"]] + [cols[k][i] for k in keys] + tail(m) for i, m in enumerate(ours)]
     if ORACLE in means:
-        body.append([f"{means[ORACLE]['label']} (oracle: GT depth fused)"] + [_f(means[ORACLE][k]) for k in keys]
-                    + [str(means[ORACLE]["scenes"])])
-    body += [[_grey(f"{name} (paper, ScanNet)")] + [_grey(_f(v[k])) for k in keys] + [""] for name, v in PAPER_MAIN.items()]
-    return _table(["method"] + [HEADERS[k] for k in keys] + ["scenes"], body)
+        body.append([f"{means[ORACLE]['label']} (oracle: GT depth fused)"] + [_f(means[ORACLE][k]) for k in keys] + tail(ORACLE))
+    body += [[_grey(f"{name} (paper, ScanNet)")] + [_grey(_f(v[k])) for k in keys] + ["", ""] for name, v in PAPER_MAIN.items()]
+    return _table(["method"] + [HEADERS[k] for k in keys] + ["2D from", "scenes"], body)
 
 
 def ablation_table(ab: Ablation, means: dict[str, dict]) -> str:
@@ -259,8 +263,8 @@ def paper_markdown(rows: list[dict], title: str) -> tuple[str, list[dict]]:
         "for reference only: another dataset, a larger network trained far longer. Compare directions, not values. "
         "Best of ours per column in bold.\n",
         "## Main comparison (the paper's Table 1 layout)\n", main_table(means), "",
-        "2D columns: depth rendered from each method's mesh, except planesweep-tsdf and vf-stage1-tsdf, which score "
-        "their own (masked) depth maps, as in the leaderboard.\n",
+        "`2D from`: the 2D columns score the method's own depth maps (`own depth`) or depth rendered from its mesh at "
+        "the GT cameras (`mesh`), as in the leaderboard. L1 is over observed GT voxels; Acc, Comp and F-score at 5 cm.\n",
     ]
     for ab in ABLATIONS:
         parts += [f"## {ab.title}\n", ablation_table(ab, means), ""]

@@ -10,7 +10,8 @@ def main(args) -> int:
     from methods.base import available_methods
 
     rows = []
-    for name, cls in available_methods().items():
+    methods = available_methods()
+    for name, cls in methods.items():
         if isinstance(cls, Exception):
             rows.append((name, "no", "", f"failed to load ({type(cls).__name__}: {cls})"))
             continue
@@ -22,4 +23,7 @@ def main(args) -> int:
         print(f"{name:<{width}}  {ok:<9}  {desc}")
         if why:
             print(f"{'':<{width}}  {'':<9}  why not: {why}")
+        variants = getattr(methods[name], "variant_names", ())
+        if variants:
+            print(f"{'':<{width}}  {'':<9}  variants: {', '.join(f'{name}:{v}' for v in variants)}")
     return 0

@@ -140,6 +140,7 @@ class VolumeFusion(Method):
     description = "VolumeFusion (ICCV 2021): stage-1 MVS with overlap mask, PosedConv volumetric fusion to a TSDF"
     task = "volumefusion"
     arch_fields = {"stage1": STAGE1_FIELDS, "stage2": STAGE2_FIELDS}  # a checkpoint must match these
+    variant_names = tuple(v for v in VARIANTS if v)
 
     def __init__(self, variant=None, device="cpu", checkpoint=None, config=None, config_path=None, **options):
         if variant not in VARIANTS:
