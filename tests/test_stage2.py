@@ -118,3 +118,18 @@ def test_method_reconstructs_a_scene_from_a_checkpoint_and_refuses_a_mismatched_
     assert np.all((scene.poses[:, :3, 3] >= lo) & (scene.poses[:, :3, 3] <= hi))
     with pytest.raises(CheckpointError, match="rotation"):
         load_method("volumefusion:conv3d", checkpoint=str(path))
+
+
+def test_tsdf_loss_averages_over_the_voxels_each_reading_names():
+    from methods.volumefusion.model import tsdf_loss
+
+    # a 2 x 1 x 4 crop (z last): column 0 observed (free space -1, then the surface), column 1 never observed
+    gt = torch.tensor([[[-1.0, -1.0, 0.0, 1.0]], [[1.0, 1.0, 1.0, 1.0]]])
+    pred = torch.zeros_like(gt)  # errors: column 0 -> 1, 1, 0, 1; column 1 -> 1 each
+    # all: 7 / 8. atlas: observed (3 voxels, error 2) + outside column (4 voxels, error 4) -> 6 / 7;
+    # the unobserved voxel of column 0 (behind the surface) is left out
+    assert tsdf_loss(pred, gt, "all").item() == pytest.approx(7 / 8)
+    assert tsdf_loss(pred, gt, "atlas").item() == pytest.approx(6 / 7)
+    assert tsdf_loss(pred, gt, "balanced").item() == pytest.approx(2 / 3 + 1.0)
+    with pytest.raises(ValueError, match="tsdf_loss_voxels"):
+        tsdf_loss(pred, gt, "some")

@@ -27,5 +27,5 @@ class AtlasTask:
         dtype = next(net.parameters()).dtype
         # Atlas sees the reference images only (no neighbours, no stereo)
         out = model(b["images"][:, 0].to(dtype), b["K"].to(dtype), b["cam_to_world"][:, 0], batch_grid(b))
-        lt = tsdf_loss(out["tsdf"], b["gt_tsdf"])
+        lt = tsdf_loss(out["tsdf"], b["gt_tsdf"], cfg.stage2.tsdf_loss_voxels)
         return cfg.stage2.gamma_tsdf * lt, {"loss_tsdf": float(lt.detach())}

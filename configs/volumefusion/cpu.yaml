@@ -20,8 +20,8 @@ stage1:
   fusion_bounds_margin: 0.25
 stage2:
   voxel_size: 0.08         # paper 0.04
-  train_volume: [64, 40, 64]     # paper 160 x 64 x 160 (at 4 cm)
-  test_volume: [96, 48, 96]
+  train_volume: [48, 48, 40]     # x, y, z with z up (ScanNet, synthetic); paper 160 x 160 x 48 at 4 cm (supplement)
+  test_volume: [96, 96, 48]      # cap of the scene-sized test grid
   views_per_volume: 8      # paper 15
   kernel_size: 3
   rotation: discrete
@@ -32,6 +32,7 @@ stage2:
   hourglass_stacks: 2      # paper 3
   trunc_voxels: 3.0
   gamma_tsdf: 2.0
+  tsdf_loss_voxels: balanced  # not in the paper; atlas (paper.yaml) taught "all empty" in 800 CPU steps
   chunk_voxels: 64
   chunk_overlap: 8
   view_mean: observed     # views per voxel (Atlas's average); "all" divides by N as Sec. 3.2 reads
@@ -41,6 +42,6 @@ stage2:
   frames_stride: 1         # every frame is a reference at test time
 train:
   epochs: 20               # paper 100
-  lr: 1.0e-3               # paper 1e-4 (smaller batches, shorter schedule)
+  lr: 1.0e-3               # paper 1e-4 (smaller batches, shorter schedule); the shipped stage-2 models used 3e-3
   lr_halve_at: 0.5
   batch_size: 1

@@ -19,8 +19,8 @@ stage1:
   fusion_bounds_margin: 0.25  # m around the predicted points (as gt-tsdf)
 stage2:
   voxel_size: 0.04         # 4 cm, Sec. 4.1
-  train_volume: [160, 64, 160]   # Sec. 4.1 (supplement: 160 x 160 x 48)
-  test_volume: [416, 128, 416]   # Sec. 4.1 (supplement: 640 x 640 x 128)
+  train_volume: [160, 160, 48]   # supplement, x y z with z up as ScanNet (Sec. 4.1 prints 160 x 64 x 160, y up)
+  test_volume: [416, 416, 128]   # Sec. 4.1's sizes in z-up order (supplement: 640 x 640 x 128)
   views_per_volume: 15     # 15 references + 30 neighbours = 45 images per GPU, Sec. 4.1
   kernel_size: 3           # w, Sec. 3.2
   rotation: discrete       # PosedConv, Sec. 3.2 / supplement Alg. 1-3
@@ -31,6 +31,7 @@ stage2:
   hourglass_stacks: 3
   trunc_voxels: 3.0
   gamma_tsdf: 2.0          # gamma, Sec. 3.3
+  tsdf_loss_voxels: atlas  # observed voxels + never-observed z columns, as Atlas (the paper is silent)
   chunk_voxels: 96         # test-time chunks (bounded memory), not in the paper
   chunk_overlap: 8
   view_mean: observed     # views per voxel (Atlas's average); "all" divides by N as Sec. 3.2 reads

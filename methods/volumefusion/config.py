@@ -45,6 +45,10 @@ class Stage2Config:
     hourglass_stacks: int = 3  # stacked hourglass TSDF head
     trunc_voxels: float = 3.0  # GT TSDF truncation in voxels (Atlas)
     gamma_tsdf: float = 2.0  # gamma, weight of L_TSDF, Sec. 3.3
+    # voxels L_TSDF averages over (the paper is silent): all (every voxel of the crop) | atlas
+    # (observed voxels and columns never observed along the vertical z axis, one mean, as
+    # Atlas's TSDFHead) | balanced (those two sets averaged apart, then summed with equal weight)
+    tsdf_loss_voxels: str = "atlas"
     chunk_voxels: int = 96  # test-time chunk edge (voxels) for bounded memory
     chunk_overlap: int = 8  # overlap between chunks (voxels)
     view_mean: str = "observed"  # mean over views: observed (views whose frustum holds the voxel, as Atlas) | all (N, Sec. 3.2 literally)

@@ -17,10 +17,31 @@ from methods.volumefusion.stage2 import Stage2Net
 from methods.volumefusion.volume import VoxelGrid
 
 
-def tsdf_loss(pred: torch.Tensor, gt: torch.Tensor) -> torch.Tensor:
-    """L_TSDF = sum |TSDF~ - TSDF| over the voxels of the volume, normalised by their count
-    (the mean, so that gamma keeps its balance at any volume size). X x Y x Z inputs."""
-    return (pred - gt.to(pred.dtype)).abs().mean()
+TSDF_LOSS_VOXELS = ("all", "atlas", "balanced")
+
+
+def tsdf_loss(pred: torch.Tensor, gt: torch.Tensor, voxels: str = "atlas") -> torch.Tensor:
+    """L_TSDF = mean |TSDF~ - TSDF| over the chosen voxels of an X x Y x Z crop (a mean, so
+    that gamma keeps its balance at any crop size). GT in Atlas's convention (1 unobserved).
+
+    all: every voxel. atlas: observed voxels (GT < 1) and the columns along z (vertical)
+    that no camera observed at all, i.e. outside the room, as Atlas's TSDFHead; voxels
+    behind surfaces that nothing saw are left out. balanced: the mean over the observed
+    voxels plus the mean over those outside columns, so that a crop that is mostly outside
+    (a crop at a wall) does not teach "everything is empty"."""
+    gt = gt.to(pred.dtype)
+    err = (pred - gt).abs()
+    if voxels == "all":
+        return err.mean()
+    if voxels not in TSDF_LOSS_VOXELS:
+        raise ValueError(f"stage2.tsdf_loss_voxels must be one of {TSDF_LOSS_VOXELS}, got {voxels!r}")
+    observed = gt < 1
+    outside = (gt >= 1).all(dim=-1, keepdim=True).expand_as(gt)
+    if voxels == "atlas":
+        mask = observed | outside
+        return err[mask].mean() if bool(mask.any()) else err.sum() * 0
+    parts = [err[m].mean() for m in (observed, outside) if bool(m.any())]
+    return sum(parts) if parts else err.sum() * 0
 
 
 class VolumeFusionNet(nn.Module):
@@ -67,6 +88,6 @@ def volumefusion_loss(out: dict, gt_depth: torch.Tensor, gt_tsdf: torch.Tensor, 
     """alpha L_Z + beta L_M + gamma L_TSDF (1.0, 0.5, 2.0 in the paper). gt_depth: V x h x w
     at the feature resolution; gt_tsdf: X x Y x Z. Returns (total, parts)."""
     l1, parts = stage1_loss(out, gt_depth, out["ref_to_src"], cfg.stage1)
-    lt = tsdf_loss(out["tsdf"], gt_tsdf)
+    lt = tsdf_loss(out["tsdf"], gt_tsdf, cfg.stage2.tsdf_loss_voxels)
     total = l1 + cfg.stage2.gamma_tsdf * lt
     return total, {**parts, "loss_tsdf": float(lt.detach())}
