@@ -133,3 +133,18 @@ def test_tsdf_loss_averages_over_the_voxels_each_reading_names():
     assert tsdf_loss(pred, gt, "balanced").item() == pytest.approx(2 / 3 + 1.0)
     with pytest.raises(ValueError, match="tsdf_loss_voxels"):
         tsdf_loss(pred, gt, "some")
+
+
+@pytest.mark.parametrize("name", ["volumefusion", "volumefusion:conv3d", "volumefusion:rot-interp",
+                                  "volumefusion:no-mask", "volumefusion:no-depth", "atlas"])
+def test_every_learned_method_ships_a_checkpoint_of_its_own_variant(name):
+    from methods.base import load_method
+
+    m = load_method(name)  # the default checkpoint: a shipped file whose architecture fits the variant
+    assert m.checkpoint is not None and m.checkpoint.endswith("_cpu.pt")
+    if name.startswith("volumefusion"):
+        from methods.checkpoint import load_checkpoint
+
+        trained = load_checkpoint(m.checkpoint)["config"]["stage2"]
+        for field in ("rotation", "use_mask", "use_depth"):
+            assert trained[field] == getattr(m.config.stage2, field), field  # trained as the variant it plays
