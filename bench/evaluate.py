@@ -118,8 +118,10 @@ def evaluate(recon, scene: Scene, cfg: EvalConfig = EvalConfig(), device: str = 
     eval_idx = set(eval_frame_indices(scene, cfg))
     # frames stream through: only per-frame rows are kept, never a scene's depth maps
     source = recon.depth_source or ("method" if recon.depths else ("mesh" if has_mesh else "none"))
-    if source not in ("method", "mesh", "none") or (source == "mesh" and not has_mesh):
-        raise ValueError(f"Reconstruction.depth_source {source!r}: expected 'method', or 'mesh' with a mesh")
+    if source not in ("method", "mesh", "none"):
+        raise ValueError(f"Reconstruction.depth_source {source!r}: expected 'method' or 'mesh'")
+    if source == "mesh" and not has_mesh:
+        source = "none"  # an empty mesh: already the scene's failure
     own_rows, mesh_rows, cameras = [], [], []
     n_own = 0
     for i, frame in enumerate(tqdm(scene, total=len(scene), desc=f"evaluate {scene.name}", leave=False, disable=not progress)):
