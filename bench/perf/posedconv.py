@@ -118,7 +118,7 @@ def main(args) -> int:
 
         t_naive = _timed(run(naive), args.repeats)
         t_posed = _timed(run(posed), args.repeats)
-        del vols
+        vols.clear()  # free the views before the lazy pass
 
         def lazy():  # views produced one at a time, as Stage2Net.unified_volume does
             K_rot = layer.rotated_kernels(R)
