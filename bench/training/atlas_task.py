@@ -6,7 +6,7 @@ import torch
 
 from bench.training import DataArgs
 from bench.training.stage2_task import volume_datasets
-from bench.training.volume_data import batch_grid, unbatch
+from bench.training.volume_data import batch_grid, model_dtype, unbatch
 from methods.atlas import ARCH_FIELDS, AtlasNet
 from methods.volumefusion.model import tsdf_loss
 
@@ -23,8 +23,7 @@ class AtlasTask:
 
     def compute_loss(self, model, batch, cfg):
         b = unbatch(batch)
-        net = model.module if hasattr(model, "module") else model
-        dtype = next(net.parameters()).dtype
+        dtype = model_dtype(model)
         # Atlas sees the reference images only (no neighbours, no stereo)
         out = model(b["images"][:, 0].to(dtype), b["K"].to(dtype), b["cam_to_world"][:, 0], batch_grid(b))
         lt = tsdf_loss(out["tsdf"], b["gt_tsdf"], cfg.stage2.tsdf_loss_voxels)

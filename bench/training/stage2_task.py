@@ -7,7 +7,7 @@ import torch
 
 from bench.training import DataArgs
 from bench.training.data import open_scenes
-from bench.training.volume_data import VolumeDataset, batch_grid, unbatch
+from bench.training.volume_data import VolumeDataset, batch_grid, model_dtype, unbatch
 from methods.volumefusion.model import VolumeFusionNet, volumefusion_loss
 from methods.volumefusion.vf_method import VolumeFusion
 
@@ -40,7 +40,6 @@ class Stage2Task:
 
     def compute_loss(self, model, batch, cfg):
         b = unbatch(batch)
-        net = model.module if hasattr(model, "module") else model
-        dtype = next(net.parameters()).dtype
+        dtype = model_dtype(model)
         out = model(b["images"].to(dtype), b["K"].to(dtype), b["cam_to_world"], batch_grid(b))
         return volumefusion_loss(out, b["gt_depth"].to(dtype), b["gt_tsdf"], cfg)

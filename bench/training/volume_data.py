@@ -142,6 +142,12 @@ def batch_grid(batch: dict):
     return VoxelGrid(tuple(float(x) for x in origin), float(vs), shape)
 
 
+def model_dtype(model) -> torch.dtype:
+    """The dtype the model (or the module inside its DDP wrapper) computes in."""
+    net = model.module if hasattr(model, "module") else model
+    return next(net.parameters()).dtype
+
+
 def unbatch(batch: dict) -> dict:
     """Drop the collate's leading batch dimension of 1 (a sample is one scene volume)."""
     b = batch["gt_tsdf"]
