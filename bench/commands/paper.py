@@ -31,12 +31,12 @@ def add_arguments(p) -> None:
 
 
 def main(args) -> int:
-    from reports.io import load_rows, write_text
+    from reports.io import write_text
     from reports.paper import PAPER_METHODS, markdown_to_html, paper_markdown
 
     names = [n.strip() for n in args.methods.split(",") if n.strip()] if args.methods else list(PAPER_METHODS)
     code, out, report = run.run_methods(args, names)
-    rows = [r for r in load_rows(out) if r.get("dataset") == report["dataset"] and r.get("protocol") == args.protocol
+    rows = [r for r in report["rows"] if r.get("dataset") == report["dataset"] and r.get("protocol") == args.protocol
             and r.get("convention") == args.convention and r.get("method") in names]
     title = f"VolumeFusion's tables on {report['dataset']} (protocol {args.protocol}, convention {args.convention})"
     md, verdicts = paper_markdown(rows, title)
