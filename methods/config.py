@@ -74,7 +74,12 @@ def from_dict(cls, data: dict, where: str = "config"):
     for f in dataclasses.fields(cls):
         if f.name in data:
             kwargs[f.name] = _coerce(hints[f.name], data[f.name], f"{where}.{f.name}")
-    return cls(**kwargs)
+    try:
+        return cls(**kwargs)
+    except ConfigError:
+        raise
+    except (ValueError, TypeError) as e:  # a dataclass's own checks (__post_init__)
+        raise ConfigError(f"{where}: {e}") from None
 
 
 def _set_dotted(d: dict, key: str, value) -> None:

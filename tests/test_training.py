@@ -67,7 +67,8 @@ def test_run_writes_checkpoints_log_config_and_curves_and_halves_lr(tmp_path):
         assert math.isfinite(float(rows[-1][key])), key
     ck = load_checkpoint(out / "last.pt", task="volumefusion-stage1")
     assert ck["epoch"] == 2 and ck["step"] == 4 and ck["config"]["stage1"]["depth_planes"] == 8
-    assert load_checkpoint(out / "best.pt")["best_val"] == min(float(r["val_loss"]) for r in rows)
+    # stage 1's best.pt is chosen by validation depth accuracy, not by the loss
+    assert load_checkpoint(out / "best.pt")["best_val"] == min(float(r["val_abs_rel"]) for r in rows)
     cfg = yaml.safe_load((out / "config.yaml").read_text())
     assert cfg["stage1"]["image_height"] == 32 and cfg["train"]["epochs"] == 2
     assert (out / "curves.png").read_bytes()[:8] == b"\x89PNG\r\n\x1a\n"
@@ -152,8 +153,8 @@ def test_warm_start_copies_stage1_weights_into_volumefusion_and_the_backbone_int
 def test_train_init_warm_starts_the_run_and_is_recorded_in_its_config(tmp_path):
     _train(tmp_path / "a", max_steps=1)
     src = load_checkpoint(tmp_path / "a" / "last.pt")["model"]
-    _train(tmp_path / "b", max_steps=0, extra=["train.epochs=0", f"train.init={tmp_path / 'a' / 'last.pt'}"])
-    # zero epochs: the saved config says where the weights came from; one step: they start there
+    _train(tmp_path / "b", max_steps=1, extra=[f"train.init={tmp_path / 'a' / 'last.pt'}"])
+    # the saved config says where the weights came from; with lr 0 they stay where they start
     saved = yaml.safe_load((tmp_path / "b" / "config.yaml").read_text())
     assert saved["train"]["init"] == str(tmp_path / "a" / "last.pt")
     torch.set_num_threads(1)
@@ -180,3 +181,37 @@ def test_stage2_and_atlas_training_give_the_same_loss_at_step_k_with_one_seed(tm
     assert runs[0]["step"] == runs[1]["step"] == 3
     for k, v in runs[0]["model"].items():
         assert torch.equal(v, runs[1]["model"][k]), k
+
+
+def test_cosine_schedule_runs_from_lr_to_lr_min_after_warm_up():
+    from bench.training.loop import lr_at_step
+    from methods.volumefusion.config import TrainConfig, VolumeFusionConfig
+
+    cfg = VolumeFusionConfig(train=TrainConfig(lr=1e-3, lr_min=1e-5, lr_schedule="cosine", warmup_steps=10))
+    lrs = [lr_at_step(cfg, 0, k, 111) for k in range(111)]
+    assert lrs[0] == pytest.approx(1e-4) and lrs[9] == pytest.approx(1e-3)  # linear warm-up
+    assert lrs[10] == pytest.approx(1e-3) and lrs[-1] == pytest.approx(1e-5)
+    assert lrs[60] == pytest.approx((1e-3 + 1e-5) / 2)  # half way down the cosine
+    assert all(a >= b for a, b in zip(lrs[10:], lrs[11:]))
+
+
+def test_ema_checkpoint_holds_the_averaged_weights_and_resumes_exactly(tmp_path):
+    ema = ["train.ema_decay=0.5", "train.lr_schedule=cosine", "train.augment=true"]
+    straight = _train(tmp_path / "s", max_steps=3, extra=ema)
+    _train(tmp_path / "r", max_steps=1, extra=ema)
+    resumed = _train(tmp_path / "r", max_steps=3, resume=True, extra=ema)
+    assert resumed["digest"] == straight["digest"]
+    ck = load_checkpoint(tmp_path / "s" / "last.pt")
+    raw, avg = ck["train_model"], ck["model"]
+    moved = [k for k in raw if raw[k].is_floating_point() and not torch.equal(raw[k], avg[k])]
+    assert moved, "the EMA weights equal the trained ones: no averaging happened"
+
+
+@pytest.mark.parametrize("field, value", [("epochs", "-1"), ("lr", ".inf"), ("lr", "-0.001"),
+                                          ("precision", "fp8"), ("ema_decay", "1.0")])
+def test_a_bad_training_value_is_refused_when_the_config_loads(field, value):
+    from methods.config import load_config
+    from methods.volumefusion.config import VolumeFusionConfig
+
+    with pytest.raises(ValueError, match=f"train: {field}"):
+        load_config(VolumeFusionConfig, "volumefusion/cpu.yaml", [f"train.{field}={value}"])

@@ -32,6 +32,8 @@ def add_arguments(p) -> None:
     p.add_argument("--max-steps", type=int, default=0, help="stop after this many optimiser steps (0 = all epochs)")
     p.add_argument("--seed", type=int, default=None, help="overrides train.seed")
     p.add_argument("--threads", type=int, default=0, help="torch CPU threads (0 = torch's default)")
+    p.add_argument("--precision", default=None, choices=("auto", "fp32", "bf16", "fp16"),
+                   help="overrides train.precision: auto = bf16 where the CPU or GPU computes it fast, else fp32")
     p.add_argument("--no-progress", action="store_true", help="no progress bars")
     p.add_argument("--debug", action="store_true", help="show tracebacks")
 
@@ -49,6 +51,8 @@ def main(args) -> int:
     overrides = list(args.overrides)
     if args.seed is not None:
         overrides.append(f"train.seed={args.seed}")
+    if args.precision is not None:
+        overrides.append(f"train.precision={args.precision}")
     cfg = load_config(VolumeFusionConfig, args.config, overrides)
     data = DataArgs(dataset=args.dataset, root=args.root, split_train=args.split_train, split_val=args.split_val,
                     data_dir=args.data_dir, scenes=args.scenes, max_frames=args.max_frames,

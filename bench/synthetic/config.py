@@ -16,8 +16,8 @@ SPLIT_OFFSET = {name: i * SPLIT_STRIDE for i, name in enumerate(SPLITS)}
 @dataclass
 class SyntheticConfig:
     seed: int = 0
-    train_scenes: int = 40
-    val_scenes: int = 6
+    train_scenes: int = 100
+    val_scenes: int = 10
     test_scenes: int = 8
     frames: int = 50                  # key frames per scene
     color_hw: tuple[int, int] = (480, 640)   # ScanNet colour as Atlas resizes it (968 x 1296 raw)

@@ -121,8 +121,14 @@ def write_scene(scans_dir: str | Path, name: str, seed: int, cfg: SyntheticConfi
     return final
 
 
+# Scene i of a split depends on the seed and the settings, never on how many scenes the
+# split has: the counts stay out of VERSION, so growing a split only renders the new scenes.
+SCENE_COUNT_FIELDS = tuple(f"{split}_scenes" for split in ("train", "val", "test"))
+
+
 def version_text(cfg: SyntheticConfig) -> str:
-    return json.dumps({"generator": GENERATOR_VERSION, "config": dataclasses.asdict(cfg)}, sort_keys=True) + "\n"
+    settings = {k: v for k, v in dataclasses.asdict(cfg).items() if k not in SCENE_COUNT_FIELDS}
+    return json.dumps({"generator": GENERATOR_VERSION, "config": settings}, sort_keys=True) + "\n"
 
 
 def _check_version(root: Path, cfg: SyntheticConfig, regenerate: bool) -> None:

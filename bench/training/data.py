@@ -75,13 +75,46 @@ def stage1_sample(ref, srcs, image_hw: tuple[int, int], stride: int) -> dict[str
     }
 
 
+# training augmentation (train.augment): each image's exposure gain is drawn from
+# exp(N(0, EXPOSURE_LOG_STD)) (auto-exposure drifts between frames), each sample's
+# colour balance per channel from 1 + U(-COLOUR_JITTER, COLOUR_JITTER)
+EXPOSURE_LOG_STD = 0.15
+COLOUR_JITTER = 0.08
+
+
+def jitter_colours(imgs: torch.Tensor, generator: torch.Generator | None = None) -> torch.Tensor:
+    """V x 3 x H x W images in [0, 1] with a random exposure gain per image and one random
+    colour balance for all, clamped to [0, 1]."""
+    v = imgs.shape[0]
+    gain = torch.exp(torch.randn(v, 1, 1, 1, generator=generator) * EXPOSURE_LOG_STD)
+    balance = 1.0 + (torch.rand(1, 3, 1, 1, generator=generator) * 2 - 1) * COLOUR_JITTER
+    return (imgs * gain * balance).clamp(0.0, 1.0)
+
+
+def augment_sample(sample: dict[str, torch.Tensor], generator: torch.Generator) -> dict[str, torch.Tensor]:
+    """Colour jitter of all views and, with probability 1/2, the neighbours in reverse
+    order (the cost volume stacks them in order: the network must not learn which side
+    comes first)."""
+    imgs = jitter_colours(torch.cat([sample["ref_img"][None], sample["src_imgs"]]), generator)
+    sample = dict(sample, ref_img=imgs[0], src_imgs=imgs[1:])
+    if torch.rand((), generator=generator) < 0.5:
+        sample["src_imgs"] = sample["src_imgs"].flip(0)
+        sample["ref_to_src"] = sample["ref_to_src"].flip(0)
+    return sample
+
+
 class TripletDataset(Dataset):
     """Reference-neighbour samples of `stage1_sample` over scenes (deterministic order:
-    scene by scene, frame by frame). cfg: Stage1Config."""
+    scene by scene, frame by frame). cfg: Stage1Config; augment: `augment_sample` on each
+    item, drawn from (seed, epoch, item), so a resumed run draws what a straight one does
+    (the training loop calls `set_epoch`)."""
 
-    def __init__(self, scenes: list[Scene], cfg):
+    def __init__(self, scenes: list[Scene], cfg, augment: bool = False, seed: int = 0):
         self.scenes = scenes
         self.cfg = cfg
+        self.augment = augment
+        self.seed = seed
+        self.epoch = 0
         offsets = list(cfg.neighbours)
         self.items: list[tuple[int, int, list[int]]] = []
         for si, scene in enumerate(scenes):
@@ -93,6 +126,9 @@ class TripletDataset(Dataset):
     def __len__(self) -> int:
         return len(self.items)
 
+    def set_epoch(self, epoch: int) -> None:
+        self.epoch = epoch
+
     def __getitem__(self, i: int) -> dict[str, torch.Tensor]:
         si, n, nbrs = self.items[i]
         scene = self.scenes[si]
@@ -100,5 +136,8 @@ class TripletDataset(Dataset):
             scene.frame(n), [scene.frame(j) for j in nbrs], (self.cfg.image_height, self.cfg.image_width),
             self.cfg.feature_stride,
         )
+        if self.augment:
+            g = torch.Generator().manual_seed((self.seed * 1_000_003 + self.epoch) * 10_000_019 + i)
+            sample = augment_sample(sample, g)
         sample["index"] = torch.tensor([si, n])
         return sample

@@ -1,11 +1,15 @@
 """The generic training loop shared by every learned method (see bench/training/__init__.py).
 
 Seeded (same seed: same initial weights, same batches, same loss at step k); Adam at
-cfg.train.lr, halved from epoch round(epochs * lr_halve_at) on (the paper: 1e-4, halved
-after 50 of 100 epochs); validation loss every epoch; `log.csv` (one row per epoch),
-`curves.png`, `config.yaml`, `last.pt` (every epoch and at a --max-steps stop) and
-`best.pt` (lowest validation loss) under the output folder; exact resume from `last.pt`,
-also mid-epoch.
+cfg.train.lr, either halved from epoch round(epochs * lr_halve_at) on (the paper: 1e-4,
+halved after 50 of 100 epochs) or on a per-step cosine down to lr_min; the forward pass
+in cfg.train.precision (bf16 autocast where the hardware has it, `methods.precision`);
+an optional EMA of the weights (`torch.optim.swa_utils.AveragedModel`), which is what is
+validated and what `model` of a checkpoint holds; validation every epoch; `log.csv` (one
+row per epoch), `curves.png`, `config.yaml`, `last.pt` (every epoch, every
+checkpoint_minutes and at a --max-steps stop) and `best.pt` (best validation value of
+the task's `select_metric`, lowest wins; default the loss) under the output folder; exact resume from
+`last.pt`, also mid-epoch.
 
 Distributed data parallel when launched by torchrun (WORLD_SIZE > 1): gloo on CPU, nccl
 on CUDA (device cuda:LOCAL_RANK), a DistributedSampler per split; rank 0 writes the files.
@@ -13,7 +17,6 @@ At the end each rank's weight digest is gathered into `ddp_replicas.json`.
 """
 from __future__ import annotations
 
-import contextlib
 import csv
 import dataclasses
 import hashlib
@@ -33,6 +36,7 @@ from tqdm import tqdm
 
 from bench.training import DataArgs, TrainTask
 from methods.checkpoint import check_config, load_checkpoint, load_matching_state, load_model_state, save_checkpoint
+from methods.precision import autocast, resolve_precision
 
 
 def plain_config(cfg) -> dict:
@@ -50,10 +54,32 @@ def state_digest(model: torch.nn.Module) -> str:
 
 
 def lr_at_epoch(cfg, epoch: int) -> float:
-    """Adam's learning rate in epoch `epoch` (0-based): halved once the first
-    round(epochs * lr_halve_at) epochs are done (paper: after 50 of 100)."""
+    """Adam's learning rate in epoch `epoch` (0-based) under the `halve` schedule: halved
+    once the first round(epochs * lr_halve_at) epochs are done (paper: after 50 of 100)."""
     halve = int(round(cfg.train.epochs * cfg.train.lr_halve_at))
     return cfg.train.lr * (0.5 if epoch >= halve else 1.0)
+
+
+def lr_at_step(cfg, epoch: int, step: int, total_steps: int) -> float:
+    """The learning rate of optimiser step `step` (0-based) in epoch `epoch`: the `halve`
+    schedule by epoch, or `cosine`: a linear warm-up over warmup_steps, then a cosine
+    from lr to lr_min at the last of total_steps."""
+    t = cfg.train
+    if t.lr_schedule == "halve":
+        return lr_at_epoch(cfg, epoch)
+    if step < t.warmup_steps:
+        return t.lr * (step + 1) / t.warmup_steps
+    span = max(total_steps - t.warmup_steps - 1, 1)
+    progress = min(max(step - t.warmup_steps, 0) / span, 1.0)
+    return t.lr_min + (t.lr - t.lr_min) * 0.5 * (1.0 + math.cos(math.pi * progress))
+
+
+def even_subset(dataset, n: int):
+    """n evenly spaced items of `dataset` (all of it when n is 0 or >= its length)."""
+    if n <= 0 or n >= len(dataset):
+        return dataset
+    idx = sorted({int(round(i * (len(dataset) - 1) / max(n - 1, 1))) for i in range(n)})
+    return torch.utils.data.Subset(dataset, idx)
 
 
 def _atomic_write(path: Path, data: bytes) -> None:
@@ -141,7 +167,7 @@ class Trainer:
             torch.cuda.set_device(torch.device(device))
         self.device = torch.device(device)
         self.progress = progress and self.rank == 0
-        self.amp = bool(cfg.train.amp) and self.device.type == "cuda"
+        self.precision = resolve_precision(cfg.train.precision, self.device)
 
     # ------------------------------------------------------------------ set-up
     def _init_distributed(self) -> None:
@@ -162,6 +188,8 @@ class Trainer:
             dataset, num_replicas=self.world, rank=self.rank, shuffle=shuffle, seed=self.cfg.train.seed, drop_last=False
         )
         sampler.set_epoch(epoch)
+        if hasattr(dataset, "set_epoch"):  # per-epoch augmentation draws
+            dataset.set_epoch(epoch)
         bs = self.cfg.train.batch_size
         indices = list(sampler)
         n_batches = math.ceil(len(indices) / bs)
@@ -171,7 +199,8 @@ class Trainer:
         return loader, n_batches
 
     # ------------------------------------------------------------------ checkpoints
-    def _save(self, name: str, model, optimizer, scaler, epoch: int, batch_in_epoch: int, step: int, best: float):
+    def _save(self, name: str, model, ema, optimizer, scaler, epoch: int, batch_in_epoch: int, step: int,
+              best: float):
         extra = {
             "optimizer": optimizer.state_dict(),
             "scaler": scaler.state_dict(),
@@ -183,8 +212,12 @@ class Trainer:
         }
         if self.device.type == "cuda":
             extra["rng_cuda"] = torch.cuda.get_rng_state(self.device)
-        save_checkpoint(self.out / name, task=self.task.name, config=plain_config(self.cfg),
-                        model=model.state_dict(), **extra)
+        weights = model.state_dict()
+        if ema is not None:  # `model` is what inference loads: the averaged weights
+            extra["ema"] = ema.state_dict()
+            extra["train_model"] = weights
+            weights = ema.module.state_dict()
+        save_checkpoint(self.out / name, task=self.task.name, config=plain_config(self.cfg), model=weights, **extra)
 
     def _check_fits(self, ckpt: dict, path: Path) -> None:
         fields = getattr(self.task, "arch_fields", None)
@@ -218,14 +251,25 @@ class Trainer:
                       + (f" (as {prefix}*)" if prefix else ""))
         model = model.to(self.device)
         optimizer = torch.optim.Adam(model.parameters(), lr=cfg.train.lr)
-        scaler = torch.amp.GradScaler("cuda", enabled=self.amp)
+        scaler = torch.amp.GradScaler("cuda", enabled=self.precision == "fp16")
+        ema = None
+        if cfg.train.ema_decay > 0:
+            from torch.optim.swa_utils import AveragedModel, get_ema_multi_avg_fn
+
+            ema = AveragedModel(model, multi_avg_fn=get_ema_multi_avg_fn(cfg.train.ema_decay), use_buffers=True)
+        val_ds = even_subset(val_ds, cfg.train.val_samples)
+        select = getattr(self.task, "select_metric", "loss")
         epoch, skip, step, best = 0, 0, 0, math.inf
         rows: list[dict] = []
         last = self.out / "last.pt"
         if self.resume and last.exists():
             ckpt = load_checkpoint(last, task=self.task.name, map_location=self.device)
             self._check_fits(ckpt, last)
-            load_model_state(model, ckpt["model"], last)
+            load_model_state(model, ckpt.get("train_model", ckpt["model"]), last)
+            if ema is not None:
+                if "ema" not in ckpt:
+                    raise ValueError(f"{last} was trained without train.ema_decay: resume it with the same config")
+                ema.load_state_dict(ckpt["ema"])
             optimizer.load_state_dict(ckpt["optimizer"])
             scaler.load_state_dict(ckpt["scaler"])
             epoch, skip, step = int(ckpt["epoch"]), int(ckpt["batch_in_epoch"]), int(ckpt["step"])
@@ -245,12 +289,12 @@ class Trainer:
             )
         summary = {"steps": step, "epochs_done": epoch}
         stopped = False
+        total_steps = cfg.train.epochs * self._loader(train_ds, 0, shuffle=True)[1]
+        last_save = time.monotonic()
         while epoch < cfg.train.epochs and not stopped:
-            lr = lr_at_epoch(cfg, epoch)
-            for g in optimizer.param_groups:
-                g["lr"] = lr
             loader, n_batches = self._loader(train_ds, epoch, shuffle=True, skip_batches=skip)
             net.train()
+            lr = lr_at_step(cfg, epoch, step, total_steps)
             sums: dict[str, float] = {}
             count, seen = 0, 0
             t0 = time.perf_counter()
@@ -258,8 +302,11 @@ class Trainer:
                        unit="batch", disable=not self.progress, leave=False)
             b = skip
             for batch in bar:
+                lr = lr_at_step(cfg, epoch, step, total_steps)
+                for g in optimizer.param_groups:
+                    g["lr"] = lr
                 batch = _to_device(batch, self.device)
-                with torch.autocast("cuda") if self.amp else contextlib.nullcontext():
+                with autocast(self.device, self.precision):
                     loss, parts = self.task.compute_loss(net, batch, cfg)
                 if not torch.isfinite(loss):
                     raise FloatingPointError(f"non-finite training loss at step {step} (epoch {epoch + 1})")
@@ -270,6 +317,8 @@ class Trainer:
                     torch.nn.utils.clip_grad_norm_(model.parameters(), cfg.train.grad_clip)
                 scaler.step(optimizer)
                 scaler.update()
+                if ema is not None:
+                    ema.update_parameters(model)
                 step += 1
                 b += 1
                 n = int(next(iter(batch.values())).shape[0])
@@ -277,16 +326,20 @@ class Trainer:
                 for k, v in {"loss": float(loss.detach()), **parts}.items():
                     sums[k] = sums.get(k, 0.0) + v
                 count += 1
-                bar.set_postfix(loss=f"{float(loss.detach()):.4f}")
+                bar.set_postfix(loss=f"{float(loss.detach()):.4f}", lr=f"{lr:.2e}")
                 if self.max_steps and step >= self.max_steps:
                     stopped = True
                     break
+                minutes = cfg.train.checkpoint_minutes
+                if minutes and time.monotonic() - last_save > 60 * minutes and b < n_batches and self.rank == 0:
+                    self._save("last.pt", model, ema, optimizer, scaler, epoch, b, step, best)
+                    last_save = time.monotonic()
             bar.close()
             seconds = time.perf_counter() - t0
             train_means, _ = self._reduce_mean({k: v / max(count, 1) for k, v in sums.items()}, float(count))
             _, total_seen = self._reduce_mean({"n": 1.0}, float(seen))  # samples of all ranks
             epoch_done = b >= n_batches
-            val = self.validate(net, val_ds, epoch)
+            val = self.validate(ema.module if ema is not None else net, val_ds, epoch)
             row = {"epoch": epoch + (1 if epoch_done else b / n_batches), "step": step, "lr": lr,
                    "train_loss": train_means.get("loss", math.nan)}
             row.update({f"train_{k}": v for k, v in train_means.items() if k != "loss"})
@@ -296,13 +349,15 @@ class Trainer:
             row["samples_per_s"] = round(total_seen / seconds, 4) if seconds > 0 else math.nan
             rows.append(row)
             next_epoch, next_skip = (epoch + 1, 0) if epoch_done else (epoch, b)
-            improved = math.isfinite(row["val_loss"]) and row["val_loss"] < best
+            score = val.get(select, math.nan)
+            improved = math.isfinite(score) and score < best
             if improved:
-                best = row["val_loss"]
+                best = score
             if self.rank == 0:
-                self._save("last.pt", model, optimizer, scaler, next_epoch, next_skip, step, best)
+                self._save("last.pt", model, ema, optimizer, scaler, next_epoch, next_skip, step, best)
+                last_save = time.monotonic()
                 if improved:
-                    self._save("best.pt", model, optimizer, scaler, next_epoch, next_skip, step, best)
+                    self._save("best.pt", model, ema, optimizer, scaler, next_epoch, next_skip, step, best)
                 write_csv(self.out / "log.csv", rows)
                 plot_curves(self.out / "curves.png", rows)
                 if self.progress:
@@ -320,7 +375,7 @@ class Trainer:
                     print(f"warning: DDP replicas disagree: {digests}")
             summary["replica_digests"] = digests
         summary["digest"] = state_digest(model)
-        self.model = model
+        self.model = ema.module if ema is not None else model
         return summary
 
     @torch.no_grad()
@@ -336,7 +391,8 @@ class Trainer:
         for batch in tqdm(loader, total=n_batches, desc="validation", unit="batch", disable=not self.progress,
                           leave=False):
             batch = _to_device(batch, self.device)
-            loss, parts = self.task.compute_loss(module, batch, self.cfg)
+            with autocast(self.device, self.precision):
+                loss, parts = self.task.compute_loss(module, batch, self.cfg)
             for k, v in {"loss": float(loss), **parts}.items():
                 sums[k] = sums.get(k, 0.0) + v
             count += 1

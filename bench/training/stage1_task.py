@@ -14,13 +14,17 @@ class Stage1Task:
     name = "volumefusion-stage1"
     # config fields a checkpoint must share with the config it is resumed or used with
     arch_fields = {"stage1": ARCH_FIELDS}
+    # best.pt: the lowest validation AbsRel on the GT overlap mask (depth accuracy decides
+    # what fusion makes of the depth; the loss mixes it with the mask)
+    select_metric = "abs_rel"
 
     def build_model(self, cfg) -> torch.nn.Module:
         return Stage1Net(cfg.stage1)
 
     def build_datasets(self, cfg, data: DataArgs):
         hw = (cfg.stage1.image_height, cfg.stage1.image_width)
-        train = TripletDataset(open_scenes(data, data.split_train, hw), cfg.stage1)
+        train = TripletDataset(open_scenes(data, data.split_train, hw), cfg.stage1, augment=cfg.train.augment,
+                              seed=cfg.train.seed)
         val = TripletDataset(open_scenes(data, data.split_val, hw), cfg.stage1)
         if len(train) == 0:
             raise ValueError(f"{data.dataset} split {data.split_train}: no reference frame with both neighbours")

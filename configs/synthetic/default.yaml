@@ -1,8 +1,8 @@
 # The built-in synthetic benchmark (bench/synthetic). Generated on first use into
 # ~/.cache/reconbench/synthetic (or $RECONBENCH_DATA, or --data-dir).
 seed: 0
-train_scenes: 40
-val_scenes: 6
+train_scenes: 100        # stage-1 val tracks train from about this many rooms
+val_scenes: 10
 test_scenes: 8
 frames: 50                 # key frames per scene
 color_hw: [480, 640]       # ScanNet colour as Atlas resizes it

@@ -1,11 +1,11 @@
 # A small VolumeFusion that trains and runs on two CPU cores. Same structure as paper.yaml;
 # only sizes shrink. Each change from the paper is named.
 stage1:
-  image_height: 96         # paper 480
-  image_width: 128         # paper 640
-  feature_stride: 4        # as paper: depth at 24 x 32
+  image_height: 192        # paper 480; at 96 x 128 a 10 % depth change moved matches by 0.06 feature px
+  image_width: 256         # paper 640
+  feature_stride: 4        # as paper: depth at 48 x 64
   feature_channels: 8      # paper 32
-  depth_planes: 32         # paper 48
+  depth_planes: 48         # as paper
   z_min: 0.5               # as paper
   neighbours: [-1, 1]      # as paper
   hourglass_channels: 8    # paper 32

@@ -59,20 +59,60 @@ class Stage2Config:
     norm: str = "group"
 
 
+LR_SCHEDULES = ("halve", "cosine")
+
+
 @dataclass
 class TrainConfig:
     epochs: int = 100  # Sec. 4.1
-    lr: float = 1e-4  # Adam, Sec. 4.1
+    lr: float = 1e-4  # Sec. 4.1 (the optimiser, Adam, is ours: the paper names none)
+    lr_schedule: str = "halve"  # halve: once, at lr_halve_at (Sec. 4.1) | cosine: per step down to lr_min (ours)
     lr_halve_at: float = 0.5  # halved after 50 of 100 epochs (fraction of epochs)
+    lr_min: float = 1e-5  # cosine: the last step's lr
+    warmup_steps: int = 0  # cosine: linear warm-up from 0 over this many steps
+    ema_decay: float = 0.0  # exponential moving average of the weights, evaluated and shipped; 0 = off (ours)
+    augment: bool = False  # colour / exposure jitter per image and neighbour-order swaps (ours)
+    precision: str = "auto"  # auto | fp32 | bf16 | fp16 (methods.precision): auto = bf16 where it is fast
     batch_size: int = 1
     seed: int = 0
     num_workers: int = 0
     train_scenes: int = 0  # 0 = every scene of the split
     val_every: int = 1
-    amp: bool = False  # mixed precision (CUDA only)
+    val_samples: int = 0  # validate on this many evenly spaced samples of the val split; 0 = all
+    checkpoint_minutes: float = 5.0  # last.pt is also written mid-epoch at this interval (0 = epoch ends only)
     grad_clip: float = 0.0
     frames_per_scene: int = 0  # 0 = all frames
     init: str = ""  # warm start: a checkpoint whose matching tensors initialise the model (e.g. stage 1); "" = none
+
+    def __post_init__(self):
+        import math
+
+        from methods.precision import PRECISIONS
+
+        def bad(msg):
+            raise ValueError(f"train: {msg}")
+
+        if self.epochs < 1:
+            bad(f"epochs must be >= 1, got {self.epochs}")
+        if self.batch_size < 1:
+            bad(f"batch_size must be >= 1, got {self.batch_size}")
+        for name in ("lr", "lr_min"):
+            v = getattr(self, name)
+            if not (math.isfinite(v) and v >= 0):
+                bad(f"{name} must be a finite number >= 0, got {v}")
+        if not 0.0 <= self.lr_halve_at <= 1.0:
+            bad(f"lr_halve_at must be a fraction in [0, 1], got {self.lr_halve_at}")
+        if not 0.0 <= self.ema_decay < 1.0:
+            bad(f"ema_decay must be in [0, 1), got {self.ema_decay}")
+        if self.lr_schedule not in LR_SCHEDULES:
+            bad(f"lr_schedule must be one of {', '.join(LR_SCHEDULES)}, got {self.lr_schedule!r}")
+        if self.precision not in PRECISIONS:
+            bad(f"precision must be one of {', '.join(PRECISIONS)}, got {self.precision!r}")
+        for name in ("warmup_steps", "val_samples", "num_workers", "train_scenes", "frames_per_scene"):
+            if getattr(self, name) < 0:
+                bad(f"{name} must be >= 0, got {getattr(self, name)}")
+        if self.val_every < 1 or not math.isfinite(self.checkpoint_minutes) or self.checkpoint_minutes < 0:
+            bad("val_every must be >= 1 and checkpoint_minutes a finite number >= 0")
 
 
 @dataclass
@@ -80,3 +120,17 @@ class VolumeFusionConfig:
     stage1: Stage1Config = field(default_factory=Stage1Config)
     stage2: Stage2Config = field(default_factory=Stage2Config)
     train: TrainConfig = field(default_factory=TrainConfig)
+
+
+def saved_config(saved: dict, where: str) -> VolumeFusionConfig:
+    """The VolumeFusionConfig a checkpoint was trained with. Checkpoints written before
+    `train.precision` replaced `train.amp` (a CUDA-only switch) still load."""
+    from methods.config import from_dict
+
+    saved = dict(saved)
+    if "amp" in saved.get("train", {}):
+        train = dict(saved["train"])
+        amp = train.pop("amp")
+        train.setdefault("precision", "fp16" if amp else "fp32")
+        saved["train"] = train
+    return from_dict(VolumeFusionConfig, saved, where=where)

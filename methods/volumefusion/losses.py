@@ -59,5 +59,17 @@ def stage1_loss(out: dict, gt_depth: torch.Tensor, ref_to_src: torch.Tensor, cfg
     lz = depth_loss(out["depth"], gt_depth, gt_mask, cfg.smooth_l1_beta)
     lm = mask_loss(out["mask_prob"], gt_mask, known)
     total = cfg.alpha_depth * lz + cfg.beta_mask * lm
-    parts = {"loss_depth": float(lz.detach()), "loss_mask": float(lm.detach()), "gt_overlap": float(gt_mask.mean())}
+    parts = {"loss_depth": float(lz.detach()), "loss_mask": float(lm.detach()), "gt_overlap": float(gt_mask.mean()),
+             **depth_accuracy(out["depth"].detach(), gt_depth, gt_mask)}
     return total, parts
+
+
+def depth_accuracy(depth: torch.Tensor, gt_depth: torch.Tensor, gt_mask: torch.Tensor) -> dict[str, float]:
+    """AbsRel |z - z~| / z~ and the share of pixels within 5 % (max(z / z~, z~ / z) < 1.05)
+    over the GT overlap mask (B x h x w inputs); NaN when the mask is empty."""
+    m = (gt_mask > 0) & (gt_depth > 0) & (depth > 0)
+    if not bool(m.any()):
+        return {"abs_rel": float("nan"), "within_5pct": float("nan")}
+    z, gt = depth[m].double(), gt_depth[m].double()
+    ratio = torch.maximum(z / gt, gt / z)
+    return {"abs_rel": float(((z - gt).abs() / gt).mean()), "within_5pct": float((ratio < 1.05).double().mean())}

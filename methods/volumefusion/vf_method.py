@@ -24,7 +24,7 @@ import torch
 from geometry.tsdf import tsdf_to_mesh
 from geometry.types import Scene, TSDFVolume
 from methods.base import DepthPrediction, Method, Reconstruction
-from methods.volumefusion.config import Stage2Config, VolumeFusionConfig
+from methods.volumefusion.config import Stage2Config, VolumeFusionConfig, saved_config
 from methods.volumefusion.stage1 import ARCH_FIELDS as STAGE1_FIELDS
 from methods.volumefusion.stage2 import ARCH_FIELDS as STAGE2_FIELDS
 from methods.volumefusion.volume import VoxelGrid, chunks, scene_grid
@@ -55,7 +55,7 @@ def resolve_config_and_checkpoint(method, checkpoint, config, config_path, optio
     else the checkpoint's own; else `config_path` / the cpu config. Variant overrides of
     Stage2Config apply on top and must agree with a checkpoint's architecture."""
     from methods.checkpoint import check_config, load_checkpoint
-    from methods.config import from_dict, load_config
+    from methods.config import load_config
 
     if options:
         raise ValueError(f"{method.name}: unknown options {sorted(options)}")
@@ -66,7 +66,7 @@ def resolve_config_and_checkpoint(method, checkpoint, config, config_path, optio
     elif isinstance(config, (str, Path)):
         cfg = load_config(VolumeFusionConfig, config)
     elif ckpt is not None:
-        cfg = from_dict(VolumeFusionConfig, ckpt["config"], where=str(path))
+        cfg = saved_config(ckpt["config"], where=str(path))
     else:
         cfg = load_config(VolumeFusionConfig, config_path or DEFAULT_CONFIG)
     overrides = VARIANTS.get(method.variant, {}) if method.task == "volumefusion" else {}
