@@ -15,6 +15,7 @@ import torch.nn as nn
 
 from geometry.types import Scene
 from methods.base import Method, Reconstruction
+from methods.precision import autocast, resolve_precision
 from methods.volumefusion.cost_volume import scale_K_torch
 from methods.volumefusion.features import FeatureExtractor
 from methods.volumefusion.hourglass import StackedHourglass3D
@@ -54,8 +55,9 @@ class AtlasNet(nn.Module):
             count = count + valid.to(dt)
         return acc / count.clamp(min=1), count
 
-    def forward(self, images, K, cam_to_world, grid: VoxelGrid) -> dict:
-        f, K_feat = self.image_features(images, K)
+    def forward(self, images, K, cam_to_world, grid: VoxelGrid, image_features=None) -> dict:
+        """`image_features`: (features, K_feat) when already known (a frozen extractor's cache)."""
+        f, K_feat = self.image_features(images, K) if image_features is None else image_features
         vol, count = self.volume(f, K_feat, cam_to_world, grid)
         return {"tsdf": torch.tanh(self.head(vol.unsqueeze(0))["tsdf"][0, 0]), "count": count}
 
@@ -86,7 +88,8 @@ class Atlas(Method):
     arch_fields = ARCH_FIELDS
     checkpoint_stem = "atlas"
 
-    def __init__(self, variant=None, device="cpu", checkpoint=None, config=None, config_path=None, **options):
+    def __init__(self, variant=None, device="cpu", checkpoint=None, config=None, config_path=None, precision="auto",
+                 **options):
         from methods.volumefusion import vf_method
 
         if variant is not None:
@@ -94,6 +97,7 @@ class Atlas(Method):
         cfg, ckpt_path, state = vf_method.resolve_config_and_checkpoint(self, checkpoint, config, config_path, options)
         super().__init__(variant, device, ckpt_path, cfg)
         self._state = state
+        self.precision = resolve_precision(precision, device)
 
     @classmethod
     def availability(cls, device: str = "cpu") -> tuple[bool, str]:
@@ -117,14 +121,15 @@ class Atlas(Method):
         cfg = self.config
         net = self.build()
         views = vf_method.load_views(scene, cfg, self.device)
-        with torch.no_grad():
+        with torch.no_grad(), autocast(self.device, self.precision):
             feats, K_feat = [], []
             for i in range(views.images.shape[0]):
                 f, k = net.image_features(views.images[i : i + 1], views.K[i : i + 1])
                 feats.append(f)
                 K_feat.append(k)
-            feats, K_feat = torch.cat(feats), torch.cat(K_feat)
+            feats, K_feat = torch.cat(feats).float(), torch.cat(K_feat).float()  # fp32 view means
         grid = vf_method.frustum_grid(views.cam_to_world.cpu().numpy(), views.K_np, views.hw, cfg.stage2)
-        out = net.infer(feats, K_feat, views.cam_to_world.to(feats.dtype), grid,
-                        vf_method.scene_chunks(grid, cfg.stage2), progress)
+        with autocast(self.device, self.precision):
+            out = net.infer(feats, K_feat, views.cam_to_world.to(feats.dtype), grid,
+                            vf_method.scene_chunks(grid, cfg.stage2), progress)
         return vf_method.finish(grid, out, info={"frames": len(views.frame_ids)})

@@ -69,6 +69,9 @@ class Method(ABC):
     description: str = ""
     needs_cuda: bool = False
     variant_names: tuple[str, ...] = ()  # what `name:variant` accepts (listed by `reconbench methods`)
+    # learned methods take `precision` (methods.precision: auto | fp32 | bf16 | fp16) and set
+    # this to the resolved one; it is part of the cache key
+    precision: str | None = None
 
     def __init__(self, variant: str | None = None, device: str = "cpu", checkpoint: str | None = None, config=None):
         self.variant = variant
@@ -93,7 +96,10 @@ class Method(ABC):
             cfg = {}
         elif is_dataclass(cfg):
             cfg = asdict(cfg)
-        return {"method": self.display_name, "config": cfg, "checkpoint": self._checkpoint_digest()}
+        out = {"method": self.display_name, "config": cfg, "checkpoint": self._checkpoint_digest()}
+        if self.precision is not None:
+            out["precision"] = self.precision
+        return out
 
     def _checkpoint_digest(self) -> str | None:
         if not self.checkpoint:

@@ -81,7 +81,8 @@ def test_chunked_inference_equals_one_forward_when_one_chunk_covers_the_scene():
 def test_variants_are_config_overrides_of_stage2():
     from methods.volumefusion.vf_method import VolumeFusion
 
-    cfg = load_config(VolumeFusionConfig, "volumefusion/cpu.yaml")
+    # the architecture the shipped checkpoints were trained with (the variants load them)
+    cfg = VolumeFusion(None).config
     assert VolumeFusion("conv3d", config=cfg, checkpoint=None).config.stage2.rotation == "none"
     assert VolumeFusion("rot-interp", config=cfg).config.stage2.rotation == "interp"
     assert VolumeFusion("no-mask", config=cfg).config.stage2.use_mask is False
@@ -120,6 +121,32 @@ def test_method_reconstructs_a_scene_from_a_checkpoint_and_refuses_a_mismatched_
         load_method("volumefusion:conv3d", checkpoint=str(path))
 
 
+def test_the_depth_use_diagnostic_embeds_gt_depth_or_nothing_in_place_of_stage_1s(tmp_path):
+    from bench.synthetic import make_scene
+    from geometry.camera import reproject_depth, scale_intrinsics
+    from methods.base import load_method
+    from methods.checkpoint import save_checkpoint
+    from methods.volumefusion.model import VolumeFusionNet
+    from methods.volumefusion.vf_method import VolumeFusion, load_views
+
+    cfg = load_config(VolumeFusionConfig, "volumefusion/cpu.yaml", TINY)
+    torch.manual_seed(0)
+    path = save_checkpoint(tmp_path / "vf.pt", task="volumefusion", config=asdict(cfg), model=VolumeFusionNet(cfg).state_dict())
+    scene = make_scene(seed=3, n_frames=5, hw=(48, 64))
+    views = load_views(scene, cfg, "cpu")
+    K_feat = torch.from_numpy(np.stack([scale_intrinsics(k, (48, 64), (12, 16)) for k in views.K_np]))
+    stage1 = torch.rand(len(views.frame_ids), 12, 16)
+    gt = VolumeFusion._diagnostic_depths(scene, views, K_feat, stage1, "gt")
+    frame = scene.frame(2)
+    np.testing.assert_array_equal(gt[2].numpy(), reproject_depth(frame.depth, frame.K_depth, K_feat[2].numpy(), (12, 16)))
+    assert torch.all(VolumeFusion._diagnostic_depths(scene, views, K_feat, stage1, "zeros") == 0)
+    method = load_method("volumefusion", checkpoint=str(path), precision="fp32")
+    with_gt, without = (method.reconstruct(scene, embed=e).tsdf.tsdf for e in ("gt", "zeros"))
+    assert not np.array_equal(with_gt, without)  # the depth channel reaches the TSDF
+    with pytest.raises(ValueError, match="embed"):
+        method.reconstruct(scene, embed="lidar")
+
+
 def test_tsdf_loss_averages_over_the_voxels_each_reading_names():
     from methods.volumefusion.model import tsdf_loss
 
@@ -148,3 +175,30 @@ def test_every_learned_method_ships_a_checkpoint_of_its_own_variant(name):
         trained = load_checkpoint(m.checkpoint)["config"]["stage2"]
         for field in ("rotation", "use_mask", "use_depth"):
             assert trained[field] == getattr(m.config.stage2, field), field  # trained as the variant it plays
+
+
+def test_chunked_inference_agrees_with_one_chunk_when_normalisation_does_not_depend_on_the_chunk():
+    # BatchNorm at test time uses its running statistics, the same in every chunk; with
+    # GroupNorm each chunk normalises by its own content and 13 % of the signs flipped here
+    torch.manual_seed(0)
+    grid = VoxelGrid((-1.6, -1.2, 0.2), 0.1, (40, 32, 24))
+    net = Stage2Net(small_stage2(norm="batch", hourglass_stacks=2), 4)
+    feats, depths, T = torch.randn(2, 4, 12, 16), torch.full((2, 12, 16), 1.5), two_cameras().float()
+    with torch.no_grad():
+        for _ in range(3):  # running statistics of something
+            net.train()(feats, K, T, depths, grid)
+    net.eval()
+    whole = net.infer(feats, K, T, depths, grid, chunks(grid.shape, 64, 0))
+    many = chunks(grid.shape, 24, 8)
+    assert len(many) > 8
+    split = net.infer(feats, K, T, depths, grid, many)
+    seen = whole["count"] > 0
+    agree = (torch.sign(whole["tsdf"][seen]) == torch.sign(split["tsdf"][seen])).double().mean()
+    assert agree >= 0.99
+    assert (whole["tsdf"] - split["tsdf"]).abs()[seen].max() < 1e-2
+
+
+def test_a_grid_that_fits_in_one_chunk_is_one_chunk_and_chunk_starts_are_aligned():
+    assert len(chunks((96, 96, 48), 96, 16)) == 1
+    for ch in chunks((200, 97, 48), 96, 16):
+        assert all(b.start % 4 == 0 for b in ch.box)

@@ -215,3 +215,48 @@ def test_a_bad_training_value_is_refused_when_the_config_loads(field, value):
 
     with pytest.raises(ValueError, match=f"train: {field}"):
         load_config(VolumeFusionConfig, "volumefusion/cpu.yaml", [f"train.{field}={value}"])
+
+
+def test_a_frozen_stage_keeps_its_initial_weights_while_the_rest_trains(tmp_path):
+    torch.set_num_threads(1)
+    cfg = load_config(VolumeFusionConfig, "volumefusion/cpu.yaml",
+                      TINY + ["stage2.voxel_size=0.32", "stage2.train_volume=[8,8,8]", "stage2.views_per_volume=2",
+                              "train.freeze=[stage1]"])
+    data = DataArgs(dataset="synthetic-memory", scenes=1, max_frames=6, extra={"samples_per_scene": 1})
+    task = get_task("volumefusion")
+    torch.manual_seed(cfg.train.seed)
+    before = task.build_model(cfg).state_dict()
+    trainer = Trainer(task, cfg, data, tmp_path / "run", max_steps=2, progress=False)
+    trainer.run()
+    after = trainer.model.state_dict()
+    assert all(torch.equal(before[k], after[k]) for k in before if k.startswith("stage1."))
+    assert any(not torch.equal(before[k], after[k]) for k in before if k.startswith("stage2."))
+    with pytest.raises(ValueError, match="not modules"):
+        bad = load_config(VolumeFusionConfig, "volumefusion/cpu.yaml", TINY + ["train.freeze=[stage3]"])
+        Trainer(task, bad, data, tmp_path / "bad", max_steps=1, progress=False).run()
+
+
+@pytest.mark.parametrize("method, part", [("volumefusion", "stage1"), ("atlas", "features")])
+def test_a_frozen_stage_is_computed_once_per_frame_and_the_cache_changes_no_loss(method, part):
+    from torch.utils.data import default_collate
+
+    from bench.training.loop import freeze_modules
+
+    torch.set_num_threads(1)
+    cfg = load_config(VolumeFusionConfig, "volumefusion/cpu.yaml",
+                      TINY + ["stage2.voxel_size=0.32", "stage2.train_volume=[8,8,8]", "stage2.views_per_volume=2",
+                              f"train.freeze=[{part}]"])
+    data = DataArgs(dataset="synthetic-memory", scenes=1, max_frames=6, extra={"samples_per_scene": 1})
+    task = get_task(method)
+    train, _ = task.build_datasets(cfg, data)
+    torch.manual_seed(0)
+    model = task.build_model(cfg)
+    freeze_modules(model, [part])
+    first = default_collate([train[0]])
+    assert first["images"].abs().sum() > 0 and len(task.cache) == 0
+    loss1, _ = task.compute_loss(model, first, cfg)
+    assert len(task.cache) == first["refs"].numel()  # one entry per reference frame
+    again = default_collate([train[0]])
+    assert again["images"].abs().sum() == 0  # cached frames are not read again
+    loss2, _ = task.compute_loss(model, again, cfg)
+    assert torch.equal(loss1.detach(), loss2.detach())

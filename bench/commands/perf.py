@@ -15,6 +15,8 @@ TARGETS: dict[str, str] = {
     "harness": "bench.perf.harness",
     "planesweep": "bench.perf.planesweep",
     "train-stage1": "bench.training.perf",
+    "parallax": "bench.perf.parallax",
+    "depth-use": "bench.perf.depth_use",
 }
 
 

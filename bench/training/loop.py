@@ -74,6 +74,19 @@ def lr_at_step(cfg, epoch: int, step: int, total_steps: int) -> float:
     return t.lr_min + (t.lr - t.lr_min) * 0.5 * (1.0 + math.cos(math.pi * progress))
 
 
+def freeze_modules(model: torch.nn.Module, names) -> list[torch.nn.Module]:
+    """Stop training the child modules `names` (their parameters keep their initial
+    values: no gradient, not in the optimiser; autograd then skips their backward)."""
+    children = dict(model.named_children())
+    unknown = [n for n in names if n not in children]
+    if unknown:
+        raise ValueError(f"train.freeze: {unknown} are not modules of {type(model).__name__} "
+                         f"(it has {', '.join(children)})")
+    for n in names:
+        children[n].requires_grad_(False)
+    return [children[n] for n in names]
+
+
 def even_subset(dataset, n: int):
     """n evenly spaced items of `dataset` (all of it when n is 0 or >= its length)."""
     if n <= 0 or n >= len(dataset):
@@ -249,8 +262,9 @@ class Trainer:
             if self.rank == 0:
                 print(f"initialised {n} of {len(model.state_dict())} tensors from {cfg.train.init}"
                       + (f" (as {prefix}*)" if prefix else ""))
+        frozen = freeze_modules(model, cfg.train.freeze)
         model = model.to(self.device)
-        optimizer = torch.optim.Adam(model.parameters(), lr=cfg.train.lr)
+        optimizer = torch.optim.Adam([p for p in model.parameters() if p.requires_grad], lr=cfg.train.lr)
         scaler = torch.amp.GradScaler("cuda", enabled=self.precision == "fp16")
         ema = None
         if cfg.train.ema_decay > 0:
@@ -294,6 +308,8 @@ class Trainer:
         while epoch < cfg.train.epochs and not stopped:
             loader, n_batches = self._loader(train_ds, epoch, shuffle=True, skip_batches=skip)
             net.train()
+            for m in frozen:  # fixed weights behave as at test time (BatchNorm statistics too)
+                m.eval()
             lr = lr_at_step(cfg, epoch, step, total_steps)
             sums: dict[str, float] = {}
             count, seen = 0, 0

@@ -7,6 +7,7 @@ import torch
 
 from bench.training import DataArgs
 from bench.training.data import open_scenes
+from bench.training.frozen_cache import FrozenFrameCache, frozen
 from bench.training.volume_data import VolumeDataset, batch_grid, model_dtype, unbatch
 from methods.volumefusion.model import VolumeFusionNet, volumefusion_loss
 from methods.volumefusion.vf_method import VolumeFusion
@@ -15,31 +16,55 @@ SAMPLES_PER_SCENE = 4  # crops per scene and epoch
 VAL_SEED_OFFSET = 7919  # validation crops differ from training crops
 
 
-def volume_datasets(cfg, data: DataArgs):
+STAGE1_KEYS = ("features", "K_feat", "depth", "mask_prob", "masked_depth")  # what stage 2 and its loss read
+
+
+def volume_datasets(cfg, data: DataArgs, cache: FrozenFrameCache | None = None):
     hw = (cfg.stage1.image_height, cfg.stage1.image_width)
     train_scenes = open_scenes(data, data.split_train, hw)
     if not train_scenes:
         raise ValueError(f"{data.dataset} split {data.split_train}: no scenes to train on")
     val_scenes = open_scenes(data, data.split_val, hw)
     per_scene = int(data.extra.get("samples_per_scene", SAMPLES_PER_SCENE))
-    return (
+    datasets = (
         VolumeDataset(train_scenes, cfg, per_scene),
         VolumeDataset(val_scenes, cfg, max(1, per_scene // 2), VAL_SEED_OFFSET),
     )
+    for ds in datasets:
+        ds.cached = cache.__contains__ if cache is not None else None
+    return datasets
 
 
 class Stage2Task:
+    """With `train.freeze: [stage1]` the stage-1 outputs of each frame are computed once
+    and cached (FrozenFrameCache), which halves a CPU step."""
+
     name = "volumefusion"
     arch_fields = VolumeFusion.arch_fields  # what a checkpoint must match, one definition
+
+    def __init__(self):
+        self.cache = FrozenFrameCache()
 
     def build_model(self, cfg) -> torch.nn.Module:
         return VolumeFusionNet(cfg)
 
     def build_datasets(self, cfg, data: DataArgs):
-        return volume_datasets(cfg, data)
+        return volume_datasets(cfg, data, self.cache if "stage1" in cfg.train.freeze else None)
 
     def compute_loss(self, model, batch, cfg):
         b = unbatch(batch)
         dtype = model_dtype(model)
-        out = model(b["images"].to(dtype), b["K"].to(dtype), b["cam_to_world"], batch_grid(b))
-        return volumefusion_loss(out, b["gt_depth"].to(dtype), b["gt_tsdf"], cfg)
+        images, K, poses = b["images"].to(dtype), b["K"].to(dtype), b["cam_to_world"]
+        gt_depth = b["gt_depth"].to(dtype)
+        stage1 = None
+        if frozen(model, "stage1"):
+            net = model.module if hasattr(model, "module") else model
+
+            def compute(i):
+                out = net.run_stage1(images[i : i + 1], K[i : i + 1], poses[i : i + 1])
+                return {**{k: out[k] for k in STAGE1_KEYS}, "gt_depth": gt_depth[i : i + 1]}
+
+            stage1 = self.cache.gather(b["scene"], b["refs"].tolist(), compute, images.device)
+            gt_depth = stage1.pop("gt_depth").to(dtype)
+        out = model(images, K, poses, batch_grid(b), stage1=stage1)
+        return volumefusion_loss(out, gt_depth, b["gt_tsdf"], cfg)

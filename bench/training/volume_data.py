@@ -15,7 +15,7 @@ import torch
 from torch.utils.data import Dataset
 
 from bench.training.data import stage1_sample
-from geometry.camera import invert_pose, project_points
+from geometry.camera import invert_pose, project_points, scale_intrinsics
 from geometry.tsdf import fuse_depth_maps
 from geometry.types import Scene, TSDFVolume
 from methods.volumefusion.stage1 import neighbour_indices
@@ -75,12 +75,16 @@ class VolumeDataset(Dataset):
     Items: images V x (1 + S) x 3 x H x W in [0, 1] (reference then neighbours); K V x 3 x 3
     at H x W; cam_to_world V x (1 + S) x 4 x 4 (float64); gt_depth V x h x w at the
     feature resolution; gt_tsdf X x Y x Z; grid_origin (3,) float64 (voxel (0, 0, 0)'s
-    centre); voxel_size () float64."""
+    centre); voxel_size () float64; scene (its name) and refs (V,) the reference frames'
+    indices. `cached((scene name, frame index))`, when set, names references whose stage-1
+    outputs and GT depth a FrozenFrameCache holds: their frames are not read (zeros stand
+    in for images and GT depth)."""
 
     def __init__(self, scenes: list[Scene], cfg, samples_per_scene: int = 4, seed_offset: int = 0):
         self.scenes, self.cfg = scenes, cfg
         self.samples_per_scene = samples_per_scene
         self.seed = cfg.train.seed + seed_offset
+        self.cached = None
         s2 = cfg.stage2
         self.gt = [scene_gt_tsdf(s, s2.voxel_size, s2.trunc_voxels, s2.depth_max) for s in scenes]
         self.surface = []
@@ -116,6 +120,14 @@ class VolumeDataset(Dataset):
         for n in refs:
             nbrs = neighbour_indices(n, len(scene), tuple(s1.neighbours))
             ref, srcs = scene.frame(n), [scene.frame(j) for j in nbrs]
+            if self._cached(scene.name, n):  # the cache holds its outputs and GT depth: no decoding
+                h, w = hw[0] // s1.feature_stride, hw[1] // s1.feature_stride
+                imgs.append(torch.zeros(1 + len(nbrs), 3, *hw))
+                Ks.append(torch.from_numpy(scale_intrinsics(scene.K_color, scene.color_hw, hw).astype(np.float32)))
+                depths.append(torch.zeros(h, w))
+                poses.append(torch.from_numpy(np.stack([scene.poses[j] for j in [n] + nbrs])))
+                continue
+            ref, srcs = scene.frame(n), [scene.frame(j) for j in nbrs]
             sample = stage1_sample(ref, srcs, hw, s1.feature_stride)
             imgs.append(torch.cat([sample["ref_img"][None], sample["src_imgs"]]))
             Ks.append(sample["K"])
@@ -129,7 +141,12 @@ class VolumeDataset(Dataset):
             "gt_tsdf": torch.from_numpy(tsdf),
             "grid_origin": torch.from_numpy(gt.origin + start * gt.voxel_size),
             "voxel_size": torch.tensor(gt.voxel_size, dtype=torch.float64),
+            "scene": scene.name,
+            "refs": torch.tensor(refs, dtype=torch.int64),
         }
+
+    def _cached(self, scene: str, n: int) -> bool:
+        return self.cached is not None and self.cached((scene, int(n)))
 
 
 def batch_grid(batch: dict):

@@ -30,11 +30,12 @@ stage2:
   depth_splat: hard
   hourglass_channels: 8    # paper 32
   hourglass_stacks: 2      # paper 3
+  norm: batch              # ours: test-time statistics that do not depend on the chunk (GroupNorm's do)
   trunc_voxels: 3.0
   gamma_tsdf: 2.0
   tsdf_loss_voxels: balanced  # not in the paper; atlas (paper.yaml) taught "all empty" in 800 CPU steps
-  chunk_voxels: 64
-  chunk_overlap: 8
+  chunk_voxels: 96          # the whole test volume is one chunk: nothing to stitch
+  chunk_overlap: 16
   view_mean: observed     # views per voxel (Atlas's average); "all" divides by N as Sec. 3.2 reads
   frustum_max_depth: 0.0   # 0 = whole frustum, as Sec. 3.2
   bounds_margin: 0.2       # test volume margin (m), not in the paper

@@ -83,6 +83,7 @@ class TrainConfig:
     grad_clip: float = 0.0
     frames_per_scene: int = 0  # 0 = all frames
     init: str = ""  # warm start: a checkpoint whose matching tensors initialise the model (e.g. stage 1); "" = none
+    freeze: tuple[str, ...] = ()  # child modules kept as initialised, e.g. [stage1] (ours: stage 2 on a fixed stage 1)
 
     def __post_init__(self):
         import math

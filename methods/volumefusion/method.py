@@ -21,6 +21,7 @@ from geometry.types import Scene
 from methods.base import DepthPrediction, Method, Reconstruction
 from methods.checkpoint import check_config, load_checkpoint, load_model_state
 from methods.config import from_dict
+from methods.precision import autocast, resolve_precision
 from methods.volumefusion.config import Stage1Config, VolumeFusionConfig
 from methods.volumefusion.stage1 import ARCH_FIELDS, Stage1Net, neighbour_indices
 
@@ -90,7 +91,7 @@ class Stage1TSDF(Method):
     name = "vf-stage1-tsdf"
     description = "VolumeFusion stage-1 masked MVS depth (learned), fused by TSDF integration at 4 cm"
 
-    def __init__(self, variant=None, device="cpu", checkpoint=None, config=None, **options):
+    def __init__(self, variant=None, device="cpu", checkpoint=None, config=None, precision="auto", **options):
         if variant is not None:
             raise ValueError(f"vf-stage1-tsdf has no variants (got {variant!r})")
         path = Path(checkpoint) if checkpoint else STAGE1_CHECKPOINT
@@ -109,6 +110,7 @@ class Stage1TSDF(Method):
             cfg = replace(cfg, **options)
             self.net.cfg = cfg
         super().__init__(None, device, str(path), cfg)
+        self.precision = resolve_precision(precision, device)
 
     @staticmethod
     def _no_checkpoint(path: Path) -> str:
@@ -126,7 +128,8 @@ class Stage1TSDF(Method):
 
     def reconstruct(self, scene: Scene, progress: bool = False) -> Reconstruction:
         cfg: Stage1Config = self.config
-        preds = predict_stage1(self.net, scene, cfg, self.device, progress, desc=f"{self.name} {scene.name}")
+        with autocast(self.device, self.precision):
+            preds = predict_stage1(self.net, scene, cfg, self.device, progress, desc=f"{self.name} {scene.name}")
         frames = [(p["masked_depth"], p["K"], p["cam_to_world"]) for p in preds]
         masked = np.mean([float((p["masked_depth"] > 0).mean()) for p in preds])
         info = {"frames": len(preds), "masked_fraction": float(masked)}

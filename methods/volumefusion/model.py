@@ -78,8 +78,13 @@ class VolumeFusionNet(nn.Module):
         d = s1["masked_depth"] if self.cfg.stage2.use_mask else s1["depth"]
         return d if self.cfg.stage2.depth_splat == "trilinear" else d.detach()
 
-    def forward(self, images, K, cam_to_world, grid: VoxelGrid) -> dict:
-        s1 = self.run_stage1(images, K, cam_to_world)
+    def forward(self, images, K, cam_to_world, grid: VoxelGrid, stage1: dict | None = None) -> dict:
+        """`stage1`: the references' stage-1 outputs when already known (a frozen stage 1's
+        cached features, K_feat, depth, mask_prob, masked_depth): stage 1 is not run."""
+        if stage1 is None:
+            s1 = self.run_stage1(images, K, cam_to_world)
+        else:
+            s1 = {**stage1, "ref_to_src": self.ref_to_src(cam_to_world.double()).to(images.dtype)}
         s2 = self.stage2(s1["features"], s1["K_feat"], cam_to_world[:, 0], self.embedded_depth(s1), grid)
         return {**s1, **s2}
 

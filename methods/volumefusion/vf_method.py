@@ -24,6 +24,7 @@ import torch
 from geometry.tsdf import tsdf_to_mesh
 from geometry.types import Scene, TSDFVolume
 from methods.base import DepthPrediction, Method, Reconstruction
+from methods.precision import autocast, resolve_precision
 from methods.volumefusion.config import Stage2Config, VolumeFusionConfig, saved_config
 from methods.volumefusion.stage1 import ARCH_FIELDS as STAGE1_FIELDS
 from methods.volumefusion.stage2 import ARCH_FIELDS as STAGE2_FIELDS
@@ -135,6 +136,9 @@ def finish(grid: VoxelGrid, out: dict, info: dict, depths: dict | None = None) -
     return Reconstruction(mesh=tsdf_to_mesh(vol), depths=depths or {}, tsdf=vol, info=info, depth_source="mesh")
 
 
+EMBEDDED_DEPTHS = ("stage1", "gt", "zeros")
+
+
 class VolumeFusion(Method):
     name = "volumefusion"
     description = "VolumeFusion (ICCV 2021): stage-1 MVS with overlap mask, PosedConv volumetric fusion to a TSDF"
@@ -142,13 +146,15 @@ class VolumeFusion(Method):
     arch_fields = {"stage1": STAGE1_FIELDS, "stage2": STAGE2_FIELDS}  # a checkpoint must match these
     variant_names = tuple(v for v in VARIANTS if v)
 
-    def __init__(self, variant=None, device="cpu", checkpoint=None, config=None, config_path=None, **options):
+    def __init__(self, variant=None, device="cpu", checkpoint=None, config=None, config_path=None, precision="auto",
+                 **options):
         if variant not in VARIANTS:
             raise ValueError(f"volumefusion: unknown variant {variant!r}; known: {', '.join(v for v in VARIANTS if v)}")
         self.variant = variant
         cfg, ckpt_path, state = resolve_config_and_checkpoint(self, checkpoint, config, config_path, options)
         super().__init__(variant, device, ckpt_path, cfg)
         self._state = state
+        self.precision = resolve_precision(precision, device)
 
     @classmethod
     def availability(cls, device: str = "cpu") -> tuple[bool, str]:
@@ -168,7 +174,15 @@ class VolumeFusion(Method):
         return net.to(self.device).eval()
 
     @torch.no_grad()
-    def reconstruct(self, scene: Scene, progress: bool = False) -> Reconstruction:
+    def reconstruct(self, scene: Scene, progress: bool = False, embed: str = "stage1") -> Reconstruction:
+        """embed: the depth stage 2 embeds: "stage1" (the method), or for diagnostics only
+        (`reconbench perf depth-use`) "gt" (the scene's GT depth) or "zeros" (none)."""
+        if embed not in EMBEDDED_DEPTHS:
+            raise ValueError(f"embed must be one of {EMBEDDED_DEPTHS}, got {embed!r}")
+        with autocast(self.device, self.precision):
+            return self._reconstruct(scene, progress, embed)
+
+    def _reconstruct(self, scene: Scene, progress: bool, embed: str) -> Reconstruction:
         from methods.volumefusion.stage1 import neighbour_indices
 
         cfg = self.config
@@ -186,8 +200,11 @@ class VolumeFusion(Method):
             depths.append(net.embedded_depth(s1))
             masked.append(s1["masked_depth"])
             stage1_depth.append(s1["depth"])
-        feats, K_feat = torch.cat(feats), torch.cat(K_feat)
-        depths, masked = torch.cat(depths), torch.cat(masked)
+        # fp32 between the networks: the view means add up hundreds of views
+        feats, K_feat = torch.cat(feats).float(), torch.cat(K_feat).float()
+        depths, masked = torch.cat(depths).float(), torch.cat(masked).float()
+        if embed != "stage1":
+            depths = self._diagnostic_depths(scene, views, K_feat, depths, embed)
         T = views.cam_to_world.cpu().numpy()
         kf = K_feat.double().cpu().numpy()
         grid = scene_grid(T, [(d, k, t) for d, k, t in zip(masked.cpu().numpy(), kf, T)],
@@ -196,3 +213,16 @@ class VolumeFusion(Method):
         # stage 1's own depth Z~ at the feature resolution: the paper's "before fusion"
         before = {fid: DepthPrediction(d, k) for fid, d, k in zip(views.frame_ids, torch.cat(stage1_depth).float().cpu().numpy(), kf)}
         return finish(grid, out, info={"frames": V, "stage1_masked_fraction": float((masked > 0).float().mean())}, depths=before)
+
+    @staticmethod
+    def _diagnostic_depths(scene: Scene, views: Views, K_feat: torch.Tensor, depths: torch.Tensor, embed: str):
+        """The GT depth of each view at the feature resolution, or zeros, in place of stage 1's."""
+        from geometry.camera import reproject_depth
+
+        if embed == "zeros":
+            return torch.zeros_like(depths)
+        index = {fid: i for i, fid in enumerate(scene.frame_ids)}
+        hw = tuple(depths.shape[-2:])
+        gt = [reproject_depth(f.depth, f.K_depth, k, hw) for f, k in
+              ((scene.frame(index[fid]), k) for fid, k in zip(views.frame_ids, K_feat.double().cpu().numpy()))]
+        return torch.from_numpy(np.stack(gt).astype(np.float32)).to(depths.device)

@@ -163,15 +163,24 @@ class Chunk:
     core_in_chunk: tuple[slice, slice, slice]
 
 
-def chunks(shape: tuple[int, int, int], chunk_voxels: int, overlap: int) -> list[Chunk]:
+def chunks(shape: tuple[int, int, int], chunk_voxels: int, overlap: int, align: int = 4) -> list[Chunk]:
     """Cover a grid with chunks of at most chunk_voxels per axis whose cores tile it
     exactly once; each chunk extends its core by `overlap` voxels on each side (clipped to
-    the grid), so that a network's output near a core's border sees context."""
+    the grid), so that a network's output near a core's border sees context. An axis that
+    fits in chunk_voxels is one span (a grid that fits is one chunk: nothing to stitch).
+    Chunk starts fall on multiples of `align` (the hourglass's 2 stride-2 levels), so a
+    chunk's coarse lattice is the whole grid's: with a normalisation that does not depend
+    on the chunk (BatchNorm at test time) and overlap >= the receptive field, chunked
+    output equals the whole grid's."""
     if chunk_voxels <= 2 * overlap:
         raise ValueError(f"chunk_voxels ({chunk_voxels}) must exceed twice chunk_overlap ({overlap})")
-    core = chunk_voxels - 2 * overlap
+    overlap = -(-overlap // align) * align
+    core = max((chunk_voxels - 2 * overlap) // align * align, align)
     per_axis = []
     for n in shape:
+        if n <= chunk_voxels:
+            per_axis.append([(slice(0, n), slice(0, n), slice(0, n))])
+            continue
         spans = []
         for start in range(0, n, core):
             stop = min(start + core, n)
