@@ -59,7 +59,7 @@ class AtlasNet(nn.Module):
         """`image_features`: (features, K_feat) when already known (a frozen extractor's cache)."""
         f, K_feat = self.image_features(images, K) if image_features is None else image_features
         vol, count = self.volume(f, K_feat, cam_to_world, grid)
-        return {"tsdf": torch.tanh(self.head(vol.unsqueeze(0))["tsdf"][0, 0]), "count": count}
+        return {"tsdf": torch.tanh(self.head(vol.unsqueeze(0))["tsdf"][0, 0].float()), "count": count}
 
     @torch.no_grad()
     def infer(self, features, K_feat, cam_to_world, grid: VoxelGrid, chunks, progress: bool = False) -> dict:
@@ -75,7 +75,7 @@ class AtlasNet(nn.Module):
             if not views:
                 continue
             vol, cnt = self.volume(features, K_feat, cam_to_world, sub, views)
-            out = torch.tanh(self.head(vol.unsqueeze(0))["tsdf"][0, 0])
+            out = torch.tanh(self.head(vol.unsqueeze(0))["tsdf"][0, 0].float())
             tsdf[ch.core] = out[ch.core_in_chunk].float().cpu()
             count[ch.core] = cnt[ch.core_in_chunk].float().cpu()
         return {"tsdf": tsdf, "count": count}

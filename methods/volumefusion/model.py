@@ -29,8 +29,9 @@ def tsdf_loss(pred: torch.Tensor, gt: torch.Tensor, voxels: str = "atlas") -> to
     behind surfaces that nothing saw are left out. balanced: the mean over the observed
     voxels plus the mean over those outside columns, so that a crop that is mostly outside
     (a crop at a wall) does not teach "everything is empty"."""
-    gt = gt.to(pred.dtype)
-    err = (pred - gt).abs()
+    if pred.dtype in (torch.bfloat16, torch.float16):
+        pred = pred.float()  # a mean over 10^5 voxels: never in 8 bits of mantissa
+    err = (pred - gt.to(pred.dtype)).abs()
     if voxels == "all":
         return err.mean()
     if voxels not in TSDF_LOSS_VOXELS:

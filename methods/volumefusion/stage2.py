@@ -84,7 +84,7 @@ class Stage2Net(nn.Module):
 
     def forward(self, features, K_feat, cam_to_world, depths, grid: VoxelGrid) -> dict:
         vu, count = self.unified_volume(features, K_feat, cam_to_world, depths, grid)
-        tsdf = torch.tanh(self.head(vu.unsqueeze(0))["tsdf"][0, 0])
+        tsdf = torch.tanh(self.head(vu.unsqueeze(0))["tsdf"][0, 0].float())
         return {"tsdf": tsdf, "count": count}
 
     @torch.no_grad()
@@ -105,7 +105,7 @@ class Stage2Net(nn.Module):
             if not views:
                 continue
             vu, cnt = self.unified_volume(features, K_feat, cam_to_world, depths, sub, kernels, views)
-            out = torch.tanh(self.head(vu.unsqueeze(0))["tsdf"][0, 0])
+            out = torch.tanh(self.head(vu.unsqueeze(0))["tsdf"][0, 0].float())
             tsdf[ch.core] = out[ch.core_in_chunk].float().cpu()
             count[ch.core] = cnt[ch.core_in_chunk].float().cpu()
         return {"tsdf": tsdf, "count": count}
