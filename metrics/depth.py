@@ -118,12 +118,6 @@ def evaluate_depth_maps(
     return scene, rows
 
 
-def aggregate_frames(frame_rows: list[dict]) -> dict:
-    """Mean over frames of each metric (frames with n_valid = 0 skipped): the per-scene
-    figure of the anchors. Same as metrics.aggregate.scene_mean."""
-    return scene_mean(frame_rows)
-
-
 def evaluate_depth_sources(
     gt_by_frame: Mapping[str, np.ndarray],
     own: Mapping[str, np.ndarray] | None = None,

@@ -217,10 +217,6 @@ def test_planesweep_tsdf_reconstructs_a_tiny_synthetic_room(tiny_synthetic_scene
 
 
 def test_both_classical_methods_run_end_to_end_through_reconbench_run(tmp_path):
-    try:
-        import bench.commands.run  # noqa: F401
-    except ImportError as e:
-        pytest.skip(f"bench.commands.run is not importable yet ({e}): the harness issue adds it")
     import pandas as pd
 
     from bench.cli import main

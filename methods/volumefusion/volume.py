@@ -8,7 +8,6 @@ cam_to_world (4x4), and work on any device.
 """
 from __future__ import annotations
 
-import math
 from dataclasses import dataclass
 
 import numpy as np
@@ -193,14 +192,3 @@ def chunks(shape: tuple[int, int, int], chunk_voxels: int, overlap: int, align: 
             for sz in per_axis[2]:
                 out.append(Chunk((sx[0], sy[0], sz[0]), (sx[1], sy[1], sz[1]), (sx[2], sy[2], sz[2])))
     return out
-
-
-def crop_grid(full: VoxelGrid, centre_m: np.ndarray, shape: tuple[int, int, int]) -> VoxelGrid:
-    """A grid of `shape` voxels on `full`'s lattice, centred near `centre_m` (world xyz)."""
-    idx = np.rint((np.asarray(centre_m) - np.asarray(full.origin)) / full.voxel_size).astype(np.int64) - np.asarray(shape) // 2
-    origin = np.asarray(full.origin) + idx * full.voxel_size
-    return VoxelGrid(tuple(float(x) for x in origin), full.voxel_size, tuple(int(s) for s in shape))
-
-
-def voxel_count(shape) -> int:
-    return int(math.prod(shape))
