@@ -28,6 +28,8 @@ def add_arguments(p) -> None:
     p.add_argument("--threads", type=int, default=2)
     p.add_argument("--device", default="cpu")
     p.add_argument("--seed", type=int, default=0)
+    p.add_argument("--precision", default="fp32,auto",
+                   help="comma-separated precisions, one table each (fp32, bf16, fp16, auto); default %(default)s")
 
 
 def intrinsics(hw) -> np.ndarray:
@@ -63,8 +65,7 @@ def _timed(fn, repeats: int) -> float:
 
 
 def main(args) -> int:
-    from bench.runner import PeakMemory
-    from methods.volumefusion.conv3d import conv3d
+    from methods.precision import autocast, resolve_precision
     from methods.volumefusion.posed_conv import PosedConv
     from methods.volumefusion.volume import VoxelGrid, project_voxels
 
@@ -83,14 +84,29 @@ def main(args) -> int:
     def view(n):  # V_n: features inside the frustum, zero outside
         return torch.randn(C, *shape, device=dev) * masks[n]
 
+    for requested in args.precision.split(","):
+        table(args, resolve_precision(requested.strip(), dev), autocast, layer, x_full, poses, masks, view)
+    return 0
+
+
+def table(args, precision, autocast, layer, x_full, poses, masks, view) -> None:
+    """One table: the timings with the forward pass in `precision`."""
+    from bench.runner import PeakMemory
+    from methods.volumefusion.conv3d import conv3d
+
+    shape, dev, C = tuple(x_full.shape[2:]), x_full.device, x_full.shape[1]
+    ns = [int(n) for n in args.views.split(",")]
+
     def run(fn):
         if args.backward:
             def go():
                 layer.zero_grad()
-                fn().sum().backward()
+                with autocast(dev, precision):
+                    out = fn()
+                out.float().sum().backward()
             return go
         def go():
-            with torch.no_grad():
+            with torch.no_grad(), autocast(dev, precision):
                 fn()
         return go
 
@@ -100,8 +116,8 @@ def main(args) -> int:
     # the fastest single Conv3d here (a batch-of-one volume on CPU otherwise takes PyTorch's slow path)
     t_one = _timed(run(lambda: conv3d(x_full, w, padding=1)), args.repeats)
     mode = "fwd+bwd" if args.backward else "fwd"
-    print(f"PosedConv benchmark ({mode}): C = {C}, volume {shape} at {args.voxel_size} m, rotation {args.rotation}, "
-          f"{args.threads} threads, device {args.device}")
+    print(f"PosedConv benchmark ({mode}, {precision}): C = {C}, volume {shape} at {args.voxel_size} m, "
+          f"rotation {args.rotation}, {args.threads} threads, device {args.device}")
     print(f"one Conv3d {C}->{C} on the whole volume: {t_one * 1000:.0f} ms")
     print("N  frustum%  N x Conv3d (ms, ratio)  PosedConv (ms, ratio)  PosedConv peak MB")
     for n in ns:
@@ -131,4 +147,3 @@ def main(args) -> int:
             run(lazy)()
         print(f"{n:<2} {100 * covered:7.1f}   {t_naive * 1000:8.0f} ({t_naive / t_one:4.1f}x)        "
               f"{t_posed * 1000:8.0f} ({t_posed / t_one:4.1f}x)        {pm.peak_mb:8.1f}")
-    return 0
