@@ -260,3 +260,19 @@ def test_a_frozen_stage_is_computed_once_per_frame_and_the_cache_changes_no_loss
     assert again["images"].abs().sum() == 0  # cached frames are not read again
     loss2, _ = task.compute_loss(model, again, cfg)
     assert torch.equal(loss1.detach(), loss2.detach())
+
+
+def test_training_crops_change_every_epoch_and_validation_crops_never():
+    from bench.training.stage2_task import volume_datasets
+
+    cfg = load_config(VolumeFusionConfig, "volumefusion/cpu.yaml",
+                      TINY + ["stage2.voxel_size=0.32", "stage2.train_volume=[8,8,8]", "stage2.views_per_volume=2"])
+    data = DataArgs(dataset="synthetic-memory", scenes=1, max_frames=6, extra={"samples_per_scene": 2})
+    train, val = volume_datasets(cfg, data)
+    a = [train[i]["grid_origin"] for i in range(2)]
+    assert all(torch.equal(x, train[i]["grid_origin"]) for i, x in enumerate(a))  # same epoch, same crop
+    v = val[0]["grid_origin"]
+    train.set_epoch(1)
+    val.set_epoch(1)
+    assert not all(torch.equal(x, train[i]["grid_origin"]) for i, x in enumerate(a))
+    assert torch.equal(v, val[0]["grid_origin"])

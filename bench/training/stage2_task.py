@@ -27,7 +27,7 @@ def volume_datasets(cfg, data: DataArgs, cache: FrozenFrameCache | None = None):
     val_scenes = open_scenes(data, data.split_val, hw)
     per_scene = int(data.extra.get("samples_per_scene", SAMPLES_PER_SCENE))
     datasets = (
-        VolumeDataset(train_scenes, cfg, per_scene),
+        VolumeDataset(train_scenes, cfg, per_scene, new_crops_each_epoch=True),
         VolumeDataset(val_scenes, cfg, max(1, per_scene // 2), VAL_SEED_OFFSET),
     )
     for ds in datasets:

@@ -70,7 +70,9 @@ def spread(items: list[int], k: int) -> list[int]:
 
 class VolumeDataset(Dataset):
     """`samples_per_scene` crops per scene; item i is the same sample whenever it is read
-    (seeded by cfg.train.seed and i). cfg: VolumeFusionConfig.
+    in the same epoch (seeded by cfg.train.seed, i and, when `new_crops_each_epoch`, the
+    epoch the training loop sets: the training split sees new crops every epoch, the
+    validation split the same ones). cfg: VolumeFusionConfig.
 
     Items: images V x (1 + S) x 3 x H x W in [0, 1] (reference then neighbours); K V x 3 x 3
     at H x W; cam_to_world V x (1 + S) x 4 x 4 (float64); gt_depth V x h x w at the
@@ -80,8 +82,11 @@ class VolumeDataset(Dataset):
     outputs and GT depth a FrozenFrameCache holds: their frames are not read (zeros stand
     in for images and GT depth)."""
 
-    def __init__(self, scenes: list[Scene], cfg, samples_per_scene: int = 4, seed_offset: int = 0):
+    def __init__(self, scenes: list[Scene], cfg, samples_per_scene: int = 4, seed_offset: int = 0,
+                 new_crops_each_epoch: bool = False):
         self.scenes, self.cfg = scenes, cfg
+        self.new_crops_each_epoch = new_crops_each_epoch
+        self.epoch = 0
         self.samples_per_scene = samples_per_scene
         self.seed = cfg.train.seed + seed_offset
         self.cached = None
@@ -97,11 +102,14 @@ class VolumeDataset(Dataset):
     def __len__(self) -> int:
         return len(self.scenes) * self.samples_per_scene
 
+    def set_epoch(self, epoch: int) -> None:
+        self.epoch = epoch
+
     def __getitem__(self, i: int) -> dict[str, torch.Tensor]:
         si = i // self.samples_per_scene
         scene, gt, surface = self.scenes[si], self.gt[si], self.surface[si]
         s1, s2 = self.cfg.stage1, self.cfg.stage2
-        rng = np.random.default_rng([self.seed, i])
+        rng = np.random.default_rng([self.seed, self.epoch, i] if self.new_crops_each_epoch else [self.seed, i])
         shape = tuple(int(v) for v in s2.train_volume)
         views: list[int] = []
         for _ in range(20):  # a centre that some frame looks at (always true for surface voxels seen by GT)
