@@ -5,7 +5,7 @@ import torch
 import torch.nn.functional as F
 from scipy.spatial.transform import Rotation
 
-from methods.volumefusion.posed_conv import PosedConv, interpolation_matrix, sample_points
+from methods.volumefusion.posed_conv import PosedConv, interpolation_matrix, kernel_offsets, sample_points
 
 torch.set_num_threads(1)
 
@@ -14,6 +14,15 @@ def rot_about(axis: int, quarter_turns: int) -> np.ndarray:
     vec = np.zeros(3)
     vec[axis] = quarter_turns * np.pi / 2
     return Rotation.from_rotvec(vec).as_matrix()
+
+
+def rotate_grid(V: torch.Tensor, R: np.ndarray) -> torch.Tensor:
+    """V (... x n x n x n) turned about its centre by R, a signed permutation: out(x) = V(R^T x)."""
+    n = V.shape[-1]
+    c = (n - 1) / 2
+    x = np.stack(np.meshgrid(*[np.arange(n)] * 3, indexing="ij"), -1).reshape(-1, 3)
+    src = np.rint((x - c) @ R + c).astype(int)  # rows: (R^T (x - c))^T + c
+    return V[..., src[:, 0], src[:, 1], src[:, 2]].reshape(V.shape)
 
 
 def rotate_kernel(W: np.ndarray, R: np.ndarray, mode: str) -> np.ndarray:
@@ -62,6 +71,69 @@ def test_interp_rotation_leaves_the_kernel_before_clamping():
     assert np.abs(R @ p).max() > 1.0
     q = sample_points(R, 3, "interp")
     assert q.min() >= 0 and q.max() <= 2
+
+
+def test_discrete_maps_cube_to_ball_and_back_where_interp_clamps():
+    # a 45 degree turn about z, w = 3; kernel voxel (i, j, k) has offset p = (i, j, k) - 1
+    R = Rotation.from_rotvec([0, 0, np.pi / 4]).as_matrix()
+    s = np.sqrt(0.5)
+
+    def at(mode, ijk):
+        return sample_points(R, 3, mode)[np.ravel_multi_index(ijk, (3, 3, 3))]
+
+    # corner (2, 2, 2): p = (1, 1, 1) -> ball p / sqrt 3 -> turned (0, sqrt 2, 1) / sqrt 3 -> cube (0, 1, s)
+    np.testing.assert_allclose(at("discrete", (2, 2, 2)), [1, 2, 1 + s], rtol=0, atol=1e-12)
+    # interp: R p = (0, sqrt 2, 1) leaves the kernel; the nearest point inside is (0, 1, 1)
+    np.testing.assert_allclose(at("interp", (2, 2, 2)), [1, 2, 2], rtol=0, atol=1e-12)
+    # face centre (2, 1, 1): p = (1, 0, 0) turns to (s, s, 0); the ball-to-cube map stretches it
+    # to the edge (1, 1, 0), interp leaves it where it is
+    np.testing.assert_allclose(at("discrete", (2, 1, 1)), [2, 2, 1], rtol=0, atol=1e-12)
+    np.testing.assert_allclose(at("interp", (2, 1, 1)), [1 + s, 1 + s, 1], rtol=0, atol=1e-12)
+    # edges (1, 1, 0) reach the face centre (0, 1, 0) in both modes; the centre stays
+    np.testing.assert_allclose(at("discrete", (2, 2, 1)), [1, 2, 1], rtol=0, atol=1e-12)
+    np.testing.assert_allclose(at("discrete", (1, 1, 1)), [1, 1, 1], rtol=0, atol=0)
+
+
+@pytest.mark.parametrize("mode", ["discrete", "interp"])
+@pytest.mark.parametrize("axis", [0, 1, 2])
+@pytest.mark.parametrize("turns", [1, 3])
+def test_posedconv_of_the_scene_turned_with_camera_n_is_the_turned_posedconv(mode, axis, turns):
+    # camera 1 in any orientation defines the world; camera n is camera 1 turned by R (world
+    # frame): R_n = R R_1. A scene seen by camera n as camera 1 sees V is V turned by R, and
+    # its PosedConv (kernel W^R_n) must be camera 1's PosedConv (kernel W) turned by R.
+    # Half turns are their own inverse, so quarter turns pin the direction of R_(1->n).
+    torch.manual_seed(0)
+    layer = PosedConv(2, 3, 3, rotation=mode, bias=False).double()
+    R1 = Rotation.random(random_state=5).as_matrix()
+    R = rot_about(axis, turns)
+    cams = np.stack([R1, R @ R1])
+    V = torch.randn(2, 7, 7, 7, dtype=torch.float64)
+    zero = torch.zeros_like(V)  # an empty view adds nothing: each output is one view's / 2
+    by_1 = layer(torch.stack([V, zero]), cams)
+    by_n = layer(torch.stack([zero, rotate_grid(V, R)]), cams)
+    torch.testing.assert_close(by_n, rotate_grid(by_1, R), rtol=0, atol=1e-12)
+
+
+def test_interp_posedconv_is_equivariant_under_a_generic_rotation_inside_the_kernels_ball():
+    # a linear reservoir kernel W(p) = a . p + b, interpolated exactly wherever interp need not
+    # clamp (|p| <= r), and a point feature at the grid centre (turned, it stays): conv(V, W)(x)
+    # = W(-x), so the scene turned with camera n must give W(-R^T x) there
+    w, r, n = 5, 2, 9
+    layer = PosedConv(1, 1, w, rotation="interp", bias=False).double()
+    a, b = np.array([0.3, -0.7, 0.5]), 0.2
+    with torch.no_grad():
+        layer.weight.copy_(torch.from_numpy(kernel_offsets(w) @ a + b).reshape(1, 1, w, w, w))
+    R1 = Rotation.random(random_state=6).as_matrix()
+    R = Rotation.from_rotvec([0.3, -0.5, 0.4]).as_matrix()
+    V = torch.zeros(2, 1, n, n, n, dtype=torch.float64)
+    V[1, 0, n // 2, n // 2, n // 2] = 1.0
+    out = 2 * layer(V, np.stack([R1, R @ R1]))[0]
+    x = kernel_offsets(n)  # offsets from the centre of the 9^3 grid
+    inside = np.linalg.norm(x, axis=1) <= r
+    got = out.detach().reshape(-1).numpy()[inside]
+    want = (-x[inside] @ R) @ a + b  # W(-R^T x)
+    np.testing.assert_allclose(got, want, rtol=0, atol=1e-12)
+    assert inside.sum() == 33  # the ball of radius 2: every voxel within 2 of the centre
 
 
 @pytest.mark.parametrize("mode", ["discrete", "interp", "none"])
