@@ -33,8 +33,8 @@ class Stage1Config:
 @dataclass
 class Stage2Config:
     voxel_size: float = 0.04  # 4 cm, Sec. 4.1
-    train_volume: tuple[int, int, int] = (160, 64, 160)  # Vx, Vy, Vz for training, Sec. 4.1
-    test_volume: tuple[int, int, int] = (416, 128, 416)  # test volume, Sec. 4.1 (supplement: 640x640x128)
+    train_volume: tuple[int, int, int] = (160, 160, 48)  # Vx, Vy, Vz with z up, supplement (Sec. 4.1 prints y up)
+    test_volume: tuple[int, int, int] = (416, 416, 128)  # Sec. 4.1 with z up (supplement: 640x640x128)
     views_per_volume: int = 15  # references per training sample (15 refs + 30 neighbours), Sec. 4.1
     kernel_size: int = 3  # w, odd, PosedConv reservoir kernel, Sec. 3.2
     rotation: str = "discrete"  # discrete | interp | none (PosedConv / Rot interp / 3D Conv ablation)
