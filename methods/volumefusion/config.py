@@ -1,7 +1,8 @@
 """Typed configuration of VolumeFusion and the Atlas-style baseline.
 
-Defaults are the paper's values (see ../shared/PAPER.md, configs/volumefusion/paper.yaml);
-configs/volumefusion/cpu.yaml shrinks them so that training runs on two CPU cores.
+The defaults are configs/volumefusion/paper.yaml (tested equal): each comment says "paper"
+with the section that gives the value, or "ours" with the reason (readings of the paper:
+docs/paper-readings.md). configs/volumefusion/cpu.yaml shrinks them for two CPU cores.
 """
 from __future__ import annotations
 
@@ -10,53 +11,56 @@ from dataclasses import dataclass, field
 
 @dataclass
 class Stage1Config:
-    image_height: int = 480  # input resolution, Sec. 4.1
-    image_width: int = 640
-    feature_stride: int = 4  # features, depth and mask at 1/4 resolution (120 x 160)
-    feature_channels: int = 32  # C, Sec. 3.1
-    depth_planes: int = 48  # D, Sec. 3.1
-    z_min: float = 0.5  # z_min (m): plane d at z_min * D / d, Sec. 3.1
-    neighbours: tuple[int, ...] = (-1, 1)  # views n-1 and n+1 beside the reference n
-    hourglass_channels: int = 32  # width of the cost-aggregation hourglass
-    hourglass_stacks: int = 3  # stacked hourglass (PSMNet style)
-    mask_threshold: float = 0.5  # Z^ = Z~ where M~ > 0.5, Sec. 3.1
-    alpha_depth: float = 1.0  # alpha, weight of L_Z, Sec. 3.3
-    beta_mask: float = 0.5  # beta, weight of L_M, Sec. 3.3
-    norm: str = "group"  # BatchNorm has no CPU sync for DDP; GroupNorm works everywhere
-    smooth_l1_beta: float = 1.0  # smooth L1 of L_Z, Sec. 3.1 (threshold not given: the usual 1.0)
-    fusion_voxel_size: float = 0.04  # vf-stage1-tsdf: TSDF integration at 4 cm, Sec. 4.1
-    fusion_trunc_voxels: float = 3.0  # truncation of that integration, in voxels (Atlas)
-    fusion_depth_max: float = 5.0  # m; depths beyond are not integrated (as planesweep-tsdf)
-    fusion_bounds_margin: float = 0.25  # m around the predicted points (as gt-tsdf: holds the band)
+    image_height: int = 480  # paper: input 480 (H) x 640 (W), Sec. 4.1
+    image_width: int = 640  # paper: Sec. 4.1
+    feature_stride: int = 4  # paper: features, depth and mask at 1/4 resolution (120 x 160), Sec. 4.1
+    feature_channels: int = 32  # paper: C = 32 (cost volume 96 = 3C), supplement C
+    depth_planes: int = 48  # paper: D = 48, Sec. 3.1
+    z_min: float = 0.5  # paper: z_min (m), plane d at z_min * D / d, Sec. 3.1
+    neighbours: tuple[int, ...] = (-1, 1)  # paper: views n-1 and n+1 beside the reference n, Sec. 3.1
+    hourglass_channels: int = 32  # ours: the cost-aggregation hourglass's width is not given; C
+    hourglass_stacks: int = 3  # ours: stacked hourglass (PSMNet style), no count given
+    mask_threshold: float = 0.5  # ours: Z^ = Z~ where M~ > threshold; the paper gives no value
+    alpha_depth: float = 1.0  # paper: alpha, weight of L_Z, Sec. 3.4
+    beta_mask: float = 0.5  # paper: beta, weight of L_M, Sec. 3.4
+    norm: str = "group"  # ours: BatchNorm has no CPU sync for DDP; GroupNorm works everywhere
+    smooth_l1_beta: float = 1.0  # ours: smooth L1 of L_Z (Sec. 3.1) has no threshold given: the usual 1.0
+    fusion_voxel_size: float = 0.04  # ours: vf-stage1-tsdf (not in the paper) integrates at stage 2's 4 cm
+    fusion_trunc_voxels: float = 3.0  # ours: truncation of that integration, in voxels (Atlas)
+    fusion_depth_max: float = 5.0  # ours: m; depths beyond are not integrated (as planesweep-tsdf)
+    fusion_bounds_margin: float = 0.25  # ours: m around the predicted points (as gt-tsdf: holds the band)
 
 
 @dataclass
 class Stage2Config:
-    voxel_size: float = 0.04  # 4 cm, Sec. 4.1
-    train_volume: tuple[int, int, int] = (160, 160, 48)  # Vx, Vy, Vz with z up, supplement (Sec. 4.1 prints y up)
-    test_volume: tuple[int, int, int] = (416, 416, 128)  # Sec. 4.1 with z up (supplement: 640x640x128)
-    views_per_volume: int = 15  # references per training sample (15 refs + 30 neighbours), Sec. 4.1
-    kernel_size: int = 3  # w, odd, PosedConv reservoir kernel, Sec. 3.2
-    rotation: str = "discrete"  # discrete | interp | none (PosedConv / Rot interp / 3D Conv ablation)
-    use_depth: bool = True  # depth embedding channel (ablation: without depth)
-    use_mask: bool = True  # embed masked depth Z^ (ablation: without overlap mask embeds Z~)
-    depth_splat: str = "hard"  # hard count (paper) | trilinear (option)
-    hourglass_channels: int = 32  # TSDF head width
-    hourglass_stacks: int = 3  # stacked hourglass TSDF head
-    trunc_voxels: float = 3.0  # GT TSDF truncation in voxels (Atlas)
-    gamma_tsdf: float = 2.0  # gamma, weight of L_TSDF, Sec. 3.3
-    # voxels L_TSDF averages over (the paper is silent): all (every voxel of the crop) | atlas
+    voxel_size: float = 0.04  # paper: 4 cm, Sec. 4.1
+    # paper: Vx, Vy, Vz with z up (ScanNet's axes): the supplement's 160 x 160 x 48 (supplement C;
+    # Sec. 4.1 prints 160 x 64 x 160, y up); the test volume is Sec. 4.1's 416 x 128 x 416 in
+    # the same order (supplement C: 640 x 640 x 128), a cap: test grids follow the scene
+    train_volume: tuple[int, int, int] = (160, 160, 48)
+    test_volume: tuple[int, int, int] = (416, 416, 128)
+    views_per_volume: int = 15  # paper: references per training sample (15 refs + 30 neighbours), supplement C
+    kernel_size: int = 3  # ours: w, odd (Sec. 3.3 gives no value); 3 as a plain 3D conv
+    rotation: str = "discrete"  # paper: discrete (Sec. 3.3, supplement D) | interp | none (Rot interp / 3D Conv ablations)
+    use_depth: bool = True  # paper: depth embedding channel, Sec. 3.2 (ablation: without depth)
+    use_mask: bool = True  # paper: embed masked depth Z^, Sec. 3.2 (ablation: without overlap mask embeds Z~)
+    depth_splat: str = "hard"  # paper: hard count, +1 per voxel hit, Sec. 3.2 | trilinear (ours, an option)
+    hourglass_channels: int = 32  # ours: TSDF head width, not given
+    hourglass_stacks: int = 3  # ours: stacked hourglass TSDF head (Sec. 3.4), no count given
+    trunc_voxels: float = 3.0  # ours: GT TSDF truncation in voxels, as Atlas (whom Sec. 4.1 follows)
+    gamma_tsdf: float = 2.0  # paper: gamma, weight of L_TSDF, Sec. 3.4
+    # ours: voxels L_TSDF averages over (the paper is silent): all (every voxel of the crop) | atlas
     # (observed voxels and columns never observed along the vertical z axis, one mean, as
     # Atlas's TSDFHead) | balanced (those two sets averaged apart, then summed with equal weight)
     tsdf_loss_voxels: str = "atlas"
-    chunk_voxels: int = 96  # test-time chunk edge (voxels) for bounded memory
-    chunk_overlap: int = 8  # overlap between chunks (voxels)
-    view_mean: str = "observed"  # mean over views: observed (views whose frustum holds the voxel, as Atlas) | all (N, Sec. 3.2 literally)
-    frustum_max_depth: float = 0.0  # back-projection depth limit (m); 0 = the whole frustum, as Sec. 3.2
-    bounds_margin: float = 0.2  # test volume: predicted-depth / camera box grown by this (m); not in the paper
-    depth_max: float = 5.0  # predicted depth beyond this is left out of the test bounds (m); not in the paper
-    frames_stride: int = 1  # test time: every k-th frame is a reference view (1 = all)
-    norm: str = "group"
+    chunk_voxels: int = 96  # ours: test-time chunk edge (voxels) for bounded memory
+    chunk_overlap: int = 8  # ours: overlap between chunks (voxels)
+    view_mean: str = "observed"  # ours: mean over views: observed (views whose frustum holds the voxel, as Atlas) | all (N, Sec. 3.2 literally)
+    frustum_max_depth: float = 0.0  # ours: back-projection depth limit (m); 0 = the whole frustum (the paper sets none)
+    bounds_margin: float = 0.2  # ours: test volume: predicted-depth / camera box grown by this (m)
+    depth_max: float = 5.0  # ours: predicted depth beyond this is left out of the test bounds, and training views see crops nearer (m)
+    frames_stride: int = 1  # paper: test time, every k-th frame is a reference view; 1 = "all images", supplement C
+    norm: str = "group"  # ours: as Stage1Config.norm
 
 
 LR_SCHEDULES = ("halve", "cosine")
@@ -64,16 +68,16 @@ LR_SCHEDULES = ("halve", "cosine")
 
 @dataclass
 class TrainConfig:
-    epochs: int = 100  # Sec. 4.1
-    lr: float = 1e-4  # Sec. 4.1 (the optimiser, Adam, is ours: the paper names none)
-    lr_schedule: str = "halve"  # halve: once, at lr_halve_at (Sec. 4.1) | cosine: per step down to lr_min (ours)
-    lr_halve_at: float = 0.5  # halved after 50 of 100 epochs (fraction of epochs)
+    epochs: int = 100  # paper: Sec. 4.1
+    lr: float = 1e-4  # paper: initial lr, Sec. 4.1 (the optimiser, Adam, is ours: the paper names none)
+    lr_schedule: str = "halve"  # paper: halve once, at lr_halve_at (Sec. 4.1) | cosine: per step down to lr_min (ours)
+    lr_halve_at: float = 0.5  # paper: halved after 50 of 100 epochs (fraction of epochs), Sec. 4.1
     lr_min: float = 1e-5  # cosine: the last step's lr
     warmup_steps: int = 0  # cosine: linear warm-up from 0 over this many steps
     ema_decay: float = 0.0  # exponential moving average of the weights, evaluated and shipped; 0 = off (ours)
     augment: bool = False  # colour / exposure jitter per image and neighbour-order swaps (ours)
     precision: str = "auto"  # auto | fp32 | bf16 | fp16 (methods.precision): auto = bf16 where it is fast
-    batch_size: int = 1
+    batch_size: int = 1  # paper: one volume per GPU, supplement C
     seed: int = 0
     num_workers: int = 0
     train_scenes: int = 0  # 0 = every scene of the split

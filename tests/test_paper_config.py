@@ -1,0 +1,73 @@
+"""configs/volumefusion/paper.yaml is the contract with the paper: every value the paper
+gives is held here with the section that gives it (docs/paper-readings.md has the readings),
+every other field is labelled "ours", and the dataclass defaults are that file."""
+import re
+from dataclasses import asdict
+
+from methods.config import CONFIG_DIR, load_config
+from methods.volumefusion.config import VolumeFusionConfig
+
+PAPER_YAML = CONFIG_DIR / "volumefusion" / "paper.yaml"
+
+# field: (the paper's value, where the paper gives it); "supplement C" is its implementation
+# and training scheme, "supplement D" the discrete kernel rotation
+PAPER = {
+    "stage1.image_height": (480, "Sec. 4.1"),  # "480(H) x 640(W)"
+    "stage1.image_width": (640, "Sec. 4.1"),
+    "stage1.feature_stride": (4, "Sec. 4.1"),  # depth and mask at 120 x 160
+    "stage1.feature_channels": (32, "supplement C"),  # "96(3C)", "32(C)"
+    "stage1.depth_planes": (48, "Sec. 3.1"),  # "D=48"
+    "stage1.z_min": (0.5, "Sec. 3.1"),  # "z_min=0.5 meter"
+    "stage1.neighbours": ((-1, 1), "Sec. 3.1"),  # I_(n-1), I_n, I_(n+1)
+    "stage1.alpha_depth": (1.0, "Sec. 3.4"),  # "alpha, beta, and gamma are 1.0, 0.5, and 2.0"
+    "stage1.beta_mask": (0.5, "Sec. 3.4"),
+    "stage2.voxel_size": (0.04, "Sec. 4.1"),  # "0.04m per voxel"
+    "stage2.train_volume": ((160, 160, 48), "supplement C"),  # 160(Vx) x 160(Vy) x 48(Vz)
+    "stage2.test_volume": ((416, 416, 128), "Sec. 4.1"),  # 416 x 128 x 416, y up, in z-up order
+    "stage2.views_per_volume": (15, "supplement C"),  # "15 reference views and 30 neighbor views"
+    "stage2.rotation": ("discrete", "Sec. 3.3"),  # Discrete Kernel Rotation, D_R
+    "stage2.use_depth": (True, "Sec. 3.2"),  # V^U has C + 1 channels
+    "stage2.use_mask": (True, "Sec. 3.2"),  # the masked depth maps Z^ are embedded
+    "stage2.depth_splat": ("hard", "Sec. 3.2"),  # "incremented by 1", then averaged
+    "stage2.gamma_tsdf": (2.0, "Sec. 3.4"),
+    "stage2.frames_stride": (1, "supplement C"),  # "We use all images for test"
+    "train.epochs": (100, "Sec. 4.1"),
+    "train.lr": (1e-4, "Sec. 4.1"),  # "initial learning rate as 0.0001"
+    "train.lr_halve_at": (0.5, "Sec. 4.1"),  # "drop the learning rate by half after 50 epochs"
+    "train.batch_size": (1, "supplement C"),  # "The size of the batch per GPU is set as 1"
+}
+
+
+def yaml_labels() -> dict[str, str]:
+    """{'section.field': its comment ('' when none)} over paper.yaml's fields."""
+    out, section = {}, None
+    for line in PAPER_YAML.read_text().splitlines():
+        top = re.match(r"^(\w+):\s*(#.*)?$", line)
+        if top:
+            section = top.group(1)
+            continue
+        leaf = re.match(r"^  (\w+):[^#]*(?:#\s*(.*))?$", line)
+        if leaf:
+            out[f"{section}.{leaf.group(1)}"] = leaf.group(2) or ""
+    return out
+
+
+def test_paper_yaml_sets_every_value_the_paper_gives_and_labels_the_rest_ours():
+    cfg = load_config(VolumeFusionConfig, "volumefusion/paper.yaml")
+    for key, (value, where) in PAPER.items():
+        section, name = key.split(".")
+        assert getattr(getattr(cfg, section), name) == value, f"{key}: paper {value} ({where})"
+    labels = yaml_labels()
+    unlabelled = [k for k, c in labels.items() if not c.startswith(("paper: ", "ours: "))]
+    assert not unlabelled, f"paper.yaml fields without a 'paper: ' / 'ours: ' label: {unlabelled}"
+    # "paper" exactly where the paper gives the value, and with the section that gives it
+    assert {k for k, c in labels.items() if c.startswith("paper")} == set(PAPER)
+    for key, (_, where) in PAPER.items():
+        assert where in labels[key], f"{key}: its label should cite {where}: {labels[key]!r}"
+
+
+def test_the_dataclass_defaults_are_paper_yaml():
+    # one source of truth: a default that disagreed (y-up volume sizes on a z-up grid) fails here
+    assert asdict(VolumeFusionConfig()) == asdict(load_config(VolumeFusionConfig, "volumefusion/paper.yaml"))
+    assert VolumeFusionConfig().stage2.train_volume == (160, 160, 48)
+    assert VolumeFusionConfig().stage2.test_volume == (416, 416, 128)
