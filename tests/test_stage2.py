@@ -148,3 +148,51 @@ def test_every_learned_method_ships_a_checkpoint_of_its_own_variant(name):
         trained = load_checkpoint(m.checkpoint)["config"]["stage2"]
         for field in ("rotation", "use_mask", "use_depth"):
             assert trained[field] == getattr(m.config.stage2, field), field  # trained as the variant it plays
+
+
+def test_total_loss_is_one_l_z_plus_half_l_m_plus_two_l_tsdf():
+    from methods.volumefusion.model import volumefusion_loss
+
+    cfg = load_config(VolumeFusionConfig, "volumefusion/paper.yaml")
+    torch.manual_seed(0)
+    Kf = torch.tensor([[[4.0, 0, 2.5], [0, 4.0, 1.5], [0, 0, 1]]])  # 4 x 6 feature maps
+    out = {"depth": 2 + torch.rand(1, 4, 6), "mask_prob": torch.rand(1, 4, 6), "K_feat": Kf,
+           "ref_to_src": torch.eye(4).expand(1, 2, 4, 4),  # neighbours at the reference: all overlap
+           "tsdf": torch.rand(3, 3, 4) * 2 - 1}
+    total, parts = volumefusion_loss(out, torch.full((1, 4, 6), 2.5), torch.rand(3, 3, 4) * 2 - 1, cfg)
+    assert min(parts["loss_depth"], parts["loss_mask"], parts["loss_tsdf"]) > 0.01
+    # alpha, beta, gamma = 1.0, 0.5, 2.0 (Sec. 3.4): dropping any weight moves the total
+    want = 1.0 * parts["loss_depth"] + 0.5 * parts["loss_mask"] + 2.0 * parts["loss_tsdf"]
+    assert total.item() == pytest.approx(want, rel=1e-6)
+
+
+@pytest.mark.parametrize("use_mask, embedded", [(True, "masked_depth"), (False, "depth")])
+def test_stage2_embeds_the_masked_depth_and_the_no_mask_ablation_the_unmasked_one(use_mask, embedded):
+    from methods.volumefusion.model import VolumeFusionNet
+
+    torch.manual_seed(0)
+    torch.set_num_threads(1)
+    cfg = load_config(VolumeFusionConfig, "volumefusion/cpu.yaml", [
+        "stage1.image_height=32", "stage1.image_width=48", "stage1.feature_channels=4", "stage1.depth_planes=8",
+        "stage1.hourglass_channels=4", "stage1.hourglass_stacks=1", "stage2.hourglass_stacks=1",
+        f"stage2.use_mask={str(use_mask).lower()}"])
+    net = VolumeFusionNet(cfg).eval()
+    images = torch.rand(2, 3, 3, 32, 48)
+    K = torch.tensor([[40.0, 0, 23.5], [0, 40.0, 15.5], [0, 0, 1]]).expand(2, 3, 3)
+    T = torch.eye(4, dtype=torch.float64).expand(2, 3, 4, 4).clone()
+    T[:, 1, 0, 3], T[:, 2, 0, 3] = -0.1, 0.1  # neighbours 10 cm left and right
+    with torch.no_grad():
+        s1 = net.run_stage1(images, K, T)
+        # a threshold at the median of M~ masks half the pixels out: Z^ and Z~ differ
+        cfg.stage1.mask_threshold = float(s1["mask_prob"].median())
+        s1 = net.run_stage1(images, K, T)
+        assert 0 < int((s1["masked_depth"] == 0).sum()) < s1["depth"].numel()
+        seen = {}
+
+        def stage2(features, K_feat, cam_to_world, depths, grid):
+            seen["depths"] = depths
+            return {"tsdf": torch.zeros(grid.shape), "count": torch.zeros(grid.shape)}
+
+        net.stage2.forward = stage2
+        net(images, K, T, GRID)
+    torch.testing.assert_close(seen["depths"], s1[embedded], rtol=0, atol=0)
