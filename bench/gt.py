@@ -32,7 +32,7 @@ class GTConfig:
 
     voxel_sizes: tuple[float, ...] = (0.04, 0.08, 0.16)  # Atlas: GT TSDFs at 4, 8, 16 cm
     trunc_voxels: float = 3.0       # Atlas: truncation of 3 voxels
-    depth_max: float = 3.0          # Atlas: depth beyond 3 m ignored
+    depth_max: float = 3.0          # Atlas: depth beyond 3 m ignored (the training targets too)
     bounds_quantile: float = 0.005  # bounds from the 0.5 / 99.5 % quantiles of the depth points
     # margin (m) around those quantiles: 0.25 m holds the 4 cm truncation band (0.12 m)
     # behind the outermost surfaces twice over, and the 0.5 % of points clipped by the quantiles
@@ -77,24 +77,13 @@ def _normalise(cfg: GTConfig) -> GTConfig:
     return dataclasses.replace(cfg, voxel_sizes=tuple(float(v) for v in cfg.voxel_sizes))
 
 
-def prepare_scene(
-    scene: Scene, cache_dir: str | Path, cfg: GTConfig = GTConfig(), progress: bool = False, device: str = "cpu"
-) -> dict[float, TSDFVolume]:
-    """GT TSDFs of `scene` at every cfg.voxel_sizes, keyed by voxel size: read from
-    cache_dir/<scene.name>/ when they were made with this config from these frames, else
-    fused from the GT depth (bounds common to all sizes) and written there."""
+def fuse_gt_tsdf(scene: Scene, cfg: GTConfig = GTConfig(), progress: bool = False, device: str = "cpu") -> dict[float, TSDFVolume]:
+    """GT TSDFs of `scene` at every cfg.voxel_sizes, keyed by voxel size, as Atlas makes them:
+    TSDF fusion of the GT depth of every valid frame up to cfg.depth_max (3 m), over bounds
+    common to all sizes. The one maker of GT TSDFs: evaluation caches its output
+    (prepare_scene) and training fuses its targets with it (bench.training.volume_data), so
+    the network learns the target it is scored on."""
     cfg = _normalise(cfg)
-    folder = Path(cache_dir) / scene.name
-    paths = {v: folder / f"tsdf_{voxel_tag(v)}.npz" for v in cfg.voxel_sizes}
-    stamp = folder / "gt.json"
-    want = _fingerprint(scene, cfg)
-    if stamp.exists() and all(p.exists() for p in paths.values()):
-        try:
-            have = json.loads(stamp.read_text())
-        except json.JSONDecodeError:
-            have = None
-        if have == want:
-            return {v: TSDFVolume.load(p) for v, p in paths.items()}
     if len(scene) == 0:
         raise ValueError(f"scene {scene.name}: no frames, cannot prepare a GT TSDF")
     try:
@@ -110,12 +99,32 @@ def prepare_scene(
     for depth_m, K, cam_to_world in _valid_frames(scene, progress, f"{scene.name} fusion"):
         for integrator in integrators.values():
             integrator.integrate(depth_m, K, cam_to_world)
+    return {v: integrator.volume() for v, integrator in integrators.items()}
+
+
+def prepare_scene(
+    scene: Scene, cache_dir: str | Path, cfg: GTConfig = GTConfig(), progress: bool = False, device: str = "cpu"
+) -> dict[float, TSDFVolume]:
+    """GT TSDFs of `scene` at every cfg.voxel_sizes, keyed by voxel size: read from
+    cache_dir/<scene.name>/ when they were made with this config from these frames, else
+    made by fuse_gt_tsdf and written there."""
+    cfg = _normalise(cfg)
+    folder = Path(cache_dir) / scene.name
+    paths = {v: folder / f"tsdf_{voxel_tag(v)}.npz" for v in cfg.voxel_sizes}
+    stamp = folder / "gt.json"
+    want = _fingerprint(scene, cfg)
+    if stamp.exists() and all(p.exists() for p in paths.values()):
+        try:
+            have = json.loads(stamp.read_text())
+        except json.JSONDecodeError:
+            have = None
+        if have == want:
+            return {v: TSDFVolume.load(p) for v, p in paths.items()}
+    volumes = fuse_gt_tsdf(scene, cfg, progress, device)
     folder.mkdir(parents=True, exist_ok=True)
     stamp.unlink(missing_ok=True)  # a crash below leaves no stamp, hence no stale cache
-    volumes = {}
-    for v, integrator in integrators.items():
-        volumes[v] = integrator.volume()
-        volumes[v].save(paths[v])
+    for v, volume in volumes.items():
+        volume.save(paths[v])
     _write_json(stamp, want)
     return volumes
 

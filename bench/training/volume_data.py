@@ -1,9 +1,10 @@
 """Stage-2 / Atlas training samples: a crop of a scene's GT TSDF and the reference frames
-looking into it, each with its neighbours (Sec. 4.1: a 160 x 64 x 160 volume and 15
+looking into it, each with its neighbours (supplement C: a 160 x 160 x 48 volume and 15
 references + 30 neighbours per sample).
 
-GT TSDF: the scene's own `gt_tsdf` when GT preparation attached one, else the TSDF fusion
-of its GT depth maps at the config's voxel size (as Atlas builds its GT). Crops are centred
+GT TSDF: the scene's own `gt_tsdf` when GT preparation attached one, else the one the
+evaluation makes (bench.gt.fuse_gt_tsdf: Atlas's fusion of the GT depth up to 3 m) at the
+config's voxel size, so the target trained on is the one scored against. Crops are centred
 on a random surface voxel; voxels of a crop outside the GT volume are unobserved (1).
 A frame looks into a crop when the crop's centre projects inside its image, in front of it
 and nearer than `Stage2Config.depth_max`; the references are spread evenly over those.
@@ -14,24 +15,21 @@ import numpy as np
 import torch
 from torch.utils.data import Dataset
 
+from bench.gt import GTConfig, fuse_gt_tsdf
 from bench.training.data import stage1_sample
 from geometry.camera import invert_pose, project_points
-from geometry.tsdf import fuse_depth_maps
 from geometry.types import Scene, TSDFVolume
 from methods.volumefusion.stage1 import neighbour_indices
 
 
-def scene_gt_tsdf(scene: Scene, voxel_size: float, trunc_voxels: float, depth_max: float) -> TSDFVolume:
-    """The scene's GT TSDF at `voxel_size`: its attached one when it matches, else fused."""
+def scene_gt_tsdf(scene: Scene, voxel_size: float, trunc_voxels: float) -> TSDFVolume:
+    """The scene's GT TSDF at `voxel_size`: its attached one when it matches, else fused as
+    the evaluation's GT (bench.gt.fuse_gt_tsdf, GTConfig's depth limit)."""
     gt = scene.gt_tsdf
     if gt is not None and abs(gt.voxel_size - voxel_size) < 1e-9:
         return gt
-    frames = []
-    for frame in scene:
-        if frame.depth is None:
-            raise ValueError(f"scene {scene.name} frame {frame.frame_id} has no GT depth: no GT TSDF to train on")
-        frames.append((frame.depth, frame.K_depth, frame.cam_to_world))
-    return fuse_depth_maps(frames, voxel_size, trunc_voxels, depth_max)
+    cfg = GTConfig(voxel_sizes=(float(voxel_size),), trunc_voxels=trunc_voxels)
+    return fuse_gt_tsdf(scene, cfg)[float(voxel_size)]
 
 
 def crop_tsdf(gt: TSDFVolume, start: np.ndarray, shape: tuple[int, int, int]) -> np.ndarray:
@@ -82,7 +80,7 @@ class VolumeDataset(Dataset):
         self.samples_per_scene = samples_per_scene
         self.seed = cfg.train.seed + seed_offset
         s2 = cfg.stage2
-        self.gt = [scene_gt_tsdf(s, s2.voxel_size, s2.trunc_voxels, s2.depth_max) for s in scenes]
+        self.gt = [scene_gt_tsdf(s, s2.voxel_size, s2.trunc_voxels) for s in scenes]
         self.surface = []
         for gt, scene in zip(self.gt, scenes):
             idx = np.argwhere((np.abs(gt.tsdf) < 0.5) & gt.observed)
