@@ -3,7 +3,7 @@ depth-fusion and overlap-mask ablations, the merged ablation (supplement) and de
 vs after fusion, each beside the paper's ScanNet figures, and a verdict on each of the
 paper's claims for this run (`reconbench paper`).
 
-The paper's figures are those of ../shared/PAPER.md (ScanNet test, 100 scenes, Atlas's
+The paper's figures are those of docs/paper-readings.md (ScanNet test, 100 scenes, Atlas's
 protocol). They are printed for reference only, in grey, labelled as the paper's: they
 come from another dataset, at another scale of network and training.
 """

@@ -1,4 +1,4 @@
-"""PosedConv (supplement, Algorithms 1-4, with PAPER.md's reading of the discrete rotation)."""
+"""PosedConv (Sec. 3.3, supplement Algorithms 1-4; docs/paper-readings.md reads the discrete rotation)."""
 import numpy as np
 import pytest
 import torch

@@ -1,5 +1,5 @@
 """Training task `volumefusion-stage1`: Stage1Net on reference-neighbour triplets with
-alpha L_Z + beta L_M (Sec. 3.1, 3.3)."""
+alpha L_Z + beta L_M (Sec. 3.1, 3.4)."""
 from __future__ import annotations
 
 import torch

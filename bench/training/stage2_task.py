@@ -1,5 +1,5 @@
 """Training task `volumefusion`: VolumeFusionNet end to end (stage 1 + stage 2) on GT TSDF
-crops with 1.0 L_Z + 0.5 L_M + 2.0 L_TSDF (Sec. 3.3). Variants are config overrides, e.g.
+crops with 1.0 L_Z + 0.5 L_M + 2.0 L_TSDF (Sec. 3.4). Variants are config overrides, e.g.
 `reconbench train --method volumefusion --set stage2.rotation=none` (the 3D Conv ablation)."""
 from __future__ import annotations
 

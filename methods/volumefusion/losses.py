@@ -1,6 +1,6 @@
-"""Stage-1 losses (Sec. 3.1, 3.3) and the ground-truth overlapping mask.
+"""Stage-1 losses (Sec. 3.1, 3.4) and the ground-truth overlapping mask.
 
-GT mask (this project's reading of the paper, ../shared/PAPER.md): a reference pixel
+GT mask (this project's reading of the paper, docs/paper-readings.md): a reference pixel
 overlaps when it has valid GT depth and its back-projection lands inside BOTH neighbour
 images (in front of their cameras); pixels without GT depth are unknown and excluded from
 the mask loss. No occlusion test: the paper asks only for landing inside the image.

@@ -1,5 +1,5 @@
 """VolumeFusionNet: stage 1 (local MVS + overlap mask) and stage 2 (volumetric fusion),
-trained end to end with 1.0 L_Z + 0.5 L_M + 2.0 L_TSDF (Sec. 3.3).
+trained end to end with 1.0 L_Z + 0.5 L_M + 2.0 L_TSDF (Sec. 3.4).
 
 Variants come from Stage2Config: rotation discrete | interp | none (PosedConv, Rot-interp,
 3D Conv), use_depth (the depth channel), use_mask (embed the masked depth Z^, or the

@@ -1,6 +1,6 @@
 """PosedConv: a 3D convolution whose reservoir kernel is rotated with each camera.
 
-Frames and the rotation used (PAPER.md "which rotation", binding):
+Frames and the rotation used (docs/paper-readings.md, "PosedConv: which rotation"):
 - The voxel grid's axes are world x, y, z (index order x, y, z); the kernel W of shape
   (C_out, C_in, w, w, w) is indexed the same way, so kernel voxel p = [i, j, k] - r
   (r = (w - 1) / 2) is a world-frame offset in voxels.
@@ -9,9 +9,10 @@ Frames and the rotation used (PAPER.md "which rotation", binding):
   R_(1->n) = R_n R_1^T (R_n = the 3x3 of view n's cam_to_world), which maps a direction
   fixed to camera 1 to the same direction fixed to camera n. It is sampled in reverse:
   W^R_n(p) = W(R_(n->1) p) with R_(n->1) = R_(1->n)^T. If every camera has camera 1's
-  orientation, R_(1->n) = I and PosedConv is Conv3d with W exactly.
+  orientation, R_(1->n) = I and PosedConv is Conv3d with W exactly; a scene turned with
+  camera n gives camera 1's output turned the same way (both tested).
 
-Modes (PAPER.md "Discrete kernel rotation"):
+Modes (docs/paper-readings.md, "Discrete kernel rotation"):
 - `discrete`: p_s = p |p|_inf / |p|_2 (cube to ball), q_s = R_(n->1) p_s, q = q_s |q_s|_2 /
   |q_s|_inf (ball to cube); |q|_inf = |p|_inf, so no sample ever leaves the kernel.
 - `interp` (Algorithm 4): q = R_(n->1) p; a sample outside the kernel is moved to the

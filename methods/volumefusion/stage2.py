@@ -8,7 +8,7 @@ embedding) goes through a stacked hourglass 3D CNN whose 1-channel head is squas
 tanh into Atlas's TSDF range [-1, 1] (-1 observed free space, 0 surface, 1 unobserved /
 behind): tanh keeps gradients everywhere, where a clamp would stop them at the bounds.
 
-The view mean (PAPER.md: "the mean of V^R_n over views", "sum over views, divide by N")
+The view mean (docs/paper-readings.md: the paper averages V^R_n and the hits over views)
 divides by `Stage2Config.view_mean`: `all` = N, the paper's literal text; `observed`
 (default) = the number of views whose frustum contains the voxel (as Atlas averages its
 back-projected features), so that a test scene seen by hundreds of frames, each voxel by a
