@@ -8,10 +8,26 @@ from metrics.mesh import point_metrics
 
 
 def swapped_point_metrics(pred_points, gt_points):
-    """Atlas's eval_mesh before its issue #19 fix: precision and recall swapped."""
+    """Our point_metrics with precision and recall swapped, as Atlas's released eval_mesh has them."""
     out = point_metrics(pred_points, gt_points)
     out["prec"], out["recall"] = out["recall"], out["prec"]
     return out
+
+
+def atlas_head_eval_mesh(pred_points, gt_points, threshold=0.05):
+    """Atlas's released eval_mesh (atlas/evaluation.py at its repository's head), in our words:
+    its nn_correspondance(verts1, verts2) gives, per point of verts2, the distance to the
+    nearest point of verts1. dist1 = nn_correspondance(pred, GT) runs over the GT points,
+    dist2 = nn_correspondance(GT, pred) over the predicted ones; then prec = share of dist1
+    below the threshold (a share of GT points: the recall) and recal = share of dist2 (of
+    predicted points: the precision). Under the paper's names dist1 is comp, dist2 acc."""
+    from scipy.spatial import cKDTree
+
+    dist1 = cKDTree(pred_points).query(gt_points)[0]
+    dist2 = cKDTree(gt_points).query(pred_points)[0]
+    prec, recal = float(np.mean(dist1 < threshold)), float(np.mean(dist2 < threshold))
+    return {"dist1": float(dist1.mean()), "dist2": float(dist2.mean()), "prec": prec, "recal": recal,
+            "fscore": 2 * prec * recal / (prec + recal)}
 
 
 def atlas_named_point_metrics(pred_points, gt_points):

@@ -38,6 +38,17 @@ def test_check_metrics_catches_a_precision_recall_swap_and_passes_ours(capsys):
     assert code == 0 and not rows(out, "FAIL") and len(rows(out, "PASS")) > 30
 
 
+def test_check_metrics_catches_the_swap_in_atlass_released_eval_mesh(capsys):
+    # Atlas's keys mapped to the paper's names: only precision and recall fail, on both cubes
+    code, out = run(capsys, f"{EXAMPLES}:atlas_head_eval_mesh", "--kind", "mesh", "--case", "cube",
+                    "--map", "dist1=comp", "--map", "dist2=acc", "--map", "recal=recall")
+    assert code == 1
+    assert set(rows(out, "FAIL")) == {
+        ("cube_missing_one_face", "prec"), ("cube_missing_one_face", "recall"),
+        ("cube_with_extra_face", "prec"), ("cube_with_extra_face", "recall"),
+    }
+
+
 def test_map_renames_the_output_keys_of_a_foreign_function(capsys):
     code, out = run(capsys, f"{EXAMPLES}:atlas_named_point_metrics", "--kind", "mesh", "--case", "cube")
     assert code == 1 and ("cube_missing_one_face", "acc") in rows(out, "FAIL")  # acc is not returned
