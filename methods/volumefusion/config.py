@@ -72,11 +72,11 @@ class TrainConfig:
     lr: float = 1e-4  # paper: initial lr, Sec. 4.1 (the optimiser, Adam, is ours: the paper names none)
     lr_schedule: str = "halve"  # paper: halve once, at lr_halve_at (Sec. 4.1) | cosine: per step down to lr_min (ours)
     lr_halve_at: float = 0.5  # paper: halved after 50 of 100 epochs (fraction of epochs), Sec. 4.1
-    lr_min: float = 1e-5  # cosine: the last step's lr
-    warmup_steps: int = 0  # cosine: linear warm-up from 0 over this many steps
-    ema_decay: float = 0.0  # exponential moving average of the weights, evaluated and shipped; 0 = off (ours)
-    augment: bool = False  # colour / exposure jitter per image and neighbour-order swaps (ours)
-    precision: str = "auto"  # auto | fp32 | bf16 | fp16 (methods.precision): auto = bf16 where it is fast
+    lr_min: float = 1e-5  # ours: cosine: the last step's lr
+    warmup_steps: int = 0  # ours: cosine: linear warm-up from 0 over this many steps
+    ema_decay: float = 0.0  # ours: exponential moving average of the weights, evaluated and shipped; 0 = off
+    augment: bool = False  # ours: colour / exposure jitter per image and neighbour-order swaps
+    precision: str = "auto"  # ours: auto | fp32 | bf16 | fp16 (methods.precision): auto = bf16 where it is fast
     batch_size: int = 1  # paper: one volume per GPU, supplement C
     seed: int = 0
     num_workers: int = 0

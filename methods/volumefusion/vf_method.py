@@ -6,12 +6,12 @@ Variants (the paper's ablations) are config overrides of Stage2Config:
 embedded), `volumefusion:no-depth` (features only). Each has its own default checkpoint,
 methods/checkpoints/volumefusion[_variant]_cpu.pt; `--checkpoint` overrides it.
 
-Test time (Sec. 4.1, docs/paper-readings.md "Output and metrics"): stage 1 on every reference frame (every
-`frames_stride`-th frame with its neighbours), the grid from the cameras and the predicted
-depth (volume.scene_grid, capped at test_volume), stage 2 in overlapping chunks, marching
-cubes at level 0. The 2D columns score depth rendered from the mesh ("the inferred depth
-map of our method is the final fused depth"); stage 1's depth Z~ is scored beside it
-(own_* columns: "before fusion").
+Test time (Sec. 4.1; docs/paper-readings.md, "Output and metrics"): stage 1 on every
+reference frame (every `frames_stride`-th frame with its neighbours), the grid from the
+cameras and the predicted depth (volume.scene_grid, capped at test_volume), stage 2 in
+overlapping chunks, marching cubes at level 0. The 2D columns score depth rendered from
+the mesh ("the inferred depth map of our method is the final fused depth"); stage 1's
+depth Z~ is scored beside it (own_* columns: "before fusion").
 """
 from __future__ import annotations
 
