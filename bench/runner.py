@@ -21,7 +21,7 @@ from bench.evaluate import EvalConfig, eval_frame_indices, evaluate
 from bench.datasets.base import safe_scene_name
 from bench.results import SceneResult, preview_dir, read_json, save_preview
 
-PREVIEW_FRAMES = 3  # frames of the first scene kept for the reports' pictures
+PREVIEW_FRAMES = 3  # frames of each scene kept for the reports' pictures
 
 
 class PeakMemory:
@@ -181,7 +181,6 @@ def run_benchmark(dataset, methods: list, out: str | os.PathLike, eval_cfg: Eval
     out = Path(out)
     out.mkdir(parents=True, exist_ok=True)
     names = list(dataset.scene_names)
-    preview_scene = safe_scene_name(names[0]) if names else None
     summary = RunSummary()
     bar = tqdm(shard_scenes(names, shard), desc="scenes", unit="scene", disable=not progress)
     for scene_id in bar:
@@ -195,7 +194,7 @@ def run_benchmark(dataset, methods: list, out: str | os.PathLike, eval_cfg: Eval
                 summary.skipped += 1
             else:
                 todo.append(m)
-        need_preview = name == preview_scene and not (preview_dir(out, dataset.name, name) / "cameras.json").exists()
+        need_preview = not (preview_dir(out, dataset.name, name) / "cameras.json").exists()
         if not todo and not need_preview:
             continue
         notes: list[str] = []
