@@ -111,90 +111,126 @@ def load_preview_cameras(folder: Path) -> list[dict]:
         raise ValueError(f"{folder / 'cameras.json'}: unreadable preview cameras ({e})") from e
 
 
+DEPTH_CMAP = "viridis"  # depth in metres; the error maps use the meshes' ERROR_CMAP
+MAX_DEPTH_ERROR_M = 0.3  # top of the depth-error colour bar (metres)
+INVALID_COLOR = "0.85"  # where a depth map has no value
+
+
 def depth_error_plot(df: pd.DataFrame, out: Path, plots: Path, dataset: str, scene: str, folder: Path,
-                     max_error_m: float = 0.3) -> Path | None:
-    """For the preview frames of one scene: GT depth, then per method its scored depth and
-    its absolute error (metres; black where either is invalid)."""
+                     max_error_m: float = MAX_DEPTH_ERROR_M) -> Path | None:
+    """The preview frames of one scene, the same for every method: a row of GT depth, then
+    one row per method with its scored depth and its absolute error beside each frame;
+    colour bars in metres (grey where a map has no value)."""
+    from reports.pictures import ERROR_CMAP
+
     rows = df[(df["dataset"] == dataset) & (df["scene"] == scene) & (df["status"] == "ok")]
     cams = load_preview_cameras(folder)
-    methods = [(r["method"], Path(r["result_dir"])) for _, r in rows.iterrows() if "result_dir" in r]
+    methods = [(r["method"], Path(r["result_dir"]), r.get("abs_rel")) for _, r in rows.iterrows() if "result_dir" in r]
     if not cams or not methods:
         return None
-    ncol = 1 + 2 * len(methods)
-    fig, axes = plt.subplots(len(cams), ncol, figsize=(2.2 * ncol, 1.8 * len(cams) + 0.4), squeeze=False)
-    for i, cam in enumerate(cams):
-        gt = read_depth_png(folder / "gt_depth" / f"{cam['frame_id']}.png")
-        vmax = float(np.percentile(gt[gt > 0], 99)) if (gt > 0).any() else 1.0
-        axes[i, 0].imshow(np.ma.masked_equal(gt, 0), cmap="turbo", vmin=0, vmax=vmax)
-        axes[i, 0].set_title(f"GT {cam['frame_id']}", fontsize=8)
-        for j, (m, rdir) in enumerate(methods):
-            p = rdir / "depth" / f"{cam['frame_id']}.png"
-            ax_d, ax_e = axes[i, 1 + 2 * j], axes[i, 2 + 2 * j]
-            if p.exists():
-                pred = read_depth_png(p)
-                ax_d.imshow(np.ma.masked_equal(pred, 0), cmap="turbo", vmin=0, vmax=vmax)
-                err = np.where((pred > 0) & (gt > 0), np.abs(pred - gt), np.nan)
-                ax_e.imshow(err, cmap="magma", vmin=0, vmax=max_error_m)
-            else:
-                ax_d.text(0.5, 0.5, "no depth", ha="center", va="center", transform=ax_d.transAxes)
-            ax_d.set_title(m, fontsize=8)
-            ax_e.set_title(f"|error| {m}", fontsize=8)
+    gts = [read_depth_png(folder / "gt_depth" / f"{c['frame_id']}.png") for c in cams]
+    valid = np.concatenate([g[g > 0] for g in gts])
+    vmax = float(np.percentile(valid, 99)) if len(valid) else 1.0
+    h, w = gts[0].shape
+    pw = 2.4
+    ph = pw * h / w + 0.3
+    nrow, ncol = 1 + len(methods), 2 * len(cams)
+    fig, axes = plt.subplots(nrow, ncol, figsize=(pw * ncol + 1.6, ph * nrow + 0.6), squeeze=False)
+    depth_cmap = plt.get_cmap(DEPTH_CMAP).with_extremes(bad=INVALID_COLOR)
+    err_cmap = plt.get_cmap(ERROR_CMAP).with_extremes(bad=INVALID_COLOR)
     for ax in axes.ravel():
         ax.set_xticks([])
         ax.set_yticks([])
-        ax.set_facecolor("k")
-    fig.suptitle(f"{dataset}/{scene}: depth and absolute error (0 - {max_error_m} m)", fontsize=9)
-    return _save(fig, plots / f"depth_errors_{scene}.png")
+    for j, (cam, gt) in enumerate(zip(cams, gts)):
+        axes[0, 2 * j].imshow(np.ma.masked_equal(gt, 0), cmap=depth_cmap, vmin=0, vmax=vmax)
+        axes[0, 2 * j].set_title(f"GT depth, frame {cam['frame_id']}", fontsize=9)
+        axes[0, 2 * j + 1].axis("off")
+        for i, (m, rdir, abs_rel) in enumerate(methods, start=1):
+            ax_d, ax_e = axes[i, 2 * j], axes[i, 2 * j + 1]
+            p = rdir / "depth" / f"{cam['frame_id']}.png"
+            if p.exists():
+                pred = read_depth_png(p)
+                ax_d.imshow(np.ma.masked_equal(pred, 0), cmap=depth_cmap, vmin=0, vmax=vmax)
+                err = np.ma.masked_invalid(np.where((pred > 0) & (gt > 0), np.abs(pred - gt), np.nan))
+                ax_e.imshow(err, cmap=err_cmap, vmin=0, vmax=max_error_m)
+            else:
+                for ax in (ax_d, ax_e):
+                    ax.text(0.5, 0.5, "no depth", ha="center", va="center", transform=ax.transAxes)
+            score = f" (AbsRel {abs_rel:.3f})" if abs_rel is not None and np.isfinite(abs_rel) else ""
+            ax_d.set_title(f"{m}{score}", fontsize=9)
+            ax_e.set_title(f"{m}: |error|", fontsize=9)
+    fig.subplots_adjust(left=0.01, right=1 - 1.6 / (pw * ncol + 1.6), bottom=0.01,
+                        top=1 - 0.6 / (ph * nrow + 0.6), wspace=0.04, hspace=0.3 / ph)
+    x0 = 1 - 1.35 / (pw * ncol + 1.6)
+    bw = 0.15 / (pw * ncol + 1.6)
+    cb = fig.colorbar(plt.cm.ScalarMappable(cmap=depth_cmap, norm=plt.Normalize(0, vmax)),
+                      cax=fig.add_axes([x0, 0.55, bw, 0.35]))
+    cb.set_label("depth (m)", fontsize=9)
+    cb = fig.colorbar(plt.cm.ScalarMappable(cmap=err_cmap, norm=plt.Normalize(0, max_error_m)),
+                      cax=fig.add_axes([x0, 0.08, bw, 0.35]), extend="max")
+    cb.set_label("|depth error| (m)", fontsize=9)
+    fig.suptitle(f"{dataset}/{scene}: depth the 2D columns scored, and its absolute error (grey: no value)",
+                 fontsize=10, x=0.01, ha="left")
+    buf = io.BytesIO()
+    fig.savefig(buf, format="png", dpi=110)
+    plt.close(fig)
+    path = plots / scene / "depth.png"
+    atomic_write(path, lambda f: f.write(buf.getvalue()))
+    return path
 
 
-def mesh_plot(df: pd.DataFrame, plots: Path, dataset: str, scene: str, folder: Path,
-              renderer: str = "raycast") -> tuple[Path | None, str]:
-    """Each method's mesh of one scene rendered beside the GT mesh from a preview camera.
-    Returns (path, which renderer drew it)."""
-    from reports.render import render_meshes
+def mesh_pictures(df: pd.DataFrame, plots: Path, dataset: str, scene: str, folder: Path,
+                  renderer: str = "raycast") -> dict | None:
+    """Error-coloured PLYs and the top and camera figures of one scene
+    (reports.pictures.scene_pictures), or None without a GT mesh or a preview camera."""
+    from reports.pictures import scene_pictures
 
     rows = df[(df["dataset"] == dataset) & (df["scene"] == scene) & (df["status"] == "ok")]
-    meshes = []
-    if (folder / "gt_mesh.ply").exists():
-        meshes.append(("GT", folder / "gt_mesh.ply"))
-    for _, r in rows.iterrows():
-        p = Path(r["result_dir"]) / "mesh.ply"
-        if p.exists():
-            meshes.append((r["method"], p))
     cams = load_preview_cameras(folder)
-    if not meshes or not cams:
-        return None, ""
-    images, used = render_meshes([p for _, p in meshes], cams[0], renderer)
-    fig, axes = plt.subplots(1, len(meshes), figsize=(3.2 * len(meshes), 2.8), squeeze=False)
-    for ax, (name, _), img in zip(axes[0], meshes, images):
-        ax.imshow(img)
-        ax.set_title(name, fontsize=9)
-        ax.set_xticks([])
-        ax.set_yticks([])
-    fig.suptitle(f"{dataset}/{scene} meshes", fontsize=9)
-    return _save(fig, plots / f"meshes_{scene}.png"), used
+    if not (folder / "gt_mesh.ply").exists() or not cams or rows.empty:
+        return None
+    return scene_pictures([r.to_dict() for _, r in rows.iterrows()], folder / "gt_mesh.ply", folder, plots,
+                          dataset, scene, cams, renderer)
 
 
-def make_plots(df: pd.DataFrame, out: Path, renderer: str = "raycast", more: list[Path] = ()) -> dict:
-    """Every plot; returns {'figures': [(title, path)], 'notes': [str]}."""
+def make_plots(df: pd.DataFrame, out: Path, renderer: str = "raycast", more: list[Path] = (),
+               pictures: bool = True) -> dict:
+    """Every plot; returns {'figures': [(title, path)], 'notes': [str], 'scenes': {scene:
+    {'meshes': {method: {kind: path}}, 'seconds': float}}}. pictures=False: the charts only,
+    no depth or mesh pictures."""
+    import time
+
     out = Path(out)
     plots = out / "plots"
-    figures, notes = [], []
+    figures, notes, scenes = [], [], {}
     if df.empty:
-        return {"figures": figures, "notes": ["no rows: no plots"]}
+        return {"figures": figures, "notes": ["no rows: no plots"], "scenes": scenes}
     for title, fn in [("F-score and AbsRel per method", spread_plot), ("Precision and recall", precision_recall_plot),
                       ("F-score per scene", heatmap_plot)]:
         p = fn(df, plots)
         if p is not None:
             figures.append((title, p))
+    if not pictures:
+        notes.append("pictures turned off (--no-pictures): no depth or mesh pictures")
+        return {"figures": figures, "notes": notes, "scenes": scenes}
+    renderers = {}
     for dataset, scene, folder in preview_scenes(out, *more):
         if not ((df["dataset"] == dataset) & (df["scene"] == scene)).any():
             continue
+        t0 = time.perf_counter()
         p = depth_error_plot(df, out, plots, dataset, scene, folder)
         if p is not None:
             figures.append((f"Depth and error maps, {scene}", p))
-        p, used = mesh_plot(df, plots, dataset, scene, folder, renderer)
-        if p is not None:
-            figures.append((f"Meshes, {scene}", p))
-            notes.append(f"mesh pictures of {scene}: {used}")
-    return {"figures": figures, "notes": notes}
+        pics = mesh_pictures(df, plots, dataset, scene, folder, renderer)
+        if pics is not None:
+            figures += pics["figures"]
+            renderers.setdefault(pics["renderer"], []).append(scene)
+        scenes[scene] = {"meshes": pics["meshes"] if pics else {}, "seconds": time.perf_counter() - t0}
+    for used, names in renderers.items():
+        if used:
+            notes.append(f"mesh pictures of {', '.join(names)}: {used}")
+    if scenes:
+        secs = [v["seconds"] for v in scenes.values()]
+        notes.append(f"pictures took {sum(secs):.1f} s for {len(secs)} scene{'s' * (len(secs) > 1)} "
+                     f"({np.mean(secs):.1f} s per scene)")
+    return {"figures": figures, "notes": notes, "scenes": scenes}
