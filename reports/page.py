@@ -1,5 +1,6 @@
-"""OUT/report.md: the leaderboard, the intervals, failures and notes, and the plots, built
-from the stored rows only (`reconbench report OUT` rebuilds it at any time)."""
+"""OUT/report.md and OUT/report.html: the leaderboard, the intervals, failures and notes,
+the plots and pictures, and links to each scene's meshes, built from the stored rows only
+(`reconbench report OUT` rebuilds them at any time)."""
 from __future__ import annotations
 
 import os
@@ -8,6 +9,7 @@ from pathlib import Path
 import numpy as np
 import pandas as pd
 
+from reports.html import markdown_page
 from reports.io import load_rows, write_text
 from reports.leaderboard import CI_LEVEL, write_leaderboard
 from reports.plots import make_plots
@@ -32,15 +34,53 @@ def _notes(df: pd.DataFrame) -> list[str]:
     return out
 
 
+def _link(path, out: Path) -> str:
+    rel = Path(os.path.relpath(path, out)).as_posix()
+    return f"[{Path(path).name}]({rel})"
+
+
+def meshes_markdown(scenes: dict, out: Path) -> str:
+    """Per scene, a table of each method's mesh and its error-coloured PLYs (links relative
+    to `out`)."""
+    parts = []
+    for scene, info in scenes.items():
+        if not info["meshes"]:
+            continue
+        lines = [f"**{scene}**\n", "| method | mesh | accuracy (mesh coloured by distance to GT) | "
+                 "completeness (GT coloured by distance to mesh) |", "|---|---|---|---|"]
+        for method, m in info["meshes"].items():
+            lines.append(f"| {method} | {_link(m['mesh'], out)} | {_link(m['accuracy'], out)} | "
+                         f"{_link(m['completeness'], out)} |")
+        parts.append("\n".join(lines) + "\n")
+    return "\n".join(parts)
+
+
+def pictures_markdown(figures: list[tuple[str, Path]], scenes: dict, out: Path) -> str:
+    """The `## Plots` section (every figure, paths relative to `out`) and the `## Meshes`
+    section (links to each scene's meshes and error-coloured PLYs) of a report page."""
+    parts = []
+    if figures:
+        parts.append("## Plots\n")
+        parts += [f"### {title}\n\n![{title}]({Path(os.path.relpath(path, out)).as_posix()})\n"
+                  for title, path in figures]
+    meshes = meshes_markdown(scenes, out)
+    if meshes:
+        parts += ["## Meshes\n", "PLY files with vertex colours (MeshLab, Blender, Open3D open them); the error "
+                  "colours share the pictures' colour bar.\n", meshes]
+    return "\n".join(parts)
+
+
 def write_report(out: str | os.PathLike, *more: str | os.PathLike, renderer: str = "raycast",
-                 skipped: list[str] | None = None) -> dict:
-    """Write leaderboard.md/.csv, scenes.csv, plots/ and report.md under `out` from the rows
-    stored in `out` and in `more` (other shards' folders). Returns {'leaderboard_md',
-    'figures', 'rows'}."""
+                 skipped: list[str] | None = None, pictures: bool = True) -> dict:
+    """Write leaderboard.md/.csv, scenes.csv, plots/, report.md and report.html under `out`
+    from the rows stored in `out` and in `more` (other shards' folders). pictures=False
+    leaves out the depth and mesh pictures (charts only). Returns {'leaderboard_md',
+    'figures', 'scenes', 'notes', 'rows'}."""
     out = Path(out)
     rows = load_rows(out, *more)
     df, board, md = write_leaderboard(rows, out)
-    plots = make_plots(df, out, renderer=renderer, more=[Path(m) for m in more]) if len(df) else {"figures": [], "notes": []}
+    plots = (make_plots(df, out, renderer=renderer, more=[Path(m) for m in more], pictures=pictures) if len(df)
+             else {"figures": [], "notes": [], "scenes": {}})
     parts = ["# reconbench report\n", f"{len(rows)} scene rows from {', '.join(str(p) for p in (out, *more))}.\n",
              "## Leaderboard\n", md]
     if len(board):
@@ -57,10 +97,11 @@ def write_report(out: str | os.PathLike, *more: str | os.PathLike, renderer: str
     if notes:
         parts.append("## Notes\n")
         parts += [f"- {n}" for n in notes] + [""]
-    if plots["figures"]:
-        parts.append("## Plots\n")
-        for title, path in plots["figures"]:
-            parts.append(f"### {title}\n\n![{title}]({Path(path).relative_to(out).as_posix()})\n")
-    parts.append("Per scene: scenes.csv. Per method and scene: <method>/<scene>/metrics.json (with frames.csv).\n")
-    write_text(out / "report.md", "\n".join(parts))
-    return {"leaderboard_md": md, "figures": plots["figures"], "rows": rows}
+    pictures_md = pictures_markdown(plots["figures"], plots["scenes"], out)
+    if pictures_md:
+        parts.append(pictures_md)
+    parts.append("Per scene: scenes.csv. Per method and scene: `<method>/<scene>/metrics.json` (with frames.csv).\n")
+    text = "\n".join(parts)
+    write_text(out / "report.md", text)
+    write_text(out / "report.html", markdown_page(text, "reconbench report"))
+    return {"leaderboard_md": md, "figures": plots["figures"], "scenes": plots["scenes"], "notes": notes, "rows": rows}

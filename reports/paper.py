@@ -9,7 +9,6 @@ come from another dataset, at another scale of network and training.
 """
 from __future__ import annotations
 
-import html
 from dataclasses import dataclass
 
 import numpy as np
@@ -244,7 +243,7 @@ def claims_markdown(verdicts: list[dict]) -> str:
         lines.append(f"- **{c.text}** (`{c.better}` vs `{c.worse}`): **{v['status']}**")
         for p in v["metrics"]:
             rel = ">" if p["better"] > p["worse"] else "<" if p["better"] < p["worse"] else "="
-            lines.append(f"  - {HEADERS[p['metric']]}: {_f(p['better'])} {rel} {_f(p['worse'])} "
+            lines.append(f"    - {HEADERS[p['metric']]}: {_f(p['better'])} {rel} {_f(p['worse'])} "
                          f"({'holds' if p['holds'] else 'does not hold'}; holds on {p['scenes']} of {p['of']} scenes)")
     return "\n".join(lines)
 
@@ -271,45 +270,3 @@ def paper_markdown(rows: list[dict], title: str) -> tuple[str, list[dict]]:
     parts += ["## Depth before and after fusion\n", before_after_table(means), "",
               "## The paper's claims on this run\n", claims_markdown(verdicts), ""]
     return "\n".join(parts), verdicts
-
-
-def markdown_to_html(md: str, title: str) -> str:
-    """A self-contained page of paper.md (tables and lists only; what paper.md uses)."""
-    import re
-
-    def inline(s: str) -> str:
-        keep = re.split(r'(<i style="color:grey">.*?</i>)', s)
-        out = []
-        for part in keep:
-            if part.startswith("<i "):
-                out.append(part)
-                continue
-            t = html.escape(part)
-            t = re.sub(r"\*\*(.+?)\*\*", r"<b>\1</b>", t)
-            t = re.sub(r"`(.+?)`", r"<code>\1</code>", t)
-            out.append(t)
-        return "".join(out)
-
-    body, table = [], []
-    for line in md.splitlines() + [""]:
-        if line.startswith("|"):
-            if not set(line) <= set("|-"):
-                table.append([inline(c.strip()) for c in line.strip("|").split("|")])
-            continue
-        if table:
-            head, *rest = table
-            body.append("<table><tr>" + "".join(f"<th>{c}</th>" for c in head) + "</tr>"
-                        + "".join("<tr>" + "".join(f"<td>{c}</td>" for c in r) + "</tr>" for r in rest) + "</table>")
-            table = []
-        if line.startswith("#"):
-            level = len(line) - len(line.lstrip("#"))
-            body.append(f"<h{level}>{inline(line.lstrip('#').strip())}</h{level}>")
-        elif line.lstrip().startswith("- "):
-            indent = "margin-left:2em;" if line.startswith("  ") else ""
-            body.append(f'<div style="{indent}">&bull; {inline(line.lstrip()[2:])}</div>')
-        elif line.strip():
-            body.append(f"<p>{inline(line)}</p>")
-    style = ("body{font-family:sans-serif;max-width:75em;margin:2em auto}table{border-collapse:collapse;margin:1em 0}"
-             "td,th{border:1px solid #ccc;padding:.2em .6em;text-align:right}td:first-child{text-align:left}")
-    return (f"<!doctype html><html><head><meta charset='utf-8'><title>{html.escape(title)}</title>"
-            f"<style>{style}</style></head><body>{''.join(body)}</body></html>\n")

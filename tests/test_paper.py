@@ -3,7 +3,8 @@ ablation rows played by the right methods, and honest verdicts on the claims."""
 import numpy as np
 import pytest
 
-from reports.paper import ABLATIONS, PAPER_MAIN, claim_verdicts, markdown_to_html, method_scores, paper_markdown
+from reports.html import markdown_page
+from reports.paper import ABLATIONS, PAPER_MAIN, claim_verdicts, method_scores, paper_markdown
 
 # per method: (abs_rel, rmse, l1, fscore) on scene a and on scene b
 SCORES = {
@@ -60,8 +61,9 @@ def test_tables_put_ours_beside_the_papers_figures_in_grey():
     # before vs after fusion: the stage-1 row carries the own_* columns
     before = md.split("## Depth before and after fusion")[1].split("##")[0]
     assert "| VolumeFusion stage 1, Z~ (before fusion) | .110 |" in before
-    html = markdown_to_html(md, "t")
-    assert '<i style="color:grey">.508</i>' in html and "<table>" in html and "&bull;" in html
+    html = markdown_page(md, "t")
+    assert '<i style="color:grey">.508</i>' in html and "<table>" in html
+    assert "<li>AbsRel: " in html and "|---" not in html and "**" not in html  # nested claim lists, no raw markdown
 
 
 def test_every_ablation_row_names_a_registered_method_or_variant():

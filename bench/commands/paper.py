@@ -31,8 +31,10 @@ def add_arguments(p) -> None:
 
 
 def main(args) -> int:
+    from reports.html import markdown_page
     from reports.io import write_text
-    from reports.paper import PAPER_METHODS, markdown_to_html, paper_markdown
+    from reports.page import pictures_markdown
+    from reports.paper import PAPER_METHODS, paper_markdown
 
     names = [n.strip() for n in args.methods.split(",") if n.strip()] if args.methods else list(PAPER_METHODS)
     code, out, report = run.run_methods(args, names)
@@ -40,8 +42,9 @@ def main(args) -> int:
             and r.get("convention") == args.convention and r.get("method") in names]
     title = f"VolumeFusion's tables on {report['dataset']} (protocol {args.protocol}, convention {args.convention})"
     md, verdicts = paper_markdown(rows, title)
+    md += "\n" + pictures_markdown(report["figures"], report["scenes"], out)
     write_text(out / "paper.md", md)
-    write_text(out / "paper.html", markdown_to_html(md, title))
+    write_text(out / "paper.html", markdown_page(md, title))
     print(md)
     print(f"paper tables in {out}/paper.md and {out}/paper.html", file=sys.stderr)
     return code
