@@ -33,6 +33,7 @@ def add_arguments(p) -> None:
     p.add_argument("--eval-stride", type=int, default=1, help="score every k-th frame in 2D (default: all)")
     p.add_argument("--data-dir", default=None, help="where the built-in synthetic benchmark is generated")
     p.add_argument("--renderer", default="raycast", choices=["raycast", "open3d"], help="mesh pictures")
+    p.add_argument("--no-pictures", action="store_true", help="no mesh or depth pictures (tables and charts only)")
     p.add_argument("--no-progress", action="store_true", help="no progress bars")
     p.add_argument("--debug", action="store_true", help="tracebacks instead of one-line errors")
 
@@ -119,7 +120,7 @@ def run_methods(args, names: list[str] | None) -> tuple[int, Path, dict]:
           + (f"; shard {shard[0]}/{shard[1]}" if shard != (1, 1) else ""), file=sys.stderr)
     out = Path(args.out)
     summary = run_benchmark(dataset, methods, out, eval_cfg, shard=shard, progress=not args.no_progress)
-    report = write_report(out, renderer=args.renderer, skipped=skipped)
+    report = write_report(out, renderer=args.renderer, skipped=skipped, pictures=not args.no_pictures)
     report["dataset"] = dataset.name
     print(f"ran {summary.ran}, cached {summary.skipped}, failed {summary.failed}; results in {out}/ "
           f"(report.md, leaderboard.md, leaderboard.csv, scenes.csv, plots/)", file=sys.stderr)
