@@ -14,7 +14,8 @@ raycaster draws instead (the report says so).
 Why raycasting is the default (open3d 0.20, llvmpipe, two busy cores): Filament took about
 20 s for one 320x240 picture of a room seen from outside and did not finish within 100 s
 with the camera inside the room, where the preview cameras are; raycasting a 520 x 390
-picture takes about 0.1 s.
+picture takes well under a second. After one failure the offscreen renderer is not tried
+again in the same process (each try would wait out its time limit).
 """
 from __future__ import annotations
 
@@ -116,9 +117,10 @@ def _vertex_colors(mesh) -> np.ndarray | None:
     return np.asarray(vis.vertex_colors, np.float64)[:, :3]
 
 
-def raycast_picture(mesh, view: dict) -> np.ndarray:
+def raycast_picture(mesh, view: dict, rays: np.ndarray | None = None) -> np.ndarray:
     """H x W x 3 uint8 picture of a trimesh mesh: its vertex colours (grey without them),
-    interpolated over each hit triangle and Lambert-shaded; white background."""
+    interpolated over each hit triangle and Lambert-shaded; white background. rays: the
+    view's view_rays, when the caller has them already."""
     import open3d as o3d
     import open3d.core as o3c
 
@@ -128,7 +130,7 @@ def raycast_picture(mesh, view: dict) -> np.ndarray:
     faces = np.asarray(mesh.faces, np.int64)
     scene = o3d.t.geometry.RaycastingScene()
     scene.add_triangles(o3c.Tensor(np.asarray(mesh.vertices, np.float32)), o3c.Tensor(faces.astype(np.uint32)))
-    ans = scene.cast_rays(o3c.Tensor(view_rays(view)))
+    ans = scene.cast_rays(o3c.Tensor(view_rays(view) if rays is None else rays))
     hit = np.isfinite(ans["t_hit"].numpy())
     if not hit.any():
         return img
@@ -199,18 +201,26 @@ def _filament(meshes: list, view: dict) -> tuple[list[np.ndarray] | None, str]:
             return None, str(e)
 
 
+_FILAMENT_FAILED: dict = {}  # why the offscreen renderer failed in this process, once it has
+
+
 def render_pictures(meshes: list, view: dict, renderer: str = "raycast") -> tuple[list[np.ndarray], str]:
     """Pictures (H x W x 3 uint8) of trimesh meshes from one view, and the name of the
     renderer that drew them. renderer: 'raycast' or 'open3d' (raycasting when it fails)."""
     if renderer not in RENDERERS:
         raise ValueError(f"renderer must be one of {RENDERERS}, got {renderer!r}")
     if renderer == "open3d" and meshes:
-        images, why = _filament(meshes, view)
-        if images is not None:
-            return images, "Open3D OffscreenRenderer"
-        return ([raycast_picture(m, view) for m in meshes],
+        why = _FILAMENT_FAILED.get("why")
+        if why is None:
+            images, why = _filament(meshes, view)
+            if images is not None:
+                return images, "Open3D OffscreenRenderer"
+            _FILAMENT_FAILED["why"] = why  # the next views of this process go straight to the fallback
+        rays = view_rays(view)
+        return ([raycast_picture(m, view, rays) for m in meshes],
                 f"fallback: shaded raycasting, the offscreen renderer failed ({why[:200]})")
-    return [raycast_picture(m, view) for m in meshes], "shaded raycasting (Open3D RaycastingScene)"
+    rays = view_rays(view)
+    return [raycast_picture(m, view, rays) for m in meshes], "shaded raycasting (Open3D RaycastingScene)"
 
 
 def render_meshes(mesh_paths: list[Path], cam: dict, renderer: str = "raycast") -> tuple[list[np.ndarray], str]:

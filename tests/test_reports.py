@@ -120,5 +120,6 @@ def test_offscreen_renderer_failure_falls_back_to_raycasting(tmp_path, monkeypat
 
     write_mesh(tmp_path / "p.ply", _plane(2.0))
     monkeypatch.setattr(render.sys, "executable", "/bin/false")  # the child "crashes"
+    monkeypatch.setattr(render, "_FILAMENT_FAILED", {})  # this process has not tried it yet
     (img,), used = render.render_meshes([tmp_path / "p.ply"], CAM, "open3d")
     assert used.startswith("fallback: shaded raycasting") and (img < 255).all()
