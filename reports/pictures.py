@@ -26,7 +26,7 @@ import matplotlib.pyplot as plt  # noqa: E402
 import numpy as np  # noqa: E402
 
 from reports.io import atomic_write, read_depth_png, read_json, read_mesh  # noqa: E402
-from reports.render import WIDTH, perspective_view, render_pictures, top_view, up_axis  # noqa: E402
+from reports.render import BACKGROUND, perspective_view, render_pictures, top_view, up_axis  # noqa: E402
 
 ERROR_CMAP = "turbo"  # distance colour map of meshes and depth errors (blue: right, red: off)
 CLIP_FACTOR = 2.0  # the colour map spans 0 .. CLIP_FACTOR x the F-score threshold (issue 16)
@@ -120,6 +120,9 @@ def _figure(panels: list[list[tuple[str, np.ndarray]]], title: str, clip_m: floa
         for j, (name, img) in enumerate(row):
             ax = fig.add_subplot(gs[i, j])
             ax.imshow(img, interpolation="nearest")
+            if (img == BACKGROUND).all():
+                ax.text(0.5, 0.5, "nothing of this mesh in view", ha="center", va="center", transform=ax.transAxes,
+                        fontsize=11, color="0.4")
             ax.set_title(name, fontsize=10)
             ax.set_xticks([])
             ax.set_yticks([])
