@@ -217,7 +217,7 @@ def make_plots(df: pd.DataFrame, out: Path, renderer: str = "raycast", more: lis
     for dataset, scene, folder in preview_scenes(out, *more):
         if not ((df["dataset"] == dataset) & (df["scene"] == scene)).any():
             continue
-        t0 = time.perf_counter()
+        t0, c0 = time.perf_counter(), time.process_time()
         p = depth_error_plot(df, out, plots, dataset, scene, folder)
         if p is not None:
             figures.append((f"Depth and error maps, {scene}", p))
@@ -225,12 +225,14 @@ def make_plots(df: pd.DataFrame, out: Path, renderer: str = "raycast", more: lis
         if pics is not None:
             figures += pics["figures"]
             renderers.setdefault(pics["renderer"], []).append(scene)
-        scenes[scene] = {"meshes": pics["meshes"] if pics else {}, "seconds": time.perf_counter() - t0}
+        scenes[scene] = {"meshes": pics["meshes"] if pics else {}, "seconds": time.perf_counter() - t0,
+                         "cpu_seconds": time.process_time() - c0}
     for used, names in renderers.items():
         if used:
             notes.append(f"mesh pictures of {', '.join(names)}: {used}")
     if scenes:
         secs = [v["seconds"] for v in scenes.values()]
+        cpu = [v["cpu_seconds"] for v in scenes.values()]
         notes.append(f"pictures took {sum(secs):.1f} s for {len(secs)} scene{'s' * (len(secs) > 1)} "
-                     f"({np.mean(secs):.1f} s per scene)")
+                     f"({np.mean(secs):.1f} s per scene, {np.mean(cpu):.1f} s of CPU time)")
     return {"figures": figures, "notes": notes, "scenes": scenes}
