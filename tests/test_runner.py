@@ -48,13 +48,16 @@ def test_oracle_run_writes_every_artefact(oracle_run):
         row = json.loads((d / "metrics.json").read_text())["row"]
         assert row["status"] == "ok" and row["depth_source"] == "mesh" and row["l1_source"] == "tsdf"
         assert row["seconds"] > 0 and np.isfinite(row["peak_mb"])
-    for f in ("leaderboard.md", "leaderboard.csv", "scenes.csv", "report.md"):
+    for f in ("leaderboard.md", "leaderboard.csv", "scenes.csv", "report.md", "report.html"):
         assert (out / f).is_file(), f
     plots = {p.name for p in (out / "plots").glob("*.png")}
-    assert {"fscore_absrel.png", "precision_recall.png", "heatmap_fscore.png",
-            "depth_errors_synth_test_0000.png", "meshes_synth_test_0000.png"} <= plots
+    assert {"fscore_absrel.png", "precision_recall.png", "heatmap_fscore.png"} <= plots
     report = (out / "report.md").read_text()
-    assert "plots/meshes_synth_test_0000.png" in report and "mesh protocol `culled`" in report
+    assert "mesh protocol `culled`" in report
+    for s in scenes:  # every scene: its pictures and the coloured meshes, in the report
+        for f in ("top.png", "camera.png", "depth.png", "gt-tsdf.accuracy.ply", "gt-tsdf.completeness.ply"):
+            assert (out / "plots" / s / f).is_file(), f
+            assert f"plots/{s}/{f})" in report
 
 
 def test_oracle_scores_near_perfect_on_the_tiny_split(oracle_run):
@@ -339,5 +342,6 @@ def test_cli_paper_runs_the_methods_and_writes_the_tables(quick_data, tmp_path):
     md = (tmp_path / "paper.md").read_text()
     assert "gt-tsdf (oracle: GT depth fused)" in md and "`volumefusion` (not run)" in md
     assert "**two stage is better than single stage (Atlas)** (`volumefusion` vs `atlas`): **not run**" in md
-    assert '<i style="color:grey">' in (tmp_path / "paper.html").read_text()
+    page = (tmp_path / "paper.html").read_text()
+    assert '<i style="color:grey">' in page and '<img alt="Meshes of synth_test_0000' in page
     assert (tmp_path / "report.md").exists()  # the usual report comes with it
