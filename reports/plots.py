@@ -213,26 +213,85 @@ def make_plots(df: pd.DataFrame, out: Path, renderer: str = "raycast", more: lis
     if not pictures:
         notes.append("pictures turned off (--no-pictures): no depth or mesh pictures")
         return {"figures": figures, "notes": notes, "scenes": scenes}
-    renderers = {}
+    renderers, kept = {}, []
     for dataset, scene, folder in preview_scenes(out, *more):
-        if not ((df["dataset"] == dataset) & (df["scene"] == scene)).any():
+        sel = (df["dataset"] == dataset) & (df["scene"] == scene)
+        if not sel.any():
+            continue
+        key = _pictures_key(df[sel], folder, renderer)
+        cached = _cached_pictures(plots / scene, key, df[sel])
+        if cached is not None:
+            figures += cached["figures"]
+            scenes[scene] = {"meshes": cached["meshes"], "seconds": 0.0, "cpu_seconds": 0.0, "cached": True}
+            kept.append(scene)
             continue
         t0, c0 = time.perf_counter(), time.process_time()
+        scene_figures = []
         p = depth_error_plot(df, out, plots, dataset, scene, folder)
         if p is not None:
-            figures.append((f"Depth and error maps, {scene}", p))
+            scene_figures.append((f"Depth and error maps, {scene}", p))
         pics = mesh_pictures(df, plots, dataset, scene, folder, renderer)
         if pics is not None:
-            figures += pics["figures"]
+            scene_figures += pics["figures"]
             renderers.setdefault(pics["renderer"], []).append(scene)
-        scenes[scene] = {"meshes": pics["meshes"] if pics else {}, "seconds": time.perf_counter() - t0,
-                         "cpu_seconds": time.process_time() - c0}
+        figures += scene_figures
+        meshes = pics["meshes"] if pics else {}
+        scenes[scene] = {"meshes": meshes, "seconds": time.perf_counter() - t0, "cpu_seconds": time.process_time() - c0}
+        _stamp_pictures(plots / scene, key, scene_figures, meshes, pics["renderer"] if pics else "")
     for used, names in renderers.items():
         if used:
             notes.append(f"mesh pictures of {', '.join(names)}: {used}")
-    if scenes:
-        secs = [v["seconds"] for v in scenes.values()]
-        cpu = [v["cpu_seconds"] for v in scenes.values()]
+    drawn = [v for v in scenes.values() if not v.get("cached")]
+    if drawn:
+        secs = [v["seconds"] for v in drawn]
+        cpu = [v["cpu_seconds"] for v in drawn]
         notes.append(f"pictures took {sum(secs):.1f} s for {len(secs)} scene{'s' * (len(secs) > 1)} "
                      f"({np.mean(secs):.1f} s per scene, {np.mean(cpu):.1f} s of CPU time)")
+    if kept:
+        notes.append(f"pictures of {len(kept)} scene{'s' * (len(kept) > 1)} kept: their rows and previews have not "
+                     f"changed since they were drawn ({', '.join(kept)})")
     return {"figures": figures, "notes": notes, "scenes": scenes}
+
+
+# ------------------------------------------------------------------ pictures drawn once
+STAMP = "pictures.json"  # beside a scene's pictures: what they were drawn from
+
+
+def _pictures_key(rows: pd.DataFrame, folder: Path, renderer: str) -> str:
+    """What a scene's pictures depend on: the renderer, each row's metrics.json (written
+    last, so it changes with the mesh and depth maps) and the preview's files."""
+    def stat(p: Path):
+        try:
+            st = p.stat()
+            return [st.st_size, st.st_mtime_ns]
+        except OSError:
+            return None
+
+    key = {"renderer": renderer,
+           "rows": sorted([str(r["method"]), stat(Path(r["result_dir"]) / "metrics.json")] for _, r in rows.iterrows()),
+           "preview": [[p.relative_to(folder).as_posix(), stat(p)] for p in sorted(folder.rglob("*")) if p.is_file()]}
+    return json.dumps(key, sort_keys=True)
+
+
+def _stamp_pictures(scene_plots: Path, key: str, figures: list, meshes: dict, renderer: str) -> None:
+    from reports.io import write_text
+
+    write_text(scene_plots / STAMP, json.dumps({
+        "key": key, "renderer": renderer, "figures": [[t, Path(p).name] for t, p in figures],
+        "meshes": {m: {k: Path(v).name for k, v in d.items() if k != "mesh"} for m, d in meshes.items()}}))
+
+
+def _cached_pictures(scene_plots: Path, key: str, rows: pd.DataFrame) -> dict | None:
+    """The figures and coloured meshes of a scene drawn from the same `key`, or None."""
+    try:
+        stamp = json.loads((scene_plots / STAMP).read_text())
+    except (OSError, ValueError):
+        return None
+    if stamp.get("key") != key:
+        return None
+    figures = [(t, scene_plots / name) for t, name in stamp["figures"]]
+    dirs = {str(r["method"]): Path(r["result_dir"]) for _, r in rows.iterrows()}
+    meshes = {m: {"mesh": dirs[m] / "mesh.ply", **{k: scene_plots / n for k, n in d.items()}}
+              for m, d in stamp["meshes"].items() if m in dirs}
+    files = [p for _, p in figures] + [p for d in meshes.values() for p in d.values()]
+    return {"figures": figures, "meshes": meshes} if all(p.exists() for p in files) else None

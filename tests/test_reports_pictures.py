@@ -201,3 +201,18 @@ def test_report_html_opens_in_chromium_with_its_tables_and_every_image(tmp_path)
     _chromium(["--window-size=1280,2400", f"--screenshot={shot}", page.as_uri()], tmp_path)
     img = np.asarray(Image.open(shot).convert("RGB"))
     assert img.shape[:2] == (2400, 1280) and img.std() > 10  # a page drawn, not a blank one
+
+
+def test_a_second_report_keeps_the_pictures_until_a_row_changes(tmp_path):
+    results(tmp_path)
+    first = write_report(tmp_path)
+    top = tmp_path / "plots" / "s0" / "top.png"
+    drawn = top.stat().st_mtime_ns
+    again = write_report(tmp_path)
+    assert again["scenes"]["s0"].get("cached") and top.stat().st_mtime_ns == drawn
+    assert [p for _, p in again["figures"]] == [p for _, p in first["figures"]]
+    assert again["scenes"]["s0"]["meshes"] == first["scenes"]["s0"]["meshes"]
+    f = tmp_path / "good" / "s0" / "metrics.json"
+    f.write_text(f.read_text().replace('"fscore": 0.9', '"fscore": 0.8'))  # a rerun of one method
+    third = write_report(tmp_path)
+    assert not third["scenes"]["s0"].get("cached") and top.stat().st_mtime_ns != drawn
