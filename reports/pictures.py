@@ -16,6 +16,7 @@ report never recomputes a metric).
 from __future__ import annotations
 
 import io
+import textwrap
 import time
 from pathlib import Path
 
@@ -34,8 +35,6 @@ CEILING_CUT = 0.75  # a top view keeps what lies below this share of the GT's he
 HEIGHT_PERCENTILES = (1, 99)  # the GT's floor and ceiling heights, robust to stray vertices
 DPI = 100  # figures show the WIDTH-pixel renders 1:1
 PNG_COMPRESSION = 3  # zlib level: a third faster than the default 6 for 10 % more bytes
-KINDS = (("accuracy", "accuracy: method's mesh, distance to GT"),
-         ("completeness", "completeness: GT mesh, distance to method"))
 
 
 def fscore_threshold(row: dict) -> float:
@@ -131,8 +130,6 @@ def _figure(panels: list[list[tuple[str, np.ndarray]]], title: str, clip_m: floa
     cb = fig.colorbar(sm, cax=cax, extend="max")
     cb.set_label(f"distance (cm); F-score threshold {threshold_m * 100:g} cm", fontsize=9)
     cb.ax.axhline(threshold_m * 100, color="k", lw=1.5)
-    import textwrap
-
     title = "\n".join(textwrap.wrap(title, int(ncol * pw * 13)))
     fig.suptitle(title, fontsize=11, x=0.01, ha="left", y=1 - 0.15 / (nrow * ph + 0.7), va="top")
     return fig
@@ -198,7 +195,7 @@ def scene_pictures(rows: list[dict], gt_mesh_path: Path, folder: Path, plots: Pa
         shown = [prepare(m) for _, acc, comp in methods for m in (acc, comp)]
         images, how = render_pictures(shown, view, renderer)
         used.add(how)
-        panels = [[(f"{_label(r)}: {KINDS[0][0]}", images[2 * i]), (f"{_label(r)}: {KINDS[1][0]}", images[2 * i + 1])]
+        panels = [[(f"{_label(r)}: accuracy", images[2 * i]), (f"{_label(r)}: completeness", images[2 * i + 1])]
                   for i, (r, _, _) in enumerate(methods)]
         title = (f"{dataset}/{scene}, {what}. Left: each method's mesh coloured by its distance to the GT "
                  f"(accuracy); right: the GT coloured by its distance to the method (completeness).")

@@ -12,7 +12,7 @@ from PIL import Image
 
 from bench.results import SceneResult, write_depth_png, write_json, write_mesh
 from reports.page import write_report
-from reports.pictures import CLIP_FACTOR, ERROR_CMAP, error_colors, fscore_threshold
+from reports.pictures import CLIP_FACTOR, error_colors, fscore_threshold
 
 THRESHOLD = 0.05  # the run's F-score threshold, as stored in each row's cache key
 ROOM = (3.0, 3.0, 2.5)  # x, y, z extents (metres); z is up, the floor at z = 0
