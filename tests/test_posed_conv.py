@@ -163,3 +163,22 @@ def test_even_kernel_and_unknown_mode_are_refused():
         PosedConv(1, 1, 4)
     with pytest.raises(ValueError, match="rotation"):
         PosedConv(1, 1, 3, rotation="spin")
+
+
+@pytest.mark.parametrize("mode", ["discrete", "interp"])
+def test_rotations_printed_with_six_decimals_rotate_the_kernel_as_the_exact_ones(mode):
+    # ScanNet's pose files are %f: R R^T is off I by ~2e-6, enough to push a discrete
+    # sample past the kernel's edge unless the rotation is made orthonormal first
+    from methods.volumefusion.posed_conv import relative_rotations
+
+    for seed in range(100):
+        cams = Rotation.random(2, random_state=seed).as_matrix()  # two cameras' cam_to_world rotations
+        exact, printed = relative_rotations(cams)[1], relative_rotations(np.round(cams, 6))[1]
+        np.testing.assert_allclose(interpolation_matrix(printed, 3, mode), interpolation_matrix(exact, 3, mode), atol=1e-4)
+
+
+def test_a_matrix_far_from_a_rotation_is_refused():
+    sheared = np.array([[1.0, 0.3, 0.0], [0.0, 1.0, 0.0], [0.0, 0.0, 1.0]])
+    for bad in (sheared, 1.5 * np.eye(3), np.zeros((3, 3)), np.diag([1.0, 1.0, -1.0])):
+        with pytest.raises(ValueError, match="not a rotation"):
+            sample_points(bad, 3, "discrete")

@@ -19,6 +19,10 @@ Modes (PAPER.md "Discrete kernel rotation"):
 - `none`: plain Conv3d with W (the "3D Conv" ablation).
 W is sampled at q + r trilinearly; coordinates within 1e-6 of an integer are snapped to
 it, so rotations by multiples of 90 degrees permute W's entries exactly.
+R need not be exactly orthonormal: poses printed with 6 decimals (ScanNet) are about 2e-6
+off, enough to push a `discrete` sample 1e-6 past the kernel's edge. The sampling
+rotation is replaced by its nearest rotation (SVD) first; one that is not close to a
+rotation (more than ROTATION_TOL off) is an error.
 
 The rotated kernel is W contracted with a fixed (w^3 x w^3) interpolation matrix A_n built
 from R_n without gradient; gradients reach W through that contraction.
@@ -42,6 +46,19 @@ from methods.volumefusion.conv3d import conv3d
 
 ROTATIONS = ("discrete", "interp", "none")
 _SNAP = 1e-6
+ROTATION_TOL = 1e-2  # max |R R^T - I| entry taken as rounding (as bench.datasets.files.POSE_ORTHONORMAL_TOL)
+
+
+def nearest_rotation(R: np.ndarray) -> np.ndarray:
+    """The rotation nearest to a 3x3 R that is a rotation up to rounding (SVD: U V^T).
+    Raises ValueError when R is scaled, sheared or a reflection beyond ROTATION_TOL."""
+    R = np.asarray(R, dtype=np.float64)
+    dev = float(np.abs(R @ R.T - np.eye(3)).max()) if np.isfinite(R).all() else float("inf")
+    if not dev <= ROTATION_TOL or np.linalg.det(R) <= 0:
+        raise ValueError(f"PosedConv: camera rotation is not a rotation (|R R^T - I| = {dev:.3g}, "
+                         f"det = {np.linalg.det(R) if np.isfinite(R).all() else float('nan'):.3g})")
+    U, _, Vt = np.linalg.svd(R)
+    return U @ Vt
 
 
 def kernel_offsets(w: int) -> np.ndarray:
@@ -60,7 +77,7 @@ def sample_points(R: np.ndarray, w: int, mode: str) -> np.ndarray:
         raise ValueError(f"PosedConv rotation {mode!r}: sample points exist for discrete|interp")
     r = (w - 1) / 2
     p = kernel_offsets(w)
-    R = np.asarray(R, dtype=np.float64)
+    R = nearest_rotation(R)
     if mode == "discrete":
         n2 = np.linalg.norm(p, axis=1)
         ninf = np.abs(p).max(axis=1)
