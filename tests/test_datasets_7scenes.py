@@ -93,6 +93,26 @@ def test_zipped_sequences_and_a_root_one_level_too_deep_get_a_hint(tmp_path):
         open_dataset("7scenes", tmp_path / "office")
 
 
+def test_poses_off_orthonormal_by_1e4_become_the_nearest_rotation_and_shears_are_refused(tmp_path):
+    from scipy.spatial.transform import Rotation
+
+    d = write_sequence(tmp_path, "heads/seq-01", n=2)
+    T = np.eye(4)
+    T[:3, :3] = Rotation.from_rotvec([0.2, -0.4, 1.1]).as_matrix() + 1e-4 * np.array([[1, -2, 0], [0, 1, 3], [2, 0, -1]])
+    T[:3, 3] = [0.5, 0.1, 1.2]
+    np.savetxt(d / "frame-000001.pose.txt", T, delimiter="\t")
+    scene = open_dataset("7scenes", tmp_path).load_scene("heads/seq-01")
+    for P in (scene.poses[1], scene.load_frame("000001").cam_to_world):
+        R = P[:3, :3]
+        assert np.abs(R @ R.T - np.eye(3)).max() < 1e-12 and np.linalg.det(R) == pytest.approx(1.0, abs=1e-12)
+        np.testing.assert_allclose(P, T, atol=5e-4)
+    T[:3, :3] = T[:3, :3] @ np.array([[1, 0.2, 0], [0, 1, 0], [0, 0, 1]])
+    np.savetxt(d / "frame-000001.pose.txt", T, delimiter="\t")
+    with pytest.raises(DatasetError, match=r"SevenScenesReader: heads/seq-01/frame-000001.pose.txt is not a rigid "
+                                           r"camera pose: its rotation is scaled or sheared"):
+        open_dataset("7scenes", tmp_path).load_scene("heads/seq-01")
+
+
 # ------------------------------------------------------------------ the real sample
 
 

@@ -294,3 +294,62 @@ def test_scenes_pickle_so_that_data_loader_workers_can_read_frames(scannet_root)
 def test_a_half_written_hidden_scene_folder_is_not_a_scene(scannet_root):
     write_scannet_scene(scannet_root / "scans", ".scene0000_02.x1y2.tmp", n=1, bad=None, mesh=False)
     assert ".scene0000_02.x1y2.tmp" not in open_dataset("scannet", scannet_root).scene_names
+
+
+# ------------------------------------------------------------------ poses and calibration that are not what they claim
+
+
+def _turned_pose(i: int) -> np.ndarray:
+    from scipy.spatial.transform import Rotation
+
+    T = _pose(i)
+    T[:3, :3] = Rotation.from_rotvec([0.3 + 0.1 * i, -0.7, 0.2 * i]).as_matrix()
+    return T
+
+
+def test_poses_printed_with_six_decimals_are_handed_on_as_exact_rotations(tmp_path):
+    d = write_scannet_scene(tmp_path / "scans", "scene0000_01", n=3, bad=None, mesh=False)
+    for i in range(3):
+        _write_matrix(d / "pose" / f"{i}.txt", _turned_pose(i))  # %f, as ScanNet: R R^T off I by ~1e-6
+    printed = np.loadtxt(d / "pose" / "1.txt")
+    R = printed[:3, :3]
+    assert np.abs(R @ R.T - np.eye(3)).max() > 1e-8  # the file itself is not orthonormal
+    scene = open_dataset("scannet", tmp_path).load_scene("scene0000_01")
+    for T in (*scene.poses, scene.load_frame("1").cam_to_world):
+        R = T[:3, :3]
+        assert np.abs(R @ R.T - np.eye(3)).max() < 1e-12 and np.linalg.det(R) == pytest.approx(1.0, abs=1e-12)
+        np.testing.assert_array_equal(T[3], [0, 0, 0, 1])
+    np.testing.assert_allclose(scene.poses[1], printed, atol=2e-6)  # the nearest rotation: the same pose
+    np.testing.assert_array_equal(scene.load_frame("1").cam_to_world, scene.poses[1])
+
+
+@pytest.mark.parametrize("pose, why", [
+    (np.zeros((4, 4)), "its rotation is all zero"),
+    (np.diag([1.5, 1.5, 1.5, 1.0]), "scaled or sheared"),
+    (np.array([[1, 0.3, 0, 0], [0, 1, 0, 0], [0, 0, 1, 0], [0, 0, 0, 1.0]]), "scaled or sheared"),
+    (np.diag([1.0, 1.0, -1.0, 1.0]), "a reflection"),
+    (np.array([[1, 0, 0, 0], [0, 1, 0, 0], [0, 0, 1, 0], [0, 0, 0.5, 1.0]]), "bottom row is 0 0 0.5 1"),
+])
+def test_a_pose_that_is_not_rigid_is_an_error_naming_the_file(scannet_root, pose, why):
+    _write_matrix(scannet_root / "scans/scene0000_01/pose/1.txt", pose)
+    _err(scannet_root, rf"ScanNetReader: scene0000_01/pose/1.txt is not a rigid camera pose: .*{why}")
+
+
+def test_metadata_announcing_images_of_height_zero_is_an_error_naming_the_file(scannet_root):
+    meta = scannet_root / "scans/scene0000_01/scene0000_01.txt"
+    meta.write_text(meta.read_text().replace(f"depthHeight = {DEPTH_HW[0]}", "depthHeight = 0"))
+    _err(scannet_root, r"scene0000_01/scene0000_01.txt gives depth images of 0x80 \(HxW\); both must be positive")
+
+
+def test_a_principal_point_outside_the_image_is_an_error_naming_the_file(scannet_root):
+    M = np.eye(4)
+    M[:3, :3] = K_DEPTH
+    M[0, 2] = -5000.0
+    _write_matrix(scannet_root / "scans/scene0000_01/intrinsic/intrinsic_depth.txt", M)
+    _err(scannet_root, r"scene0000_01/intrinsic/intrinsic_depth.txt puts the principal point at \(cx, cy\) = "
+                       r"\(-5000, 29.8\), outside the 60x80 \(HxW\) images")
+
+
+def test_zero_intrinsics_are_an_error_naming_the_file(scannet_root):
+    _write_matrix(scannet_root / "scans/scene0000_01/intrinsic/intrinsic_color.txt", np.zeros((4, 4)))
+    _err(scannet_root, r"scene0000_01/intrinsic/intrinsic_color.txt is not a pinhole intrinsic matrix")

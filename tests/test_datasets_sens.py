@@ -155,3 +155,53 @@ def test_sens_scenes_pickle_for_data_loader_workers(sens_root):
         warnings.simplefilter("ignore", DatasetWarning)
         scene = pickle.loads(pickle.dumps(open_dataset("scannet-sens", root).load_scene("scene0001_00")))
     np.testing.assert_array_equal(scene.load_frame("3").depth, frames[3]["depth"].astype(np.float32) / np.float32(1000.0))
+
+
+# byte offsets in write_sens's header: version, name length, name, 4 matrices, 2 compression types
+_SIZES_AT = 4 + 8 + len(b"StructureSensor") + 4 * 64 + 8  # colour w, h, depth w, h (uint32)
+_NFRAMES_AT = _SIZES_AT + 16 + 4  # after the sizes and the depth shift (uint64)
+
+
+def _patch(path: Path, offset: int, fmt: str, value) -> None:
+    data = bytearray(path.read_bytes())
+    struct.pack_into(fmt, data, offset, value)
+    path.write_bytes(bytes(data))
+
+
+def test_a_header_claiming_two_to_the_forty_frames_is_one_clear_error(tmp_path):
+    p = tmp_path / "scans" / "scene0008_00" / "scene0008_00.sens"
+    write_sens(p, n=2, bad=None)
+    _patch(p, _NFRAMES_AT, "<Q", 2**40)
+    with pytest.raises(DatasetError, match=r"scene0008_00/scene0008_00.sens has a header claiming 1099511627776 "
+                                           r"frames, but its \d+ bytes hold at most \d+"):
+        open_dataset("scannet-sens", tmp_path).load_scene("scene0008_00")
+
+
+def test_a_header_with_depth_height_zero_names_the_file(tmp_path):
+    p = tmp_path / "scans" / "scene0009_00" / "scene0009_00.sens"
+    write_sens(p, n=2, bad=None)
+    _patch(p, _SIZES_AT + 12, "<I", 0)  # depth height
+    with pytest.raises(DatasetError, match=r"scene0009_00.sens \(header\) gives depth images of 0x16 \(HxW\)"):
+        open_dataset("scannet-sens", tmp_path).load_scene("scene0009_00")
+
+
+def test_depth_intrinsics_with_cx_minus_5000_name_the_file(tmp_path):
+    p = tmp_path / "scans" / "scene0010_00" / "scene0010_00.sens"
+    write_sens(p, n=2, bad=None)
+    _patch(p, _SIZES_AT - 8 - 2 * 64 + 4 * 2, "<f", -5000.0)  # intrinsic_depth[0, 2], the third matrix, row-major
+    with pytest.raises(DatasetError, match=r"scene0010_00.sens \(depth intrinsics\) puts the principal point at "
+                                           r"\(cx, cy\) = \(-5000, 5.5\)"):
+        open_dataset("scannet-sens", tmp_path).load_scene("scene0010_00")
+
+
+def test_a_non_rigid_pose_names_the_file_and_the_frame(tmp_path):
+    p = tmp_path / "scans" / "scene0011_00" / "scene0011_00.sens"
+    write_sens(p, n=3, bad=None)
+    frames_at = _NFRAMES_AT + 8
+    assert SensFile(p).header.frames_offset == frames_at  # frame 0's pose comes first
+    data = bytearray(p.read_bytes())
+    data[frames_at: frames_at + 64] = np.zeros(16, "<f4").tobytes()  # an all-zero pose
+    p.write_bytes(bytes(data))
+    with pytest.raises(DatasetError, match=r"scene0011_00.sens \(pose of frame 0\) is not a rigid camera pose: "
+                                           r"its rotation is all zero"):
+        open_dataset("scannet-sens", tmp_path).load_scene("scene0011_00")

@@ -61,6 +61,75 @@ def intrinsics_3x3(M: np.ndarray, who: str, rel: str) -> np.ndarray:
     return K
 
 
+def check_intrinsics_fit(K: np.ndarray, hw: tuple[int, int], who: str, rel: str) -> np.ndarray:
+    """K (3x3) of images of size hw = (H, W): its principal point must lie in the image.
+    A K that does not belong to its images (cx = -5000) is refused here, not left to
+    make a fusion library allocate a volume the size of the frustum it implies."""
+    h, w = hw
+    cx, cy = float(K[0, 2]), float(K[1, 2])
+    if not (-0.5 <= cx <= w - 0.5 and -0.5 <= cy <= h - 0.5):  # pixel centres at integers
+        raise DatasetError(
+            f"{who}: {rel} puts the principal point at (cx, cy) = ({cx:g}, {cy:g}), outside the "
+            f"{h}x{w} (HxW) images it belongs to"
+        )
+    return K
+
+
+def check_image_size(hw: tuple[int, int], who: str, rel: str, what: str) -> tuple[int, int]:
+    """(H, W) a header or metadata file announces: both positive."""
+    h, w = (int(x) for x in hw)
+    if h <= 0 or w <= 0:
+        raise DatasetError(f"{who}: {rel} gives {what} images of {h}x{w} (HxW); both must be positive")
+    return h, w
+
+
+# A pose whose rotation is off orthonormal by at most this (max |R R^T - I| entry) is
+# taken as rounded and replaced by its nearest rotation: ScanNet prints poses with 6
+# decimals (%f, about 2e-6 off), the real 7-Scenes poses are about 1e-4 off. Beyond it the
+# 3x3 is scaled or sheared: not a camera pose.
+POSE_ORTHONORMAL_TOL = 1e-2
+POSE_BOTTOM_ROW_TOL = 1e-6  # |bottom row - (0, 0, 0, 1)|
+
+
+def rigid_poses(poses: np.ndarray, rels, who: str) -> np.ndarray:
+    """N x 4 x 4 cam_to_world as proper rigid transforms (a copy, float64).
+
+    rels: N names shown in messages (`scene/pose/17.txt`). Each finite pose's rotation is
+    replaced by its nearest rotation (SVD, R = U V^T) and its bottom row set to
+    (0, 0, 0, 1) exactly; a pose that is not rigid (all zero, scaled, sheared, a
+    reflection, a bottom row other than 0 0 0 1) raises a DatasetError naming its file.
+    Non-finite poses (lost tracking) are kept as they are: the caller drops them.
+    """
+    out = np.array(poses, dtype=np.float64).reshape(-1, 4, 4)
+    finite = np.flatnonzero(np.isfinite(out).all(axis=(1, 2)))
+    if len(finite) == 0:
+        return out
+    P = out[finite]
+    R = P[:, :3, :3]
+    dev = np.abs(R @ R.transpose(0, 2, 1) - np.eye(3)).max(axis=(1, 2))
+    det = np.linalg.det(R)
+    bottom = np.abs(P[:, 3] - np.array([0.0, 0.0, 0.0, 1.0])).max(axis=1)
+    bad = np.flatnonzero((dev > POSE_ORTHONORMAL_TOL) | (det <= 0) | (bottom > POSE_BOTTOM_ROW_TOL))
+    if len(bad):
+        k = bad[0]
+        if not np.any(R[k]):
+            why = "its rotation is all zero"
+        elif bottom[k] > POSE_BOTTOM_ROW_TOL:
+            why = f"its bottom row is {' '.join(f'{v:g}' for v in P[k, 3])}, expected 0 0 0 1"
+        elif dev[k] > POSE_ORTHONORMAL_TOL:
+            why = (f"its rotation is scaled or sheared (R R^T differs from I by {dev[k]:.3g}, "
+                   f"more than the {POSE_ORTHONORMAL_TOL:g} that rounding explains)")
+        else:
+            why = f"its rotation is a reflection (det R = {det[k]:.3g})"
+        more = f" ({len(bad) - 1} more poses like it)" if len(bad) > 1 else ""
+        raise DatasetError(f"{who}: {rels[finite[k]]} is not a rigid camera pose: {why}{more}")
+    U, _, Vt = np.linalg.svd(R)
+    P[:, :3, :3] = U @ Vt  # det > 0 and nearly orthonormal: U V^T is the nearest rotation
+    P[:, 3] = (0.0, 0.0, 0.0, 1.0)
+    out[finite] = P
+    return out
+
+
 def _open_image(path: Path, who: str, rel: str, data: bytes | None = None) -> Image.Image:
     try:
         img = Image.open(io.BytesIO(data) if data is not None else path)

@@ -20,7 +20,10 @@ import numpy as np
 from tqdm import tqdm
 
 from bench.datasets.base import Dataset, SceneFiles, check_frame_hw
-from bench.datasets.files import DatasetError, image_hw, intrinsics_3x3, read_color, read_depth_png, read_matrix
+from bench.datasets.files import (
+    DatasetError, check_image_size, check_intrinsics_fit, image_hw, intrinsics_3x3, read_color, read_depth_png,
+    read_matrix, rigid_poses,
+)
 from bench.datasets.splits import resolve_split, select_scenes
 from geometry.camera import scale_intrinsics
 from geometry.types import Frame
@@ -70,12 +73,14 @@ def meta_fields(meta: dict[str, str]) -> dict:
     return out
 
 
-def meta_hw(meta: dict[str, str], kind: str) -> tuple[int, int] | None:
-    """(H, W) that the metadata gives for `kind` in ("color", "depth"), if any."""
+def meta_hw(meta: dict[str, str], kind: str, who: str = "ScanNetReader", rel: str = "the metadata") -> tuple[int, int] | None:
+    """(H, W) that the metadata gives for `kind` in ("color", "depth"), if any; a size
+    that is not positive is an error naming `rel` (the metadata file)."""
     try:
-        return int(meta[f"{kind}Height"]), int(meta[f"{kind}Width"])
+        hw = int(meta[f"{kind}Height"]), int(meta[f"{kind}Width"])
     except (KeyError, ValueError):
         return None
+    return check_image_size(hw, who, rel, "colour" if kind == "color" else kind)
 
 
 def gt_mesh_loader(scene_dir: Path, scene: str, who: str) -> Callable[[], object] | None:
@@ -146,10 +151,13 @@ class ScanNetReader(Dataset):
                     f"{who}: {scene_id}/{sub}/ lacks {len(missing)} frames that pose/ has "
                     f"(first: {missing[0]}{'.png' if sub == 'depth' else '.jpg'})"
                 )
+        pose_rels = [f"{scene_id}/pose/{i}.txt" for i in ids]
         poses = np.stack([
-            read_matrix(d / "pose" / f"{i}.txt", who, f"{scene_id}/pose/{i}.txt")
-            for i in tqdm(ids, desc=f"{scene_id} poses", unit="pose", leave=False, disable=len(ids) < 2000 or None)
+            read_matrix(d / "pose" / f"{i}.txt", who, rel)
+            for i, rel in tqdm(zip(ids, pose_rels), total=len(ids), desc=f"{scene_id} poses", unit="pose", leave=False,
+                               disable=len(ids) < 2000 or None)
         ])
+        poses = rigid_poses(poses, pose_rels, who)
         Ks = {}
         for kind in ("color", "depth"):
             rel = f"{scene_id}/intrinsic/intrinsic_{kind}.txt"
@@ -158,8 +166,11 @@ class ScanNetReader(Dataset):
         color_hw = image_hw(d / "color" / files["color"][ids[0]], who, f"{scene_id}/color/{files['color'][ids[0]]}")
         depth_hw = image_hw(d / "depth" / files["depth"][ids[0]], who, f"{scene_id}/depth/{files['depth'][ids[0]]}")
         meta_raw = read_scannet_meta(d / f"{scene_id}.txt")
-        K_color = fit_K(Ks["color"], meta_hw(meta_raw, "color"), color_hw)
-        K_depth = fit_K(Ks["depth"], meta_hw(meta_raw, "depth"), depth_hw)
+        meta_rel = f"{scene_id}/{scene_id}.txt"
+        K_color = fit_K(Ks["color"], meta_hw(meta_raw, "color", who, meta_rel), color_hw)
+        K_depth = fit_K(Ks["depth"], meta_hw(meta_raw, "depth", who, meta_rel), depth_hw)
+        for kind, K, hw in (("color", K_color, color_hw), ("depth", K_depth, depth_hw)):
+            check_intrinsics_fit(K, hw, who, f"{scene_id}/intrinsic/intrinsic_{kind}.txt")
         index = {fid: k for k, fid in enumerate(ids)}
 
         load_frame = partial(_load_frame, who=who, scene_id=scene_id, d=d, files=files, index=index, poses=poses,

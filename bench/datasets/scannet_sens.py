@@ -26,7 +26,9 @@ from typing import BinaryIO, Sequence
 import numpy as np
 
 from bench.datasets.base import Dataset, SceneFiles
-from bench.datasets.files import DatasetError, depth_from_uint16, intrinsics_3x3, read_color
+from bench.datasets.files import (
+    DatasetError, check_image_size, check_intrinsics_fit, depth_from_uint16, intrinsics_3x3, read_color, rigid_poses,
+)
 from bench.datasets.scannet import find_scene_dirs, gt_mesh_loader, meta_fields, read_scannet_meta
 from bench.datasets.splits import resolve_split, select_scenes
 from geometry.types import Frame
@@ -89,6 +91,15 @@ class SensFile:
             raise DatasetError(f"{self.who}: {self.rel} has unknown compression types (colour {ctype}, depth {dtype})")
         if not shift > 0:
             raise DatasetError(f"{self.who}: {self.rel} has depth shift {shift}, expected > 0 (1000 = mm)")
+        check_image_size((ch, cw), self.who, f"{self.rel} (header)", "colour")
+        check_image_size((dh, dw), self.who, f"{self.rel} (header)", "depth")
+        # each frame takes at least its header's bytes: a count beyond that is a corrupt header
+        at_most = max(self.size - f.tell(), 0) // _FRAME_HEADER.size
+        if nframes > at_most:
+            raise DatasetError(
+                f"{self.who}: {self.rel} has a header claiming {nframes} frames, but its {self.size} bytes "
+                f"hold at most {at_most}: a corrupt or truncated .sens file"
+            )
         return SensHeader(name, mats[0], mats[1], mats[2], mats[3], COLOR_COMPRESSION[ctype],
                           DEPTH_COMPRESSION[dtype], (ch, cw), (dh, dw), float(shift), int(nframes), f.tell())
 
@@ -187,7 +198,9 @@ class ScanNetSensReader(Dataset):
             raise DatasetError(f"{who}: scene {scene_id} is empty: {scene_id}/{scene_id}.sens holds no frames")
         K_color = intrinsics_3x3(h.intrinsic_color, who, f"{sens.rel} (colour intrinsics)")
         K_depth = intrinsics_3x3(h.intrinsic_depth, who, f"{sens.rel} (depth intrinsics)")
-        poses = sens.poses
+        check_intrinsics_fit(K_color, h.color_hw, who, f"{sens.rel} (colour intrinsics)")
+        check_intrinsics_fit(K_depth, h.depth_hw, who, f"{sens.rel} (depth intrinsics)")
+        poses = rigid_poses(sens.poses, [f"{sens.rel} (pose of frame {i})" for i in range(h.n_frames)], who)
         ids = [str(i) for i in range(h.n_frames)]
 
         load_frame = partial(_load_frame, who=who, scene_id=scene_id, sens=sens, poses=poses,

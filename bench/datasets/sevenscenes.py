@@ -22,7 +22,7 @@ from typing import Sequence
 import numpy as np
 
 from bench.datasets.base import Dataset, SceneFiles, check_frame_hw, safe_scene_name
-from bench.datasets.files import DatasetError, image_hw, read_color, read_depth_png, read_matrix
+from bench.datasets.files import DatasetError, image_hw, read_color, read_depth_png, read_matrix, rigid_poses
 from bench.datasets.splits import resolve_split, select_scenes
 from geometry.types import Frame
 
@@ -97,7 +97,9 @@ class SevenScenesReader(Dataset):
                 raise DatasetError(f"{who}: {scene_id}/frame-{n}.color.png (or .color.jpg) is missing")
             if f"frame-{n}.depth.png" not in present:
                 raise DatasetError(f"{who}: {scene_id}/frame-{n}.depth.png is missing")
-        poses = np.stack([read_matrix(d / f"frame-{n}.pose.txt", who, f"{scene_id}/frame-{n}.pose.txt") for n in nums])
+        pose_rels = [f"{scene_id}/frame-{n}.pose.txt" for n in nums]
+        poses = rigid_poses(np.stack([read_matrix(d / f"frame-{n}.pose.txt", who, rel) for n, rel in zip(nums, pose_rels)]),
+                            pose_rels, who)
         n0 = nums[0]
         color_hw = image_hw(d / color_name[n0], who, f"{scene_id}/{color_name[n0]}")
         depth_hw = image_hw(d / f"frame-{n0}.depth.png", who, f"{scene_id}/frame-{n0}.depth.png")
