@@ -10,6 +10,12 @@
 - L1: `metrics.tsdf.tsdf_l1` of the method's TSDF against the GT TSDF when it has the GT
   voxel size; otherwise the depth rendered from its mesh is fused on the GT grid and
   scored (`l1_source` says which).
+
+Every Reconstruction is checked here, once, before anything is scored
+(`check_reconstruction`): a mesh with non-finite vertices or faces that index no vertex,
+depth maps that are not finite, negative, of a size their K cannot belong to, or for
+frames the scene does not have, and a TSDF with non-finite values make the scene a
+failed row that says why, never a score.
 """
 from __future__ import annotations
 
@@ -60,6 +66,109 @@ def _is_empty(mesh) -> bool:
     return mesh is None or len(getattr(mesh, "faces", [])) == 0
 
 
+MIN_DEPTH_SIDE = 4  # pixels; a smaller depth map is not a camera's image
+MAX_FOV_RATIO = 2.0  # a depth map's field of view (from its size and K) vs the scene's depth camera's
+
+
+def _listing(items, n: int = 3) -> str:
+    items = list(items)
+    return ", ".join(map(repr, items[:n])) + (f" ... ({len(items)} in all)" if len(items) > n else "")
+
+
+def _check_mesh(mesh) -> str | None:
+    try:
+        verts = np.asarray(mesh.vertices)
+        faces = np.asarray(mesh.faces)
+    except Exception as e:  # noqa: BLE001 - whatever a method handed back as a mesh
+        return f"its mesh ({type(mesh).__name__}) has no readable vertices/faces ({type(e).__name__}: {e})"
+    if len(faces) == 0:
+        return None  # empty: evaluate's own failure
+    if verts.ndim != 2 or verts.shape[1] != 3 or not np.issubdtype(verts.dtype, np.number):
+        return f"its mesh's vertices are {verts.dtype} of shape {verts.shape}, expected N x 3 numbers"
+    bad = ~np.isfinite(verts).all(axis=1)
+    if bad.any():
+        return f"its mesh has {int(bad.sum())} of {len(verts)} vertices with a non-finite coordinate (NaN or inf)"
+    if faces.ndim != 2 or faces.shape[1] != 3 or not np.issubdtype(faces.dtype, np.integer):
+        return f"its mesh's faces are {faces.dtype} of shape {faces.shape}, expected F x 3 vertex indices"
+    out = (faces < 0) | (faces >= len(verts))
+    if out.any():
+        return (f"its mesh has {int(out.any(axis=1).sum())} faces indexing vertices outside 0..{len(verts) - 1} "
+                f"(e.g. {int(faces[out][0])})")
+    return None
+
+
+def _check_depth(fid: str, pred, scene: Scene) -> str | None:
+    what = f"its depth map for frame {fid!r}"
+    try:
+        depth = np.asarray(pred.depth_m)
+        K = np.asarray(pred.K, dtype=np.float64)
+    except Exception as e:  # noqa: BLE001 - a method's malformed DepthPrediction
+        return f"{what} is not a DepthPrediction(depth_m, K) ({type(e).__name__}: {e})"
+    if depth.ndim != 2 or not (np.issubdtype(depth.dtype, np.floating) or np.issubdtype(depth.dtype, np.integer)):
+        return f"{what} is {depth.dtype} of shape {depth.shape}, expected H x W metres"
+    h, w = depth.shape
+    if min(h, w) < MIN_DEPTH_SIDE:
+        return f"{what} is {h}x{w} (HxW): too small to be a camera's image (at least {MIN_DEPTH_SIDE} px a side)"
+    if K.shape != (3, 3) or not np.isfinite(K).all() or K[0, 0] <= 0 or K[1, 1] <= 0:
+        return f"{what} has K {K.tolist()}, expected a 3x3 pinhole matrix with fx, fy > 0"
+    cx, cy = K[0, 2], K[1, 2]
+    if not (-0.5 <= cx <= w - 0.5 and -0.5 <= cy <= h - 0.5):
+        return f"{what} is {h}x{w} (HxW), but its K puts the principal point at ({cx:g}, {cy:g}), outside it"
+    Ks, (sh, sw) = np.asarray(scene.K_depth, dtype=np.float64), scene.depth_hw
+    fov = np.array([(w / K[0, 0]) / (sw / Ks[0, 0]), (h / K[1, 1]) / (sh / Ks[1, 1])])
+    if (fov > MAX_FOV_RATIO).any() or (fov < 1 / MAX_FOV_RATIO).any():
+        return (f"{what} is {h}x{w} (HxW) with fx, fy = {K[0, 0]:g}, {K[1, 1]:g}: a field of view "
+                f"{fov[0]:.2g} x {fov[1]:.2g} times the scene's camera's ({sh}x{sw}), not a size for that K")
+    n_bad = int((~np.isfinite(depth)).sum())
+    if n_bad:
+        return f"{what} has {n_bad} of {depth.size} pixels NaN or inf (0 means no depth)"
+    if (depth < 0).any():
+        return f"{what} has {int((depth < 0).sum())} negative pixels (min {float(depth.min()):g} m)"
+    return None
+
+
+def check_reconstruction(recon, scene: Scene) -> str | None:
+    """Why `recon` (methods.base.Reconstruction) cannot be scored on `scene`, or None.
+
+    Mesh: finite vertices, faces of 3 indices into them. Depths: a dict over frame ids
+    the scene has, each an H x W map (at least MIN_DEPTH_SIDE a side) that is finite and
+    non-negative, with a 3x3 K whose principal point lies in the map and whose field of
+    view is within MAX_FOV_RATIO of the scene's depth camera. TSDF: finite values, a
+    positive voxel size, a weight of the same shape. depth_source: None, method or mesh.
+    """
+    if not all(hasattr(recon, a) for a in ("mesh", "depths", "tsdf", "depth_source")):
+        return f"method returned {type(recon).__name__}, not a Reconstruction"
+    if recon.depth_source not in (None, "method", "mesh"):
+        return f"method returned depth_source {recon.depth_source!r}, expected 'method' or 'mesh'"
+    if recon.mesh is not None:
+        why = _check_mesh(recon.mesh)
+        if why:
+            return f"method returned garbage: {why}"
+    depths = recon.depths if recon.depths is not None else {}
+    if not isinstance(depths, dict):
+        return f"method returned depths as {type(depths).__name__}, expected a dict frame_id -> DepthPrediction"
+    unknown = [fid for fid in depths if fid not in set(scene.frame_ids)]
+    if unknown:
+        return (f"method returned depth for {len(unknown)} frame ids scene {scene.name} does not have "
+                f"({_listing(unknown)}; it has {_listing(scene.frame_ids)})")
+    for fid, pred in depths.items():
+        why = _check_depth(fid, pred, scene)
+        if why:
+            return f"method returned garbage: {why}"
+    if depths and _is_empty(recon.mesh) and recon.depth_source != "mesh":
+        if not any((np.asarray(p.depth_m) > 0).any() for p in depths.values()):
+            return f"method returned {len(depths)} depth maps without one valid pixel (all zero) and no mesh"
+    if recon.tsdf is not None:
+        vol = recon.tsdf
+        if not (np.isfinite(vol.voxel_size) and vol.voxel_size > 0) or not np.isfinite(vol.origin).all():
+            return f"method returned a TSDF with voxel size {vol.voxel_size} and origin {np.asarray(vol.origin).tolist()}"
+        if not np.isfinite(vol.tsdf).all():
+            return f"method returned a TSDF with {int((~np.isfinite(vol.tsdf)).sum())} non-finite values"
+        if vol.weight is not None and (vol.weight.shape != vol.tsdf.shape or not np.isfinite(vol.weight).all()):
+            return f"method returned a TSDF whose weight ({vol.weight.shape}) is not finite or not the TSDF's shape"
+    return None
+
+
 def eval_frame_indices(scene: Scene, cfg: EvalConfig) -> list[int]:
     return list(range(0, len(scene), cfg.frame_stride))
 
@@ -99,6 +208,10 @@ def evaluate(recon, scene: Scene, cfg: EvalConfig = EvalConfig(), device: str = 
     from metrics.tsdf import tsdf_l1
 
     ev = Evaluation()
+    why = check_reconstruction(recon, scene)
+    if why:
+        ev.failure = why
+        return ev
     mesh = recon.mesh
     has_mesh = not _is_empty(mesh)
     if mesh is not None and not has_mesh:
