@@ -7,6 +7,7 @@ scene failed (its row says why) or a requested method could not be loaded.
 from __future__ import annotations
 
 import sys
+import warnings
 from pathlib import Path
 
 DEFAULT_OUT = "results"
@@ -15,7 +16,9 @@ DEFAULT_OUT = "results"
 def add_arguments(p) -> None:
     p.add_argument("--dataset", default="synthetic", choices=["synthetic", "scannet", "scannet-sens", "7scenes"])
     p.add_argument("--root", default=None, help="dataset root (synthetic: generated under --data-dir when absent)")
-    p.add_argument("--split", default="test", help="split name or scene-list file (default: test)")
+    p.add_argument("--split", default="test",
+                   help="split name, 'all' (every scene under --root) or scene-list file (default: test; scenes of "
+                        "it missing under --root are named in one warning and the present ones run)")
     p.add_argument("--scenes", nargs="+", default=None, help="run only these scenes")
     p.add_argument("--methods", default=None, help="comma-separated method names (default: every one that runs here)")
     p.add_argument("--protocol", default="atlas", choices=["atlas", "culled"], help="3D metric protocol")
@@ -95,7 +98,7 @@ def select_methods(names: list[str] | None, device: str, checkpoints: dict[str, 
 def run_methods(args, names: list[str] | None) -> tuple[int, Path, dict]:
     """Run `names` (None: every method that runs here) as `args` say; write the report.
     Returns (exit code, results folder, the report's dict)."""
-    from bench.datasets import open_dataset
+    from bench.datasets import DatasetWarning, open_dataset
     from bench.evaluate import EvalConfig
     from bench.runner import parse_shard, run_benchmark
     from reports.page import write_report
@@ -113,8 +116,15 @@ def run_methods(args, names: list[str] | None) -> tuple[int, Path, dict]:
         extra = {"quick": args.quick, "data_dir": args.data_dir}
     elif args.quick:
         print("--quick only changes the built-in synthetic benchmark; ignored", file=sys.stderr)
-    dataset = open_dataset(args.dataset, root=args.root, split=args.split, scenes=args.scenes, stride=args.stride,
-                           max_frames=args.max_frames, **extra)
+    with warnings.catch_warnings(record=True) as caught:  # a partly downloaded split: one line, not a traceback line
+        warnings.simplefilter("always", DatasetWarning)
+        dataset = open_dataset(args.dataset, root=args.root, split=args.split, scenes=args.scenes, stride=args.stride,
+                               max_frames=args.max_frames, missing="warn", **extra)
+    for w in caught:
+        if issubclass(w.category, DatasetWarning):
+            print(f"warning: {w.message}", file=sys.stderr)
+        else:
+            warnings.showwarning(w.message, w.category, w.filename, w.lineno)
     print(f"{dataset.name}: {len(dataset.scene_names)} scenes; methods: {', '.join(m.display_name for m in methods)}"
           + (f"; shard {shard[0]}/{shard[1]}" if shard != (1, 1) else ""), file=sys.stderr)
     out = Path(args.out)

@@ -23,11 +23,14 @@ SYNTHETIC_DEFAULT_SPLIT = "test"
 
 def open_dataset(name: str, root: str | Path | None = None, split: str | None = None,
                  scenes: Sequence[str] | None = None, stride: int = 1,
-                 data_dir: str | Path | None = None, max_frames: int | None = None, **kwargs) -> Dataset:
+                 data_dir: str | Path | None = None, max_frames: int | None = None, missing: str = "error",
+                 **kwargs) -> Dataset:
     """The dataset `name` (one of DATASET_NAMES) at `root`.
 
     split: a known split name (ScanNet train/val/test; 7-Scenes test = DVMVS's 13
-    sequences; synthetic: `<root>/splits/<split>.txt`) or the path of a scene list;
+    sequences; synthetic: `<root>/splits/<split>.txt`), `all` (every scene under the
+    root) or the path of a scene list; missing: "error" (default) or "warn": scenes of a
+    partly downloaded split are one DatasetWarning and the present ones are read;
     scenes: names that select (or narrow the split to) some scenes; stride: every
     stride-th frame of each recording; max_frames: at most this many frames per scene.
     synthetic: without `root`, the built-in benchmark under `data_dir` is generated on
@@ -43,12 +46,13 @@ def open_dataset(name: str, root: str | Path | None = None, split: str | None = 
             except ImportError as e:
                 raise DatasetError(f"the synthetic benchmark generator is not available ({e}); pass --root") from None
             root = ensure_split(split, data_dir=data_dir, **kwargs)
-        return ScanNetReader(root, split=split, scenes=scenes, stride=stride, max_frames=max_frames, name="synthetic")
+        return ScanNetReader(root, split=split, scenes=scenes, stride=stride, max_frames=max_frames, name="synthetic",
+                             missing=missing)
     if kwargs:
         raise TypeError(f"open_dataset({name!r}) got unexpected arguments {sorted(kwargs)}")
     if root is None:
         raise DatasetError(f"dataset {name!r} needs a root folder (--root DIR)")
-    return _READERS[name](root, split=split, scenes=scenes, stride=stride, max_frames=max_frames)
+    return _READERS[name](root, split=split, scenes=scenes, stride=stride, max_frames=max_frames, missing=missing)
 
 
 __all__ = [

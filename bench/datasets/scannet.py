@@ -125,13 +125,13 @@ class ScanNetReader(Dataset):
     reader = "ScanNetReader"
 
     def __init__(self, root: str | Path, split: str | Path | None = None, scenes: Sequence[str] | None = None,
-                 stride: int = 1, max_frames: int | None = None, name: str = "scannet"):
+                 stride: int = 1, max_frames: int | None = None, name: str = "scannet", missing: str = "error"):
         root = Path(root).expanduser()
         self._dirs, where = find_scene_dirs(root, lambda d: (d / "pose").is_dir(), self.reader)
         where += " (scene folders holding pose/, color/, depth/, intrinsic/)"
         split_names = resolve_split(name, split, root, who=self.reader)
         names = select_scenes(self.reader, list(self._dirs), where, split_names,
-                              None if split is None else str(split), scenes)
+                              None if split is None else str(split), scenes, missing=missing)
         super().__init__(name, root, names, stride, max_frames)
 
     def _read_scene(self, scene_id: str) -> SceneFiles:

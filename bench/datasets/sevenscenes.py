@@ -58,7 +58,7 @@ class SevenScenesReader(Dataset):
 
     def __init__(self, root: str | Path, split: str | Path | None = None, scenes: Sequence[str] | None = None,
                  stride: int = 1, max_frames: int | None = None, name: str = "7scenes",
-                 camera: SevenScenesCamera = SevenScenesCamera()):
+                 camera: SevenScenesCamera = SevenScenesCamera(), missing: str = "error"):
         root = Path(root).expanduser()
         if not root.is_dir():
             raise DatasetError(f"{self.reader}: dataset root {root} is not a folder")
@@ -78,7 +78,7 @@ class SevenScenesReader(Dataset):
         if zipped:
             where += f"; unzip the sequences first ({', '.join(zipped[:3])}{' ...' if len(zipped) > 3 else ''})"
         names = select_scenes(self.reader, available, where, split_names,
-                              None if split is None else str(split), scenes, aliases)
+                              None if split is None else str(split), scenes, aliases, missing=missing)
         super().__init__(name, root, names, stride, max_frames)
 
     def _read_scene(self, scene_id: str) -> SceneFiles:

@@ -1,12 +1,18 @@
 """Scene lists: the split files shipped with the package, lists given by path, and the
-selection of scenes from what a root holds (`--split`, `--scenes`)."""
+selection of scenes from what a root holds (`--split`, `--scenes`). `--split all` is
+every scene found under the root."""
 from __future__ import annotations
 
+import warnings
 from importlib import resources
 from pathlib import Path
 from typing import Sequence
 
+from bench.datasets.base import DatasetWarning
 from bench.datasets.files import DatasetError
+
+ALL_SCENES = "all"  # the split name meaning every scene under the root
+MISSING = ("error", "warn")  # what a split naming scenes absent from the root does
 
 # split name -> file in bench/splits/ (package data)
 SHIPPED_SPLITS: dict[str, dict[str, str]] = {
@@ -44,8 +50,8 @@ def shipped_split_path(dataset: str, split: str) -> Path | None:
 def resolve_split(dataset: str, split: str | Path | None, root: Path | None = None, who: str = "splits") -> list[str] | None:
     """The scene list a `--split` value names: a known split of `dataset` (ScanNet:
     train/val/test; 7-Scenes: test; synthetic: `<root>/splits/<split>.txt`) or a path to
-    a text file. None when no split is given."""
-    if split is None:
+    a text file. None when no split is given, or `all` (every scene under the root)."""
+    if split is None or str(split) == ALL_SCENES:
         return None
     split_s = str(split)
     p = Path(split_s).expanduser()
@@ -64,7 +70,7 @@ def resolve_split(dataset: str, split: str | Path | None, root: Path | None = No
         known = sorted(SHIPPED_SPLITS.get(dataset, {}))
         raise DatasetError(
             f"{who}: unknown split {split_s!r} for dataset {dataset!r} (known: {', '.join(known) or 'none'}; "
-            "or give the path of a text file with one scene name a line)"
+            f"or {ALL_SCENES!r} for every scene under the root, or the path of a text file with one scene name a line)"
         )
     return read_scene_list(f, who)
 
@@ -76,17 +82,24 @@ def _listing(names: Sequence[str], n: int = 5) -> str:
 
 def select_scenes(who: str, available: Sequence[str], where: str, split_names: Sequence[str] | None = None,
                   split_label: str | None = None, scenes: Sequence[str] | None = None,
-                  aliases: dict[str, str] | None = None) -> list[str]:
+                  aliases: dict[str, str] | None = None, missing: str = "error") -> list[str]:
     """The scene ids to read, in the order asked for.
 
     available: scene ids found under the root (`where` describes the folders searched);
-    split_names: the split's list, if any; scenes: names picked by the user, narrowing
-    the split; aliases: other spellings -> id (7-Scenes `chess__seq-01` -> `chess/seq-01`).
-    Names missing from the root raise one error listing the first few.
+    split_names: the split's list, if any (None: every scene found); scenes: names picked
+    by the user, narrowing the split; aliases: other spellings -> id (7-Scenes
+    `chess__seq-01` -> `chess/seq-01`). Names missing from the root raise one error
+    listing the first few; with missing="warn", scenes of a partly downloaded split are
+    one DatasetWarning naming the missing ones and the present ones are read (scenes named
+    by `scenes`, and a split none of whose scenes is there, are still an error).
     """
+    if missing not in MISSING:
+        raise ValueError(f"missing must be one of {MISSING}, got {missing!r}")
     aliases = dict(aliases or {})
     norm = lambda n: aliases.get(n, n)  # noqa: E731
     label = f"of split {split_label!r}" if split_label else ""
+    if split_label == ALL_SCENES:
+        split_names, label = None, ""
     if scenes:
         wanted = [norm(s) for s in scenes]
         if split_names is not None:
@@ -102,15 +115,20 @@ def select_scenes(who: str, available: Sequence[str], where: str, split_names: S
             raise DatasetError(f"{who}: no scenes found in {where}")
     wanted = list(dict.fromkeys(wanted))  # drop repeats, keep order
     have = set(available)
-    missing = [s for s in wanted if s not in have]
-    if missing:
+    absent = [s for s in wanted if s not in have]
+    if absent:
         found = f"found {len(have)}: {_listing(sorted(have))}" if have else "found none"
+        what = f"{len(absent)} of {len(wanted)} scenes {label + ' ' if label else ''}are not in {where}"
+        partial = len(absent) < len(wanted)
+        if partial and missing == "warn" and split_names is not None and not scenes:
+            warnings.warn(f"{who}: {what} (missing: {_listing(absent, 10)}); reading the "
+                          f"{len(wanted) - len(absent)} present", DatasetWarning, stacklevel=3)
+            return [s for s in wanted if s in have]
         hint = ""
-        if split_names is not None:
-            hint = ("; pick the present ones with --scenes" if len(missing) < len(wanted)
-                    else "; none of the split is there: check --root, or drop --split to read what is")
-        raise DatasetError(
-            f"{who}: {len(missing)} of {len(wanted)} scenes {label + ' ' if label else ''}are not in {where} "
-            f"(missing: {_listing(missing)}; {found}){hint}"
-        )
+        if split_names is not None and not scenes:
+            hint = (f"; pick the present ones with --scenes, or give --split {ALL_SCENES} for every scene under the root"
+                    if partial else
+                    f"; none of the split is there: check --root, or give --split {ALL_SCENES} to read every scene "
+                    "under the root (or --split FILE with a list of scenes)")
+        raise DatasetError(f"{who}: {what} (missing: {_listing(absent)}; {found}){hint}")
     return wanted
