@@ -5,7 +5,8 @@ from the dataset where it has one, else from that TSDF.
 Cache layout (the harness passes cache_dir = OUT/gt/<dataset>):
 
     cache_dir/<scene>/tsdf_04cm.npz, tsdf_08cm.npz, tsdf_16cm.npz   TSDFVolume (Atlas signs)
-    cache_dir/<scene>/gt.json      the GTConfig and the frames it was fused from
+    cache_dir/<scene>/gt.json      the GTConfig and the frames it was fused from (ids, poses,
+                                   a hash of the depth content)
     cache_dir/<scene>/mesh_04cm.ply  marching cubes of the TSDF (only for datasets without a mesh)
 """
 from __future__ import annotations
@@ -55,6 +56,21 @@ def _valid_frames(scene: Scene, progress: bool, desc: str):
         yield frame.depth, frame.K_depth, frame.cam_to_world
 
 
+def depth_sha1(scene: Scene) -> str:
+    """sha1 of the GT depth content of every frame (values, shape and depth K): a GT made
+    from other depth maps with the same frame ids and poses is not this scene's GT."""
+    h = hashlib.sha1()
+    for frame in scene:
+        if frame.depth is None:
+            h.update(b"no depth")
+            continue
+        d = np.ascontiguousarray(frame.depth, dtype=np.float32)
+        h.update(repr(d.shape).encode())
+        h.update(d.tobytes())
+        h.update(np.round(np.asarray(frame.K_depth, np.float64), 6).tobytes())
+    return h.hexdigest()
+
+
 def _fingerprint(scene: Scene, cfg: GTConfig) -> dict:
     poses = np.ascontiguousarray(np.asarray(scene.poses, dtype=np.float64))
     stamp = {
@@ -62,6 +78,7 @@ def _fingerprint(scene: Scene, cfg: GTConfig) -> dict:
         "frames": len(scene),
         "frame_ids_sha1": hashlib.sha1("\n".join(scene.frame_ids).encode()).hexdigest(),
         "poses_sha1": hashlib.sha1(np.round(poses, 6).tobytes()).hexdigest(),
+        "depth_sha1": depth_sha1(scene),
     }
     return json.loads(json.dumps(stamp))  # as read back from gt.json (tuples become lists)
 

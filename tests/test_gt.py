@@ -104,3 +104,22 @@ def test_prepare_command_fills_the_cache_for_a_dataset(tmp_path):
     assert main(["prepare", "--dataset", "synthetic", "--root", str(root), "--split", "test", "--out", str(out)]) == 0
     folder = out / "gt" / "synthetic" / "synth_test_0000"
     assert sorted(p.name for p in folder.glob("tsdf_*.npz")) == ["tsdf_04cm.npz", "tsdf_08cm.npz", "tsdf_16cm.npz"]
+
+
+def test_the_gt_cache_is_refused_for_other_depth_with_the_same_frames_and_poses(prepared, monkeypatch):
+    scene, cache, _ = prepared
+    load = scene.load_frame
+
+    def farther(fid):
+        f = load(fid)
+        return dataclasses.replace(f, depth=f.depth * np.float32(1.1))
+
+    other_depth = dataclasses.replace(scene, load_frame=farther)  # same ids, same poses, other depth content
+
+    def no_fusion(*a, **k):
+        raise AssertionError("fused again")
+
+    monkeypatch.setattr(gt, "TSDFIntegrator", no_fusion)
+    prepare_scene(scene, cache)  # the same depth: cached
+    with pytest.raises(AssertionError, match="fused again"):
+        prepare_scene(other_depth, cache)
