@@ -142,10 +142,26 @@ def preview_dir(out: str | os.PathLike, dataset: str, scene: str) -> Path:
     return Path(out) / PREVIEWS / dataset / scene
 
 
-def save_preview(out, dataset: str, scene: str, frames: list, gt_mesh) -> None:
+def preview_is_current(out, dataset: str, scene: str, fingerprint: dict) -> bool:
+    """True when the scene's preview was made from the frames `fingerprint` names
+    (bench.runner.scene_fingerprint), not from another root or frame selection."""
+    path = preview_dir(out, dataset, scene) / "cameras.json"
+    if not path.exists():
+        return False
+    try:
+        return read_json(path).get("fingerprint") == json.loads(json.dumps(fingerprint, default=str))
+    except ValueError:
+        return False
+
+
+def save_preview(out, dataset: str, scene: str, frames: list, gt_mesh, fingerprint: dict | None = None) -> None:
     """GT depth and cameras of a few frames (frames: geometry.types.Frame) and the GT mesh
-    of one scene, for the reports' depth-error and mesh pictures."""
+    of one scene, for the reports' depth-error and mesh pictures; `fingerprint` says which
+    frames they come from."""
     d = preview_dir(out, dataset, scene)
+    (d / "cameras.json").unlink(missing_ok=True)  # written last: no stale preview survives a failure
+    shutil.rmtree(d / "gt_depth", ignore_errors=True)
+    (d / "gt_mesh.ply").unlink(missing_ok=True)
     cams = []
     for fr in frames:
         write_depth_png(d / "gt_depth" / f"{fr.frame_id}.png", fr.depth)
@@ -153,4 +169,4 @@ def save_preview(out, dataset: str, scene: str, frames: list, gt_mesh) -> None:
                      "cam_to_world": np.asarray(fr.cam_to_world).tolist(), "hw": list(fr.depth.shape)})
     if gt_mesh is not None and len(gt_mesh.faces) > 0:
         write_mesh(d / "gt_mesh.ply", gt_mesh)
-    write_json(d / "cameras.json", {"dataset": dataset, "scene": scene, "frames": cams})
+    write_json(d / "cameras.json", {"dataset": dataset, "scene": scene, "frames": cams, "fingerprint": fingerprint})
