@@ -3,7 +3,10 @@
 A report reads rows and never recomputes a metric: it picks columns, averages scenes
 (a dataset's figure is the mean over its scenes, as the anchors report it) and draws a
 bootstrap interval over scenes. Means use the scenes whose status is ok; the `scenes`
-column says how many of how many, and failures are listed in report.md.
+column says how many of how many, and failures are listed in report.md. Only a method
+with an ok row on every scene of its table is ranked (bold best); the others are marked.
+A table over fewer scenes than the split its rows were run on (one shard of a job
+array, a run still going) says so in its title.
 """
 from __future__ import annotations
 
@@ -28,6 +31,12 @@ CI_KEYS = ("fscore", "abs_rel")  # the bootstrap interval goes with these
 BOOTSTRAP_SAMPLES = 2000
 CI_LEVEL = 0.95
 GROUP = ["dataset", "protocol", "convention"]
+PARTIAL_MARK = "†"  # a method that did not run every scene of its table: not ranked
+
+
+def md_cell(text) -> str:
+    """A value as one markdown table cell: no line breaks, '|' escaped."""
+    return " ".join(str(text).split()).replace("|", "\\|")
 
 
 def scene_frame(rows: list[dict]) -> pd.DataFrame:
@@ -37,11 +46,11 @@ def scene_frame(rows: list[dict]) -> pd.DataFrame:
     df = pd.DataFrame(rows)
     if df.empty:
         return df
-    for col in ("dataset", "protocol", "convention", "status", "error", "depth_source", "label", "l1_source"):
+    for col in ("dataset", "protocol", "convention", "status", "error", "depth_source", "label", "l1_source", "shard"):
         if col not in df:
             df[col] = "" if col != "depth_source" else "none"
     df[["dataset", "protocol", "convention"]] = df[["dataset", "protocol", "convention"]].fillna("")
-    for key in [c[1] for c in COLUMNS] + [f"mesh_{k}" for k in DEPTH_KEYS] + ["seconds", "peak_mb"]:
+    for key in [c[1] for c in COLUMNS] + [f"mesh_{k}" for k in DEPTH_KEYS] + ["seconds", "peak_mb", "split_scenes"]:
         if key not in df:
             df[key] = np.nan
         df[key] = pd.to_numeric(df[key], errors="coerce")
@@ -71,15 +80,25 @@ def _depth_from(sources: pd.Series) -> str:
 
 def leaderboard_frame(df: pd.DataFrame) -> pd.DataFrame:
     """One row per (dataset, protocol, convention, method): scene means of the paper's
-    columns over ok scenes, seconds per scene (mean), peak memory (max), bootstrap CIs."""
+    columns over ok scenes, seconds per scene (mean), peak memory (max), bootstrap CIs;
+    `complete`: an ok row on every scene of the table (only those are ranked);
+    `table_scenes` / `split_scenes`: scenes in the table / in the split the rows were run on."""
     out = []
+    table_scenes = df.groupby(GROUP, sort=True)["scene"].nunique()
+    split = df.groupby(GROUP, sort=True)["split_scenes"].max()
     for keys, g in df.groupby(GROUP + ["method"], sort=True):
         ok = g[g["status"] == "ok"]
+        n_table = int(table_scenes[tuple(keys[:3])])
+        n_split = split[tuple(keys[:3])]
         labels = ok["label"].dropna().unique() if len(ok) else g["label"].dropna().unique()
         r = dict(zip(GROUP + ["method"], keys))
         r["label"] = labels[0] if len(labels) == 1 else r["method"]
         r["scenes"] = f"{len(ok)}/{len(g)}"
         r["n_ok"], r["n_failed"] = len(ok), len(g) - len(ok)
+        r["complete"] = bool(ok["scene"].nunique() == n_table)
+        r["table_scenes"] = n_table
+        r["split_scenes"] = int(max(n_split, n_table)) if np.isfinite(n_split) else n_table
+        r["shards"] = ",".join(sorted({s for s in g["shard"].dropna().astype(str) if s and s != "1/1"}))
         for _, key, _ in COLUMNS:
             vals = ok[key].replace([np.inf, -np.inf], np.nan)
             r[key] = float(vals.mean()) if vals.notna().any() else float("nan")
@@ -102,33 +121,51 @@ def markdown_tables(board: pd.DataFrame) -> str:
     """Markdown: one table per (dataset, protocol, convention), titled by them, the best
     value of each column in bold, the source of the 2D columns in `depth from`."""
     parts = []
+    any_partial = False
     for keys, g in board.groupby(GROUP, sort=True):
         dataset, protocol, convention = keys
+        n_table = int(g["table_scenes"].max()) if "table_scenes" in g else 0
+        n_split = int(g["split_scenes"].max()) if "split_scenes" in g else 0
+        shards = sorted({s for v in g.get("shards", pd.Series(dtype=str)).fillna("") for s in str(v).split(",") if s})
+        scope = ""
+        if n_split > n_table:
+            scope = (f" - **partial: {n_table} of the split's {n_split} scenes**"
+                     + (f" (shard {', '.join(shards)})" if shards else "") + "; `reconbench report` merges the rest")
         parts.append(
-            f"**{dataset or 'dataset ?'}** - mesh protocol `{protocol}`, depth convention `{convention}` "
-            f"({'AbsRel/SqRel over the prediction, as printed in the supplement' if convention == 'supplement' else 'AbsRel/SqRel over the ground truth, as Atlas code'})\n"
+            f"**{md_cell(dataset or 'dataset ?')}** - mesh protocol `{protocol}`, depth convention `{convention}` "
+            f"({'AbsRel/SqRel over the prediction, as printed in the supplement' if convention == 'supplement' else 'AbsRel/SqRel over the ground truth, as Atlas code'})"
+            f"{scope}\n"
         )
+        complete = g["complete"] if "complete" in g else pd.Series(True, index=g.index)
+        ranked = g[complete.astype(bool)]
         best = {}
         for _, key, higher in COLUMNS:
-            vals = g[key].replace([np.inf, -np.inf], np.nan)
+            vals = ranked[key].replace([np.inf, -np.inf], np.nan)
             if vals.notna().any():
                 best[key] = vals.max() if higher else vals.min()
         header = ["method"] + [h for h, _, _ in COLUMNS] + ["depth from", "scenes", "s/scene", "peak MB"]
         lines = ["| " + " | ".join(header) + " |", "|" + "---|" * len(header)]
-        for _, r in g.iterrows():
-            cells = [str(r["label"])]
+        for i, r in g.iterrows():
+            ranks = bool(complete[i])
+            any_partial |= not ranks
+            cells = [md_cell(r["label"])]
             for _, key, _ in COLUMNS:
                 c = _fmt(r[key])
-                cells.append(f"**{c}**" if key in best and r[key] == best[key] else c)
-            cells += [r["depth_from"], r["scenes"], _fmt(r["seconds_per_scene"], 1), _fmt(r["peak_mb"], 0)]
+                cells.append(f"**{c}**" if ranks and key in best and r[key] == best[key] else c)
+            cells += [md_cell(r["depth_from"]), r["scenes"] + ("" if ranks else f" {PARTIAL_MARK}"),
+                      _fmt(r["seconds_per_scene"], 1), _fmt(r["peak_mb"], 0)]
             lines.append("| " + " | ".join(cells) + " |")
         parts.append("\n".join(lines) + "\n")
     parts.append(
         "`depth from`: the 2D columns score the method's own depth maps (`method`) or depth rendered from its "
         "mesh at the GT cameras (`mesh`, the paper's depth after fusion). Means over the scenes that ran "
-        f"(`scenes` = ok/total); best per column in bold; {int(CI_LEVEL * 100)} % bootstrap intervals over "
-        "scenes for F-score and AbsRel are in leaderboard.csv.\n"
+        f"(`scenes` = ok/total); best per column in bold, among the methods with an ok row on every scene of "
+        f"the table; {int(CI_LEVEL * 100)} % bootstrap intervals over scenes for F-score and AbsRel are in "
+        "leaderboard.csv.\n"
     )
+    if any_partial:
+        parts.append(f"{PARTIAL_MARK}: not every scene of the table ran (or some failed), so its means are over "
+                     "other scenes than the rest: not ranked.\n")
     return "\n".join(parts)
 
 

@@ -9,7 +9,7 @@ import numpy as np
 import pandas as pd
 
 from reports.io import load_rows, write_text
-from reports.leaderboard import CI_LEVEL, write_leaderboard
+from reports.leaderboard import CI_LEVEL, md_cell, write_leaderboard
 from reports.plots import make_plots
 
 
@@ -19,7 +19,7 @@ def _ci_table(board: pd.DataFrame) -> str:
     for _, r in board.iterrows():
         def f(v):
             return "-" if not np.isfinite(v) else f"{v:.3f}"
-        lines.append(f"| {r['label']} | {r['dataset']} | {f(r['fscore'])} | [{f(r['fscore_ci_low'])}, "
+        lines.append(f"| {md_cell(r['label'])} | {md_cell(r['dataset'])} | {f(r['fscore'])} | [{f(r['fscore_ci_low'])}, "
                      f"{f(r['fscore_ci_high'])}] | {f(r['abs_rel'])} | [{f(r['abs_rel_ci_low'])}, {f(r['abs_rel_ci_high'])}] |")
     return "\n".join(lines) + "\n"
 

@@ -64,8 +64,9 @@ def test_report_rebuilds_everything_from_stored_rows(tmp_path):
     assert main(["report", str(tmp_path)]) == 0
     md = (tmp_path / "leaderboard.md").read_text()
     assert "mesh protocol `atlas`, depth convention `supplement`" in md
-    assert "| meshy | **0.040** |" in md  # best AbsRel in bold
-    assert "| own | 0.150 |" in md
+    # meshy ran 1 of 2 scenes: its 0.040 is not ranked against own's mean over both (issue 13, item 6)
+    assert "| meshy | 0.040 |" in md and "1/2 †" in md
+    assert "| own | **0.150** |" in md  # best AbsRel among the methods that ran every scene
     board = pd.read_csv(tmp_path / "leaderboard.csv")
     for c in ("fscore_ci_low", "fscore_ci_high", "abs_rel_ci_low", "abs_rel_ci_high"):
         assert c in board
@@ -81,7 +82,7 @@ def test_report_rebuilds_everything_from_stored_rows(tmp_path):
     data["row"]["abs_rel"] = 0.30
     f.write_text(json.dumps(data))
     assert main(["report", str(tmp_path)]) == 0
-    assert "| own | 0.250 |" in (tmp_path / "leaderboard.md").read_text()
+    assert "| own | **0.250** |" in (tmp_path / "leaderboard.md").read_text()
 
 
 def test_report_of_a_folder_without_results_names_it(tmp_path, capsys):
@@ -122,3 +123,50 @@ def test_offscreen_renderer_failure_falls_back_to_raycasting(tmp_path, monkeypat
     monkeypatch.setattr(render.sys, "executable", "/bin/false")  # the child "crashes"
     (img,), used = render.render_meshes([tmp_path / "p.ply"], CAM, "open3d")
     assert used.startswith("fallback: shaded raycasting") and (img < 255).all()
+
+
+def _table_lines(md):
+    return [line for line in md.splitlines() if line.startswith("|")]
+
+
+def test_only_methods_that_ran_every_scene_are_ranked_and_the_others_are_marked():
+    from reports.leaderboard import PARTIAL_MARK, markdown_tables
+
+    rows = [row("oracle", s, acc=0.02, prec=0.95, fscore=0.95, depth_source="mesh") for s in ("s0", "s1")]
+    # ran one of the two scenes (the other failed), and that one was easy: better Acc and Prec
+    rows += [row("half", "s0", acc=0.01, prec=0.99, fscore=0.9, depth_source="mesh"),
+             row("half", "s1", status="failed", error="boom", depth_source="none")]
+    board = leaderboard_frame(scene_frame(rows))
+    assert dict(zip(board["method"], board["complete"])) == {"half": False, "oracle": True}
+    md = markdown_tables(board)
+    half = next(line for line in _table_lines(md) if line.startswith("| half "))
+    oracle = next(line for line in _table_lines(md) if line.startswith("| oracle "))
+    assert "**" not in half and f"1/2 {PARTIAL_MARK}" in half
+    assert "**0.020**" in oracle and "**0.950**" in oracle  # the best Acc and Prec among complete methods
+    assert "not ranked" in md
+
+
+def test_a_shards_tables_say_they_are_a_shard(tiny_rows_shard):
+    from reports.leaderboard import markdown_tables
+
+    md = markdown_tables(leaderboard_frame(scene_frame(tiny_rows_shard)))
+    assert "partial: 2 of the split's 4 scenes** (shard 1/2)" in md
+    merged = tiny_rows_shard + [dict(r, scene=r["scene"] + "b", shard="2/2") for r in tiny_rows_shard]
+    assert "partial" not in markdown_tables(leaderboard_frame(scene_frame(merged)))
+
+
+@pytest.fixture
+def tiny_rows_shard():
+    return [row("m", s, fscore=0.9, split_scenes=4, shard="1/2", depth_source="mesh") for s in ("s0", "s2")]
+
+
+def test_a_label_with_a_line_break_and_a_bar_keeps_the_table_whole(tmp_path):
+    rows = [row("evil", "s0", label="evil\n| injected | row", fscore=0.5, depth_source="mesh"),
+            row("good", "s0", fscore=0.6, depth_source="mesh")]
+    store(tmp_path, rows)
+    assert main(["report", str(tmp_path)]) == 0
+    lines = _table_lines((tmp_path / "leaderboard.md").read_text())
+    assert len(lines) == 4  # header, rule, two methods
+    cells = {len(line.replace("\\|", "").split("|")) for line in lines}
+    assert len(cells) == 1  # every line has as many cells as the header
+    assert any(line.startswith("| evil \\| injected \\| row |") for line in lines)
