@@ -13,6 +13,7 @@ containers but never runs code. Keys:
 from __future__ import annotations
 
 import os
+import pickle
 import tempfile
 from pathlib import Path
 
@@ -23,6 +24,11 @@ FORMAT_VERSION = 1
 
 class CheckpointError(ValueError):
     """A checkpoint that cannot be used: unreadable, old format, wrong task or config."""
+
+
+def _first_line(e: BaseException) -> str:
+    lines = str(e).strip().splitlines()
+    return f"{type(e).__name__}: {lines[0] if lines else ''}".rstrip(": ")
 
 
 def save_checkpoint(path: str | os.PathLike, *, task: str, config: dict, model: dict, **extra) -> Path:
@@ -49,8 +55,14 @@ def load_checkpoint(path: str | os.PathLike, task: str | None = None, map_locati
         raise CheckpointError(f"checkpoint {path} does not exist")
     try:
         ckpt = torch.load(path, map_location=map_location, weights_only=True)
-    except Exception as e:  # noqa: BLE001 - any unpickling failure is a bad file
-        raise CheckpointError(f"checkpoint {path} cannot be read safely ({type(e).__name__}: {e})") from e
+    except pickle.UnpicklingError as e:
+        if "weights only" in str(e).lower() or "weights_only" in str(e):
+            # PyTorch's own text runs to ten lines and suggests weights_only=False: never that
+            raise CheckpointError(f"checkpoint {path} cannot be read safely: it holds code (pickled Python objects "
+                                  "besides tensors) and is refused") from None
+        raise CheckpointError(f"checkpoint {path} cannot be read ({_first_line(e)})") from None
+    except Exception as e:  # noqa: BLE001 - any other unpickling failure is a bad file
+        raise CheckpointError(f"checkpoint {path} cannot be read ({_first_line(e)})") from None
     if not isinstance(ckpt, dict) or "format_version" not in ckpt:
         raise CheckpointError(f"checkpoint {path} is not a reconbench checkpoint (no format_version)")
     version = ckpt["format_version"]

@@ -75,3 +75,13 @@ def test_missing_and_foreign_files(tmp_path):
     torch.save({"weights": torch.zeros(1)}, tmp_path / "foreign.pt")
     with pytest.raises(CheckpointError, match="not a reconbench checkpoint"):
         load_checkpoint(tmp_path / "foreign.pt")
+
+
+def test_the_refusal_of_a_file_with_code_is_one_line_and_never_suggests_unsafe_loading(tmp_path):
+    p = tmp_path / "evil.pt"
+    with open(p, "wb") as f:
+        pickle.dump({"format_version": FORMAT_VERSION, "task": "t", "config": {}, "model": _Evil()}, f, protocol=2)
+    with pytest.raises(CheckpointError) as e:
+        load_checkpoint(p)
+    msg = str(e.value)
+    assert "\n" not in msg and "holds code" in msg and "refused" in msg and "weights_only" not in msg

@@ -3,6 +3,7 @@ reported."""
 import dataclasses
 import importlib
 import json
+import os
 import sys
 
 import numpy as np
@@ -240,3 +241,34 @@ def test_cli_run_without_max_frames_after_one_with_it_reports_fresh_rows(quick_d
     assert set(pd.read_csv(tmp_path / "scenes.csv")["frames"]) == {20}
     cams = json.loads((tmp_path / "previews" / "synthetic" / "synth_test_0000" / "cameras.json").read_text())
     assert cams["fingerprint"]["frames"] == 20  # the pictures follow the frames too
+
+
+# ---------------------------------------------------------------- item 12: checkpoints and locks
+
+
+def _no_dataset(monkeypatch):
+    import bench.datasets
+
+    def refuse(*a, **k):
+        raise AssertionError("the dataset was opened before the options were checked")
+
+    monkeypatch.setattr(bench.datasets, "open_dataset", refuse)
+
+
+def test_an_unsafe_checkpoint_is_one_line_said_once(tmp_path, monkeypatch, capsys):
+    import pickle
+
+    from methods.checkpoint import FORMAT_VERSION
+
+    class Evil:
+        def __reduce__(self):
+            return (os.system, ("true",))
+
+    p = tmp_path / "evil.pt"
+    p.write_bytes(pickle.dumps({"format_version": FORMAT_VERSION, "task": "volumefusion", "config": {},
+                                "model": Evil()}, protocol=2))
+    _no_dataset(monkeypatch)
+    assert main(["run", "--methods", "volumefusion", "--checkpoint", str(p), "--out", str(tmp_path / "o")]) == 2
+    err = capsys.readouterr().err
+    assert err.count("holds code") == 1 and "weights_only" not in err and "Traceback" not in err
+    assert len(err.strip().splitlines()) == 2  # the method skipped with its reason, then the error

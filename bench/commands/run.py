@@ -107,7 +107,7 @@ def run_methods(args, names: list[str] | None) -> tuple[int, Path, dict]:
     for line in skipped:
         print(f"skipped {line}", file=sys.stderr)
     if not methods:
-        raise ValueError("no method can run: " + ("; ".join(skipped) or "none registered"))
+        raise ValueError("no method can run" + (" (why: the lines above)" if skipped else ": none registered"))
     extra = {}
     if args.dataset == "synthetic" and args.root is None:
         extra = {"quick": args.quick, "data_dir": args.data_dir}
