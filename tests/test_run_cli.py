@@ -18,3 +18,59 @@ def test_checkpoints_by_method_name_cover_several_methods():
         parse_checkpoints("colmap=c.pt", ["volumefusion"])
     with pytest.raises(ValueError, match="NAME=PATH"):
         parse_checkpoints("volumefusion=", ["volumefusion"])
+
+
+TINY = ["stage1.image_height=48", "stage1.image_width=64", "stage1.depth_planes=8", "stage1.hourglass_stacks=1",
+        "stage2.hourglass_stacks=1", "stage2.voxel_size=0.16", "stage2.test_volume=[40,20,40]"]
+
+
+def _tiny_vf_checkpoint(path, *overrides):
+    from dataclasses import asdict
+
+    from methods.checkpoint import save_checkpoint
+    from methods.config import load_config
+    from methods.volumefusion.config import VolumeFusionConfig
+    from methods.volumefusion.model import VolumeFusionNet
+
+    cfg = load_config(VolumeFusionConfig, "volumefusion/cpu.yaml", TINY + list(overrides))
+    return save_checkpoint(path, task="volumefusion", config=asdict(cfg), model=VolumeFusionNet(cfg).state_dict())
+
+
+def test_a_checkpoint_runs_only_as_the_variant_it_was_trained_as(tmp_path):
+    from methods.base import load_method
+    from methods.checkpoint import CheckpointError
+
+    conv3d = _tiny_vf_checkpoint(tmp_path / "conv3d.pt", "stage2.rotation=none")
+    with pytest.raises(CheckpointError, match=r"trained as volumefusion:conv3d \(.*stage2.rotation=none"):
+        load_method("volumefusion", checkpoint=str(conv3d))
+    assert load_method("volumefusion:conv3d", checkpoint=str(conv3d)).config.stage2.rotation == "none"
+    no_mask = _tiny_vf_checkpoint(tmp_path / "no_mask.pt", "stage2.use_mask=false")  # not an architecture field
+    with pytest.raises(CheckpointError, match="trained as volumefusion:no-mask"):
+        load_method("volumefusion", checkpoint=str(no_mask))
+    plain = _tiny_vf_checkpoint(tmp_path / "plain.pt")
+    with pytest.raises(CheckpointError, match="trained as volumefusion "):
+        load_method("volumefusion:no-mask", checkpoint=str(plain))
+    mixed = _tiny_vf_checkpoint(tmp_path / "mixed.pt", "stage2.rotation=none", "stage2.use_mask=false")
+    with pytest.raises(CheckpointError, match="no variant of volumefusion names"):
+        load_method("volumefusion:conv3d", checkpoint=str(mixed))
+
+
+def test_the_shipped_checkpoints_name_their_own_variants():
+    from methods.checkpoint import load_checkpoint
+    from methods.volumefusion.vf_method import VARIANTS, _variant_stem, default_checkpoint, trained_variant
+
+    for variant in VARIANTS:
+        path = default_checkpoint(_variant_stem(variant))
+        if path.is_file():
+            assert trained_variant(load_checkpoint(path)["config"])[0] == variant, path
+
+
+def test_cli_refuses_a_variants_checkpoint_under_the_plain_name(tmp_path, capsys):
+    from bench.cli import main
+
+    conv3d = _tiny_vf_checkpoint(tmp_path / "conv3d.pt", "stage2.rotation=none")
+    code = main(["run", "--methods", "volumefusion", "--checkpoint", f"volumefusion={conv3d}", "--out",
+                 str(tmp_path / "out"), "--dataset", "scannet", "--root", str(tmp_path / "none")])
+    assert code == 2
+    err = capsys.readouterr().err
+    assert "was trained as volumefusion:conv3d" in err and "run it with --methods volumefusion:conv3d" in err

@@ -40,6 +40,46 @@ VARIANTS: dict[str | None, dict] = {
 }
 
 
+VARIANT_FIELDS = tuple(sorted({k for ov in VARIANTS.values() for k in ov}))  # stage2 fields a variant sets
+
+
+def variant_label(variant: str | None) -> str:
+    return "volumefusion" if variant is None else f"volumefusion:{variant}"
+
+
+def trained_variant(saved_config: dict) -> tuple[str | None, str]:
+    """(the variant a VolumeFusion checkpoint was trained as, its stage-2 settings as
+    'stage2.rotation=none, ...'), read from the config saved in it: the variant whose
+    overrides of Stage2Config's defaults give exactly its rotation / use_mask /
+    use_depth. A combination no variant names raises CheckpointError."""
+    from methods.checkpoint import CheckpointError
+
+    default = Stage2Config()
+    saved = (saved_config or {}).get("stage2", {}) or {}
+    actual = {k: saved.get(k, getattr(default, k)) for k in VARIANT_FIELDS}
+    settings = ", ".join(f"stage2.{k}={str(v).lower() if isinstance(v, bool) else v}" for k, v in actual.items())
+    for variant, overrides in VARIANTS.items():
+        if actual == {**{k: getattr(default, k) for k in VARIANT_FIELDS}, **overrides}:
+            return variant, settings
+    raise CheckpointError(f"it was trained with {settings}, which no variant of volumefusion names "
+                          f"({', '.join(variant_label(v) for v in VARIANTS)})")
+
+
+def check_trained_variant(path, saved_config: dict, variant: str | None) -> None:
+    """A checkpoint runs only under the variant it was trained as (its saved config says
+    which): `volumefusion` with a conv3d checkpoint is an error naming the right one."""
+    from methods.checkpoint import CheckpointError
+
+    try:
+        trained, settings = trained_variant(saved_config)
+    except CheckpointError as e:
+        raise CheckpointError(f"checkpoint {path}: {e}") from None
+    if trained != variant:
+        raise CheckpointError(
+            f"checkpoint {path} was trained as {variant_label(trained)} ({settings}), not as "
+            f"{variant_label(variant)}: run it with --methods {variant_label(trained)}")
+
+
 def default_checkpoint(stem: str) -> Path:
     return CHECKPOINT_DIR / f"{stem}_cpu.pt"
 
@@ -53,7 +93,8 @@ def resolve_config_and_checkpoint(method, checkpoint, config, config_path, optio
 
     The config is, in order: `config` when given (a VolumeFusionConfig, or a YAML path);
     else the checkpoint's own; else `config_path` / the cpu config. Variant overrides of
-    Stage2Config apply on top and must agree with a checkpoint's architecture."""
+    Stage2Config apply on top and must agree with a checkpoint's architecture; a
+VolumeFusion checkpoint must have been trained as the method's variant."""
     from methods.checkpoint import check_config, load_checkpoint
     from methods.config import load_config
 
@@ -69,6 +110,8 @@ def resolve_config_and_checkpoint(method, checkpoint, config, config_path, optio
         cfg = saved_config(ckpt["config"], where=str(path))
     else:
         cfg = load_config(VolumeFusionConfig, config_path or DEFAULT_CONFIG)
+    if ckpt is not None and method.task == "volumefusion":
+        check_trained_variant(path, ckpt["config"], method.variant)
     overrides = VARIANTS.get(method.variant, {}) if method.task == "volumefusion" else {}
     if overrides:
         cfg = replace(cfg, stage2=replace(cfg.stage2, **overrides))
