@@ -54,8 +54,20 @@ def main(argv: list[str] | None = None) -> int:
         if getattr(args, "debug", False):
             raise
         msg = e.args[0] if isinstance(e, KeyError) and e.args else str(e)
-        print(f"reconbench {args.command}: error: {msg}", file=sys.stderr)
+        print(f"reconbench {args.command}: error: {_one_line(msg)}", file=sys.stderr)
         return 2
+    except OSError as e:
+        # disk full, a read-only or vanished folder mid-run: what and where, in one line
+        if getattr(args, "debug", False):
+            raise
+        where = f": {e.filename}" if e.filename else ""
+        print(f"reconbench {args.command}: error: {_one_line(e.strerror or str(e))}{where} (--debug shows the traceback)",
+              file=sys.stderr)
+        return 2
+
+
+def _one_line(msg: str) -> str:
+    return " ".join(str(msg).split())
 
 
 if __name__ == "__main__":

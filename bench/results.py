@@ -170,3 +170,27 @@ def save_preview(out, dataset: str, scene: str, frames: list, gt_mesh, fingerpri
     if gt_mesh is not None and len(gt_mesh.faces) > 0:
         write_mesh(d / "gt_mesh.ply", gt_mesh)
     write_json(d / "cameras.json", {"dataset": dataset, "scene": scene, "frames": cams, "fingerprint": fingerprint})
+
+
+# ---------------------------------------------------------------- one writer per results folder
+
+
+def check_writable_dir(path: str | os.PathLike, what: str = "--out") -> Path:
+    """Create the folder `path` if needed and prove that a file can be written there,
+    before any work: a one-line ValueError when it is a file or cannot be written."""
+    import tempfile
+
+    p = Path(path)
+    if p.exists() and not p.is_dir():
+        raise ValueError(f"{what} {p} is a file, not a folder")
+    try:
+        p.mkdir(parents=True, exist_ok=True)
+    except OSError as e:
+        raise ValueError(f"{what} {p}: cannot create the folder ({e.strerror or e})") from None
+    try:
+        fd, tmp = tempfile.mkstemp(dir=p, prefix=".reconbench-write-test.")
+        os.close(fd)
+        os.unlink(tmp)
+    except OSError as e:
+        raise ValueError(f"{what} {p} is not writable ({e.strerror or e})") from None
+    return p

@@ -123,7 +123,11 @@ def load_config(cls, path=None, overrides: typing.Sequence[str] = ()):
         if "=" not in item:
             raise ConfigError(f"override {item!r} must look like key=value")
         key, raw = item.split("=", 1)
-        _set_dotted(data, key.strip(), yaml.safe_load(raw))
+        try:
+            value = yaml.safe_load(raw)
+        except yaml.YAMLError as e:
+            raise ConfigError(f"override {item!r}: {raw!r} is not a value ({' '.join(str(e).split())})") from None
+        _set_dotted(data, key.strip(), value)
     return from_dict(cls, data, where=where)
 
 

@@ -1,6 +1,7 @@
 """`reconbench run` under faults: one scene never stops the run, no stale row is ever
-reported."""
+reported, OS errors and bad options are one line, checked before any work."""
 import dataclasses
+import errno
 import importlib
 import json
 import os
@@ -243,7 +244,7 @@ def test_cli_run_without_max_frames_after_one_with_it_reports_fresh_rows(quick_d
     assert cams["fingerprint"]["frames"] == 20  # the pictures follow the frames too
 
 
-# ---------------------------------------------------------------- item 12: checkpoints and locks
+# ---------------------------------------------------------------- item 9: one-line errors, checked up front
 
 
 def _no_dataset(monkeypatch):
@@ -253,6 +254,67 @@ def _no_dataset(monkeypatch):
         raise AssertionError("the dataset was opened before the options were checked")
 
     monkeypatch.setattr(bench.datasets, "open_dataset", refuse)
+
+
+def _one_line_error(capsys, *needles):
+    err = capsys.readouterr().err
+    lines = [line for line in err.splitlines() if "error:" in line]
+    assert len(lines) == 1 and "Traceback" not in err, err
+    for n in needles:
+        assert n in lines[0], err
+    return lines[0]
+
+
+def test_out_that_is_a_file_or_cannot_be_written_is_refused_before_any_work(tmp_path, monkeypatch, capsys):
+    _no_dataset(monkeypatch)
+    f = tmp_path / "results.txt"
+    f.write_text("not a folder")
+    assert main(["run", "--methods", "gt-tsdf", "--out", str(f), "--no-progress"]) == 2
+    _one_line_error(capsys, "is a file, not a folder")
+    import tempfile
+
+    def read_only(*a, **k):
+        raise PermissionError(errno.EROFS, "Read-only file system")
+
+    monkeypatch.setattr(tempfile, "mkstemp", read_only)
+    assert main(["run", "--methods", "gt-tsdf", "--out", str(tmp_path / "ro"), "--no-progress"]) == 2
+    _one_line_error(capsys, "is not writable", "Read-only file system")
+
+
+def test_a_full_disk_mid_run_is_one_line(quick_data, tmp_path, monkeypatch, capsys):
+    import bench.results as results
+
+    def full(path, *a, **k):
+        raise OSError(errno.ENOSPC, "No space left on device", str(path))
+
+    register(monkeypatch, **{"gt-mesh": GTMesh})
+    monkeypatch.setattr(results, "write_text", full)
+    monkeypatch.setattr(results, "atomic_write", full)
+    code = main(["run", "--quick", "--data-dir", str(quick_data), "--out", str(tmp_path), "--no-progress",
+                 "--eval-stride", "10", "--methods", "gt-mesh"])
+    assert code == 2
+    _one_line_error(capsys, "No space left on device", str(tmp_path))
+
+
+def test_bad_devices_are_refused_up_front(tmp_path, monkeypatch, capsys):
+    import torch
+
+    _no_dataset(monkeypatch)
+    assert main(["run", "--methods", "gt-tsdf", "--out", str(tmp_path), "--device", "bogus"]) == 2
+    _one_line_error(capsys, "--device 'bogus'", "cpu, cuda or cuda:N")
+    monkeypatch.setattr(torch.cuda, "is_available", lambda: False)
+    assert main(["run", "--methods", "gt-tsdf", "--out", str(tmp_path), "--device", "cuda"]) == 2
+    _one_line_error(capsys, "--device cuda: no CUDA device here")
+    assert main(["train", "--method", "volumefusion-stage1", "--out", str(tmp_path / "t"), "--device", "cuda:1"]) == 2
+    _one_line_error(capsys, "no CUDA device here")
+
+
+def test_a_set_value_that_is_not_yaml_is_one_line(tmp_path, capsys):
+    assert main(["train", "--method", "volumefusion-stage1", "--set", "train.lr=[1", "--out", str(tmp_path)]) == 2
+    _one_line_error(capsys, "train.lr=[1", "is not a value")
+
+
+# ---------------------------------------------------------------- item 12: checkpoints and locks
 
 
 def test_an_unsafe_checkpoint_is_one_line_said_once(tmp_path, monkeypatch, capsys):

@@ -6,6 +6,7 @@ scene failed (its row says why) or a requested method could not be loaded.
 """
 from __future__ import annotations
 
+import re
 import sys
 from pathlib import Path
 
@@ -57,6 +58,21 @@ def parse_checkpoints(spec: str | None, names: list[str] | None) -> dict[str, st
     return out
 
 
+def check_device(device: str) -> str:
+    """`cpu`, `cuda` or `cuda:N` that exists here; anything else is refused before any work."""
+    if not re.fullmatch(r"cpu|cuda(:\d+)?", device or ""):
+        raise ValueError(f"--device {device!r}: expected cpu, cuda or cuda:N")
+    if device.startswith("cuda"):
+        import torch
+
+        if not torch.cuda.is_available():
+            raise ValueError(f"--device {device}: no CUDA device here (torch {torch.__version__}); use --device cpu")
+        index = int(device.partition(":")[2] or 0)
+        if index >= torch.cuda.device_count():
+            raise ValueError(f"--device {device}: this machine has {torch.cuda.device_count()} CUDA device(s)")
+    return device
+
+
 def select_methods(names: list[str] | None, device: str, checkpoints: dict[str, str]) -> tuple[list, list[str], bool]:
     """(methods, skipped reasons, whether a requested one failed). Without names: every
     registered method that loads and whose availability() is OK on `device`."""
@@ -95,13 +111,23 @@ def select_methods(names: list[str] | None, device: str, checkpoints: dict[str, 
 def run_methods(args, names: list[str] | None) -> tuple[int, Path, dict]:
     """Run `names` (None: every method that runs here) as `args` say; write the report.
     Returns (exit code, results folder, the report's dict)."""
+    from bench.results import check_writable_dir
+    from bench.runner import parse_shard
+
+    # everything a user can get wrong is refused before any work
+    shard = parse_shard(args.shard)
+    check_device(args.device)
+    out = check_writable_dir(args.out)
+    checkpoints = parse_checkpoints(args.checkpoint, names)
+    return _run(args, names, shard, checkpoints, out)
+
+
+def _run(args, names, shard, checkpoints, out: Path) -> tuple[int, Path, dict]:
     from bench.datasets import open_dataset
     from bench.evaluate import EvalConfig
-    from bench.runner import parse_shard, run_benchmark
+    from bench.runner import run_benchmark
     from reports.page import write_report
 
-    shard = parse_shard(args.shard)
-    checkpoints = parse_checkpoints(args.checkpoint, names)
     eval_cfg = EvalConfig(protocol=args.protocol, convention=args.convention, frame_stride=args.eval_stride)
     methods, skipped, load_failed = select_methods(names, args.device, checkpoints)
     for line in skipped:
@@ -117,7 +143,6 @@ def run_methods(args, names: list[str] | None) -> tuple[int, Path, dict]:
                            max_frames=args.max_frames, **extra)
     print(f"{dataset.name}: {len(dataset.scene_names)} scenes; methods: {', '.join(m.display_name for m in methods)}"
           + (f"; shard {shard[0]}/{shard[1]}" if shard != (1, 1) else ""), file=sys.stderr)
-    out = Path(args.out)
     summary = run_benchmark(dataset, methods, out, eval_cfg, shard=shard, progress=not args.no_progress)
     report = write_report(out, renderer=args.renderer, skipped=skipped)
     report["dataset"] = dataset.name

@@ -46,6 +46,12 @@ def main(args) -> int:
     from bench.training.loop import Trainer
     from methods.volumefusion.config import VolumeFusionConfig
 
+    from bench.commands.run import check_device
+    from bench.results import check_writable_dir
+
+    # before any work: `cuda` without CUDA, a typo, an OUT that cannot be written are refused here
+    check_device(args.device)
+    check_writable_dir(args.out)
     if args.threads:
         torch.set_num_threads(args.threads)
     overrides = list(args.overrides)
