@@ -69,6 +69,7 @@ class Method(ABC):
     description: str = ""
     needs_cuda: bool = False
     variant_names: tuple[str, ...] = ()  # what `name:variant` accepts (listed by `reconbench methods`)
+    takes_checkpoint: bool = True  # False: `--checkpoint` for it is refused (it has no weights)
 
     def __init__(self, variant: str | None = None, device: str = "cpu", checkpoint: str | None = None, config=None):
         self.variant = variant

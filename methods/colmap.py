@@ -220,6 +220,7 @@ def fuse_and_mesh(pycolmap, ws: Workspace, cfg: ColmapConfig):
 class Colmap(Method):
     name = "colmap"
     description = "COLMAP via pycolmap with known poses: SIFT, triangulation, dense stereo (PatchMatch on CUDA, else plane sweep), fusion, Poisson"
+    takes_checkpoint = False
 
     def __init__(self, variant=None, device="cpu", checkpoint=None, config=None, overrides=(), **options):
         if variant is not None:

@@ -28,6 +28,7 @@ class GTTSDFConfig:
 class GTTSDF(Method):
     name = "gt-tsdf"
     description = "oracle: reads GT depth, fuses it into a 4 cm TSDF and meshes it (the pipeline's ceiling)"
+    takes_checkpoint = False
 
     def __init__(self, variant=None, device="cpu", checkpoint=None, config=None, **options):
         if variant is not None:

@@ -70,6 +70,7 @@ def fuse_stereo_depths(
 class PlaneSweepTSDF(Method):
     name = "planesweep-tsdf"
     description = "classical plane-sweep stereo (ZNCC, stage-1 planes) + 4 cm TSDF fusion; CPU or CUDA"
+    takes_checkpoint = False
 
     def __init__(self, variant=None, device="cpu", checkpoint=None, config=None, overrides=(), **options):
         if variant is not None:

@@ -317,6 +317,13 @@ def test_a_set_value_that_is_not_yaml_is_one_line(tmp_path, capsys):
 # ---------------------------------------------------------------- item 12: checkpoints and locks
 
 
+def test_checkpoint_is_refused_for_a_method_that_takes_none(tmp_path, monkeypatch, capsys):
+    _no_dataset(monkeypatch)
+    (tmp_path / "w.pt").write_bytes(b"x")
+    assert main(["run", "--methods", "gt-tsdf", "--checkpoint", str(tmp_path / "w.pt"), "--out", str(tmp_path)]) == 2
+    _one_line_error(capsys, "gt-tsdf takes no checkpoint")
+
+
 def test_an_unsafe_checkpoint_is_one_line_said_once(tmp_path, monkeypatch, capsys):
     import pickle
 

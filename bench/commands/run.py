@@ -95,6 +95,8 @@ def select_methods(names: list[str] | None, device: str, checkpoints: dict[str, 
             failed |= explicit
             continue
         checkpoint = checkpoints.get(name)
+        if checkpoint and not getattr(cls, "takes_checkpoint", True):
+            raise ValueError(f"--checkpoint {name}={checkpoint}: {name} takes no checkpoint")
         ok, why = cls.availability(device)
         if not ok and not checkpoint:
             skipped.append(f"{name}: {why}")
