@@ -1,10 +1,11 @@
 """`reconbench run` under faults: one scene never stops the run, no stale row is ever
-reported, OS errors and bad options are one line, checked before any work."""
+reported, OS errors and bad options are one line, one writer per results folder."""
 import dataclasses
 import errno
 import importlib
 import json
 import os
+import subprocess
 import sys
 
 import numpy as np
@@ -341,3 +342,35 @@ def test_an_unsafe_checkpoint_is_one_line_said_once(tmp_path, monkeypatch, capsy
     err = capsys.readouterr().err
     assert err.count("holds code") == 1 and "weights_only" not in err and "Traceback" not in err
     assert len(err.strip().splitlines()) == 2  # the method skipped with its reason, then the error
+
+
+def test_a_second_run_into_the_same_folder_is_refused_and_a_stale_lock_is_taken_over(tmp_path, monkeypatch, capsys):
+    import socket
+
+    from bench.results import ResultsLocked, RunLock
+
+    out = tmp_path / "out"
+    out.mkdir()
+    with RunLock(out):
+        with pytest.raises(ResultsLocked, match="in use by another reconbench run"):
+            RunLock(out).__enter__()
+        with pytest.raises(ResultsLocked):
+            RunLock(out, (1, 2)).__enter__()
+    with RunLock(out, (1, 2)), RunLock(out, (2, 2)):  # shards of a job array share one folder
+        with pytest.raises(ResultsLocked):
+            RunLock(out).__enter__()
+        with pytest.raises(ResultsLocked):
+            RunLock(out, (2, 2)).__enter__()
+    assert not list(out.glob(".*.lock"))  # every lock released
+    # a live run's lock stops the CLI at once, with a message
+    _no_dataset(monkeypatch)
+    (out / ".reconbench-run.lock").write_text(json.dumps({"pid": os.getpid(), "host": socket.gethostname()}))
+    assert main(["run", "--methods", "gt-tsdf", "--out", str(out)]) == 2
+    _one_line_error(capsys, "is in use by another reconbench run", f"pid {os.getpid()}")
+    # a killed run's lock is stale: taken over with a warning
+    dead = subprocess.Popen([sys.executable, "-c", "pass"])
+    dead.wait()
+    (out / ".reconbench-run.lock").write_text(json.dumps({"pid": dead.pid, "host": socket.gethostname()}))
+    with RunLock(out):
+        pass
+    assert f"removing the stale lock {out / '.reconbench-run.lock'}" in capsys.readouterr().err

@@ -113,7 +113,7 @@ def select_methods(names: list[str] | None, device: str, checkpoints: dict[str, 
 def run_methods(args, names: list[str] | None) -> tuple[int, Path, dict]:
     """Run `names` (None: every method that runs here) as `args` say; write the report.
     Returns (exit code, results folder, the report's dict)."""
-    from bench.results import check_writable_dir
+    from bench.results import RunLock, check_writable_dir
     from bench.runner import parse_shard
 
     # everything a user can get wrong is refused before any work
@@ -121,7 +121,8 @@ def run_methods(args, names: list[str] | None) -> tuple[int, Path, dict]:
     check_device(args.device)
     out = check_writable_dir(args.out)
     checkpoints = parse_checkpoints(args.checkpoint, names)
-    return _run(args, names, shard, checkpoints, out)
+    with RunLock(out, shard):
+        return _run(args, names, shard, checkpoints, out)
 
 
 def _run(args, names, shard, checkpoints, out: Path) -> tuple[int, Path, dict]:
