@@ -122,3 +122,33 @@ def test_scenes_rendered_in_parallel_processes_equal_the_serial_ones(tmp_path):
     for name in ("synth_test_0000", "synth_test_0001"):
         for rel in ("depth/2.png", "pose/1.txt", "color/0.jpg", f"{name}_vh_clean_2.ply", f"{name}.txt"):
             assert (serial / "scans" / name / rel).read_bytes() == (parallel / "scans" / name / rel).read_bytes(), rel
+
+
+def test_the_next_generation_removes_the_temp_folders_a_killed_one_left(tmp_path):
+    import os
+    import subprocess
+    import sys
+    import time
+
+    from bench.synthetic.config import SyntheticConfig
+    from bench.synthetic.writer import _HOST, write_scene
+
+    scans = tmp_path / "scans"
+    dead = subprocess.Popen([sys.executable, "-c", "pass"])
+    dead.wait()
+    killed = scans / f".synth_test_0001.{_HOST}-{dead.pid}.k1ll3d.tmp"  # its writer is gone
+    old = scans / ".synth_test_0002.abc123.tmp"  # an older generation's, untouched for two hours
+    live = scans / f".synth_test_0003.{_HOST}-{os.getpid()}.l1ve.tmp"  # a writer still at work
+    fresh_foreign = scans / ".synth_test_0004.other-host-1.f0r.tmp"  # another host's, just written
+    for d in (killed, old, live, fresh_foreign):
+        (d / "depth").mkdir(parents=True)
+        (d / "depth" / "0.png").write_bytes(b"half")
+    two_hours_ago = time.time() - 7200
+    for p in (old / "depth" / "0.png", old / "depth", old):
+        os.utime(p, (two_hours_ago, two_hours_ago))
+    cfg = SyntheticConfig(test_scenes=1, frames=4, color_hw=(48, 64), depth_hw=(48, 64), gt_ray_hw=(48, 64))
+    write_scene(scans, "synth_test_0000", 0, cfg)
+    assert (scans / "synth_test_0000").is_dir()
+    assert not killed.exists() and not old.exists()
+    assert live.exists() and fresh_foreign.exists()
+    assert sorted(p.name for p in scans.glob(".*.tmp")) == sorted([live.name, fresh_foreign.name])

@@ -12,7 +12,8 @@ serves it too:
     <root>/scans/<scene>/<scene>_vh_clean_2.ply GT mesh (observed surfaces only)
 
 A scene is written into a hidden temporary folder and renamed when complete, so a crash
-never leaves half a scene that looks done.
+never leaves half a scene that looks done; the next generation removes the temporary
+folders a killed one left (`remove_stale_tmp`).
 """
 from __future__ import annotations
 
@@ -20,7 +21,9 @@ import dataclasses
 import json
 import os
 import shutil
+import socket
 import tempfile
+import time
 from pathlib import Path
 
 import numpy as np
@@ -85,6 +88,45 @@ def _metadata(name: str, recipe) -> str:
     return "".join(f"{k} = {v}\n" for k, v in rows.items())
 
 
+_HOST = socket.gethostname().replace(".", "_")
+_WRITER = f"{_HOST}-{os.getpid()}"  # in a temp folder's name: who is writing it
+STALE_TMP_S = 3600.0  # a temp folder of unknown writer untouched this long is a killed generation's
+
+
+def _tmp_is_stale(path: Path) -> bool:
+    """A hidden `.<scene>.<host>-<pid>.XXXX.tmp` folder whose writer (on this host) is gone,
+    or one whose writer cannot be told that nothing has touched for STALE_TMP_S."""
+    parts = path.name.split(".")
+    writer = parts[-3] if len(parts) >= 5 else ""
+    host, _, pid = writer.rpartition("-")
+    if host == _HOST and pid.isdigit():
+        if int(pid) == os.getpid():
+            return False
+        try:
+            os.kill(int(pid), 0)
+        except ProcessLookupError:
+            return True
+        except PermissionError:
+            return False
+        return False
+    try:
+        newest = max([path.stat().st_mtime] + [p.stat().st_mtime for p in path.rglob("*")])
+    except OSError:
+        return False
+    return time.time() - newest > STALE_TMP_S
+
+
+def remove_stale_tmp(scans_dir: str | Path) -> list[Path]:
+    """Remove the temp scene folders a killed generation left in `scans_dir`; a live
+    writer's are kept. Returns what was removed."""
+    removed = []
+    for p in Path(scans_dir).glob(".*.tmp"):
+        if p.is_dir() and _tmp_is_stale(p):
+            shutil.rmtree(p, ignore_errors=True)
+            removed.append(p)
+    return removed
+
+
 def write_scene(scans_dir: str | Path, name: str, seed: int, cfg: SyntheticConfig, kind: str | None = None) -> Path:
     """Render scene `seed` and write it as `scans_dir/name` (atomically); returns its folder.
     A scene folder that already exists is complete and is left as it is."""
@@ -93,7 +135,8 @@ def write_scene(scans_dir: str | Path, name: str, seed: int, cfg: SyntheticConfi
     if final.is_dir():
         return final
     scans_dir.mkdir(parents=True, exist_ok=True)
-    tmp = Path(tempfile.mkdtemp(dir=scans_dir, prefix=f".{name}.", suffix=".tmp"))
+    remove_stale_tmp(scans_dir)
+    tmp = Path(tempfile.mkdtemp(dir=scans_dir, prefix=f".{name}.{_WRITER}.", suffix=".tmp"))
     try:
         recipe = scene_recipe(seed, cfg, kind)
         for sub in ("color", "depth", "pose", "intrinsic"):
