@@ -138,23 +138,80 @@ def _sources_digest(paths) -> str:
     return h.hexdigest()[:16]
 
 
+_imports_cache: dict[tuple, list[str]] = {}
+
+
+def _imported_modules(path: Path) -> list[str]:
+    """Names of the modules a source file imports, at top level or inside functions
+    (absolute imports, and relative ones resolved against the file's package is left out:
+    they are absolute in this project)."""
+    import ast
+
+    st = path.stat()
+    k = (str(path), st.st_mtime_ns, st.st_size)
+    if k not in _imports_cache:
+        names = []
+        try:
+            tree = ast.parse(path.read_text(), str(path))
+        except (SyntaxError, UnicodeDecodeError, OSError):
+            tree = None
+        for node in ast.walk(tree) if tree is not None else ():
+            if isinstance(node, ast.Import):
+                names += [a.name for a in node.names]
+            elif isinstance(node, ast.ImportFrom) and node.module and not node.level:
+                names.append(node.module)
+                names += [f"{node.module}.{a.name}" for a in node.names]
+        _imports_cache[k] = names
+    return _imports_cache[k]
+
+
+def _module_file(name: str) -> Path | None:
+    import importlib.util
+
+    mod = sys.modules.get(name)
+    f = getattr(mod, "__file__", None) if mod is not None else None
+    if f is None:
+        try:
+            spec = importlib.util.find_spec(name)
+        except (ImportError, ValueError, AttributeError):
+            return None
+        f = spec.origin if spec is not None and spec.has_location else None
+    return Path(f) if f and f.endswith(".py") else None
+
+
 def method_code_version(method) -> str:
     """A version of a method's code: the hash of the source of every module its class and
-    its bases (down to methods.base.Method) are defined in; a module inside a subpackage
+    its bases (down to methods.base.Method) are defined in, and of every module of this
+    project or of the method's own folder that those import, transitively (methods/stereo
+    for planesweep-tsdf, a plug-in's helper modules); a module inside a subpackage
     (methods/volumefusion/...) stands for the whole subpackage."""
     from methods.base import Method
 
-    paths = []
+    roots, files = [], []
     for cls in type(method).__mro__:
         if not (isinstance(cls, type) and issubclass(cls, Method)):
             continue
-        mod = sys.modules.get(cls.__module__)
-        f = getattr(mod, "__file__", None)
-        if not f:
+        f = _module_file(cls.__module__)
+        if f is None:
             continue
-        pkg = (getattr(mod, "__package__", "") or "")
-        paths.append(Path(f).parent if "." in pkg else Path(f))
-    return _sources_digest(paths) if paths else "unknown"
+        mod = sys.modules.get(cls.__module__)
+        pkg = getattr(mod, "__package__", "") or ""
+        roots.append(f.parent if "." in pkg else f)
+        files.append(f)
+    if not roots:
+        return "unknown"
+    homes = [_ROOT] + [f.parent for f in files]
+    seen, todo = set(), [f for r in roots for f in ([r] if r.is_file() else sorted(r.rglob("*.py")))]
+    while todo:
+        f = todo.pop()
+        if f in seen:
+            continue
+        seen.add(f)
+        for name in _imported_modules(f):
+            g = _module_file(name)
+            if g is not None and g not in seen and any(h in g.parents for h in homes) and "site-packages" not in g.parts:
+                todo.append(g)
+    return _sources_digest(sorted(seen))
 
 
 def pipeline_code_version() -> str:

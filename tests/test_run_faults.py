@@ -225,6 +225,14 @@ def test_a_change_of_the_methods_code_or_checkpoint_reruns_its_scenes(small_root
     src.write_text(code.replace("VERSION", "v2: a fix"))
     mod = importlib.reload(mod)
     assert _run(a, out, [mod.Plugin()]).ran == 2  # another version of the code: its rows are stale
+    helper = pkg / "i13b_plugin_helper.py"  # a module of its own that the method imports
+    helper.write_text("SCALE = 1.0\n")
+    src.write_text(code.replace("VERSION", "v3").replace("class Plugin", "import i13b_plugin_helper\nclass Plugin"))
+    mod = importlib.reload(mod)
+    assert _run(a, out, [mod.Plugin()]).ran == 2
+    assert _run(a, out, [mod.Plugin()]).skipped == 2
+    helper.write_text("SCALE = 1.01  # changed\n")
+    assert _run(a, out, [mod.Plugin()]).ran == 2  # the helper's code is part of the method's version
     ckpt = tmp_path / "w.pt"
     ckpt.write_bytes(b"weights 1")
     assert _run(a, out, [mod.Plugin(checkpoint=str(ckpt))]).ran == 2
