@@ -142,10 +142,26 @@ def preview_dir(out: str | os.PathLike, dataset: str, scene: str) -> Path:
     return Path(out) / PREVIEWS / dataset / scene
 
 
-def save_preview(out, dataset: str, scene: str, frames: list, gt_mesh) -> None:
+def preview_is_current(out, dataset: str, scene: str, fingerprint: dict) -> bool:
+    """True when the scene's preview was made from the frames `fingerprint` names
+    (bench.runner.scene_fingerprint), not from another root or frame selection."""
+    path = preview_dir(out, dataset, scene) / "cameras.json"
+    if not path.exists():
+        return False
+    try:
+        return read_json(path).get("fingerprint") == json.loads(json.dumps(fingerprint, default=str))
+    except ValueError:
+        return False
+
+
+def save_preview(out, dataset: str, scene: str, frames: list, gt_mesh, fingerprint: dict | None = None) -> None:
     """GT depth and cameras of a few frames (frames: geometry.types.Frame) and the GT mesh
-    of one scene, for the reports' depth-error and mesh pictures."""
+    of one scene, for the reports' depth-error and mesh pictures; `fingerprint` says which
+    frames they come from."""
     d = preview_dir(out, dataset, scene)
+    (d / "cameras.json").unlink(missing_ok=True)  # written last: no stale preview survives a failure
+    shutil.rmtree(d / "gt_depth", ignore_errors=True)
+    (d / "gt_mesh.ply").unlink(missing_ok=True)
     cams = []
     for fr in frames:
         write_depth_png(d / "gt_depth" / f"{fr.frame_id}.png", fr.depth)
@@ -153,4 +169,110 @@ def save_preview(out, dataset: str, scene: str, frames: list, gt_mesh) -> None:
                      "cam_to_world": np.asarray(fr.cam_to_world).tolist(), "hw": list(fr.depth.shape)})
     if gt_mesh is not None and len(gt_mesh.faces) > 0:
         write_mesh(d / "gt_mesh.ply", gt_mesh)
-    write_json(d / "cameras.json", {"dataset": dataset, "scene": scene, "frames": cams})
+    write_json(d / "cameras.json", {"dataset": dataset, "scene": scene, "frames": cams, "fingerprint": fingerprint})
+
+
+# ---------------------------------------------------------------- one writer per results folder
+
+
+def check_writable_dir(path: str | os.PathLike, what: str = "--out") -> Path:
+    """Create the folder `path` if needed and prove that a file can be written there,
+    before any work: a one-line ValueError when it is a file or cannot be written."""
+    import tempfile
+
+    p = Path(path)
+    if p.exists() and not p.is_dir():
+        raise ValueError(f"{what} {p} is a file, not a folder")
+    try:
+        p.mkdir(parents=True, exist_ok=True)
+    except OSError as e:
+        raise ValueError(f"{what} {p}: cannot create the folder ({e.strerror or e})") from None
+    try:
+        fd, tmp = tempfile.mkstemp(dir=p, prefix=".reconbench-write-test.")
+        os.close(fd)
+        os.unlink(tmp)
+    except OSError as e:
+        raise ValueError(f"{what} {p} is not writable ({e.strerror or e})") from None
+    return p
+
+
+class ResultsLocked(ValueError):
+    """Another live run writes the same scenes of this results folder."""
+
+
+def _lock_name(shard: tuple[int, int]) -> str:
+    return ".reconbench-run.lock" if tuple(shard) == (1, 1) else f".reconbench-run.shard-{shard[0]}-of-{shard[1]}.lock"
+
+
+def _pid_alive(pid: int) -> bool:
+    try:
+        os.kill(pid, 0)
+    except ProcessLookupError:
+        return False
+    except PermissionError:  # someone else's live process
+        return True
+    return True
+
+
+class RunLock:
+    """OUT/.reconbench-run.lock (a shard's: .reconbench-run.shard-K-of-N.lock) while a run
+    writes there, so that a second run into the same folder stops at once with a clear
+    message instead of doing all the work again. A whole run conflicts with any live lock,
+    a shard with a whole run and with the same shard (shards of a job array share OUT).
+    A lock whose process is gone (same host) is stale: it is removed with a warning."""
+
+    def __init__(self, out: str | os.PathLike, shard: tuple[int, int] = (1, 1)):
+        self.out = Path(out)
+        self.shard = tuple(shard)
+        self.path = self.out / _lock_name(self.shard)
+
+    def _conflicts(self) -> list[Path]:
+        if self.shard == (1, 1):
+            return sorted(self.out.glob(".reconbench-run*.lock"))
+        return [p for p in (self.out / _lock_name((1, 1)), self.path) if p.exists()]
+
+    def _holder(self, path: Path) -> dict | None:
+        """The live holder of `path`, or None after removing a stale lock."""
+        import socket
+
+        try:
+            info = json.loads(path.read_text())
+        except FileNotFoundError:
+            return None
+        except (OSError, ValueError):
+            info = {}
+        pid, host = info.get("pid"), info.get("host")
+        if isinstance(pid, int) and host == socket.gethostname() and not _pid_alive(pid):
+            import sys
+
+            print(f"warning: removing the stale lock {path} (process {pid} is gone)", file=sys.stderr)
+            path.unlink(missing_ok=True)
+            return None
+        return info
+
+    def __enter__(self):
+        import socket
+        import sys
+        import time
+
+        for other in self._conflicts():
+            info = self._holder(other)
+            if info is not None:
+                raise ResultsLocked(
+                    f"{self.out} is in use by another reconbench run (pid {info.get('pid', '?')} on "
+                    f"{info.get('host', '?')}, since {info.get('started', '?')}, lock {other.name}): wait for it "
+                    f"to finish or pass another --out; delete {other} if no such run is going")
+        payload = json.dumps({"pid": os.getpid(), "host": socket.gethostname(), "argv": sys.argv,
+                              "started": time.strftime("%Y-%m-%d %H:%M:%S")})
+        try:
+            fd = os.open(self.path, os.O_WRONLY | os.O_CREAT | os.O_EXCL, 0o644)
+        except FileExistsError:  # taken between the check and now
+            raise ResultsLocked(f"{self.out} is in use by another reconbench run (lock {self.path.name}); "
+                                "wait for it to finish or pass another --out") from None
+        with os.fdopen(fd, "w") as f:
+            f.write(payload)
+        return self
+
+    def __exit__(self, *exc):
+        self.path.unlink(missing_ok=True)
+        return False

@@ -72,6 +72,7 @@ class Method(ABC):
     # learned methods take `precision` (methods.precision: auto | fp32 | bf16 | fp16) and set
     # this to the resolved one; it is part of the cache key
     precision: str | None = None
+    takes_checkpoint: bool = True  # False: `--checkpoint` for it is refused (it has no weights)
 
     def __init__(self, variant: str | None = None, device: str = "cpu", checkpoint: str | None = None, config=None):
         self.variant = variant
