@@ -84,6 +84,7 @@ class AtlasNet(nn.Module):
 class Atlas(Method):
     name = "atlas"
     description = "Atlas-style single stage: back-projected 2D features averaged over views, 3D CNN, TSDF (L_TSDF only)"
+    takes_precision = True
     task = "atlas"
     arch_fields = ARCH_FIELDS
     checkpoint_stem = "atlas"

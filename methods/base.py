@@ -71,6 +71,7 @@ class Method(ABC):
     variant_names: tuple[str, ...] = ()  # what `name:variant` accepts (listed by `reconbench methods`)
     # learned methods take `precision` (methods.precision: auto | fp32 | bf16 | fp16) and set
     # this to the resolved one; it is part of the cache key
+    takes_precision: bool = False
     precision: str | None = None
     takes_checkpoint: bool = True  # False: `--checkpoint` for it is refused (it has no weights)
 

@@ -26,6 +26,8 @@ def add_arguments(p) -> None:
     p.add_argument("--convention", default="supplement", choices=["supplement", "atlas"],
                    help="AbsRel/SqRel over the prediction (supplement, as printed) or the GT (atlas)")
     p.add_argument("--device", default="cpu", help="cpu, cuda or cuda:N")
+    p.add_argument("--precision", default="auto", choices=("auto", "fp32", "bf16", "fp16"),
+                   help="learned methods' inference: auto = bf16 where the CPU or GPU computes it fast, else fp32")
     p.add_argument("--out", default=DEFAULT_OUT, help=f"results folder (default: {DEFAULT_OUT})")
     p.add_argument("--quick", action="store_true", help="the quick synthetic benchmark (2 small scenes)")
     p.add_argument("--shard", default=None, help="K/N: run every N-th scene starting at the K-th (cluster job arrays)")
@@ -77,9 +79,11 @@ def check_device(device: str) -> str:
     return device
 
 
-def select_methods(names: list[str] | None, device: str, checkpoints: dict[str, str]) -> tuple[list, list[str], bool]:
+def select_methods(names: list[str] | None, device: str, checkpoints: dict[str, str],
+                   precision: str = "auto") -> tuple[list, list[str], bool]:
     """(methods, skipped reasons, whether a requested one failed). Without names: every
-    registered method that loads and whose availability() is OK on `device`."""
+    registered method that loads and whose availability() is OK on `device`; learned
+    methods (`takes_precision`) run in `precision`."""
     from methods.base import available_methods, load_method
 
     registry = available_methods()
@@ -107,7 +111,8 @@ def select_methods(names: list[str] | None, device: str, checkpoints: dict[str, 
             failed |= explicit
             continue
         try:
-            methods.append(load_method(name, device=device, checkpoint=checkpoint))
+            extra = {"precision": precision} if getattr(cls, "takes_precision", False) else {}
+            methods.append(load_method(name, device=device, checkpoint=checkpoint, **extra))
         except Exception as e:  # noqa: BLE001 - a method that cannot start is reported, not fatal
             skipped.append(f"{name}: cannot start ({type(e).__name__}: {e})")
             failed |= explicit
@@ -136,7 +141,7 @@ def _run(args, names, shard, checkpoints, out: Path) -> tuple[int, Path, dict]:
     from reports.page import write_report
 
     eval_cfg = EvalConfig(protocol=args.protocol, convention=args.convention, frame_stride=args.eval_stride)
-    methods, skipped, load_failed = select_methods(names, args.device, checkpoints)
+    methods, skipped, load_failed = select_methods(names, args.device, checkpoints, args.precision)
     for line in skipped:
         print(f"skipped {line}", file=sys.stderr)
     if not methods:

@@ -90,6 +90,7 @@ def predict_stage1(net: Stage1Net, scene: Scene, cfg: Stage1Config, device: str,
 class Stage1TSDF(Method):
     name = "vf-stage1-tsdf"
     description = "VolumeFusion stage-1 masked MVS depth (learned), fused by TSDF integration at 4 cm"
+    takes_precision = True
 
     def __init__(self, variant=None, device="cpu", checkpoint=None, config=None, precision="auto", **options):
         if variant is not None:

@@ -185,6 +185,7 @@ EMBEDDED_DEPTHS = ("stage1", "gt", "zeros")
 class VolumeFusion(Method):
     name = "volumefusion"
     description = "VolumeFusion (ICCV 2021): stage-1 MVS with overlap mask, PosedConv volumetric fusion to a TSDF"
+    takes_precision = True
     task = "volumefusion"
     arch_fields = {"stage1": STAGE1_FIELDS, "stage2": STAGE2_FIELDS}  # a checkpoint must match these
     variant_names = tuple(v for v in VARIANTS if v)
