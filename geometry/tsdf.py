@@ -195,15 +195,73 @@ def fuse_depth_maps(
     return integrator.volume()
 
 
-def tsdf_to_mesh(volume: TSDFVolume, level: float = 0.0, max_jump: float = 1.5) -> trimesh.Trimesh:
+def _shifted(a: np.ndarray, axis: int, step: int, fill) -> np.ndarray:
+    """a moved by `step` voxels along `axis`: out[i] = a[i - step], `fill` where that is outside."""
+    out = np.full_like(a, fill)
+    n = a.shape[axis]
+    src = [slice(None)] * 3
+    dst = [slice(None)] * 3
+    if step > 0:
+        src[axis], dst[axis] = slice(0, n - step), slice(step, n)
+    else:
+        src[axis], dst[axis] = slice(-step, n), slice(0, n + step)
+    out[tuple(dst)] = a[tuple(src)]
+    return out
+
+
+def extend_observed(values: np.ndarray, observed: np.ndarray, layers: int = 1) -> tuple[np.ndarray, np.ndarray]:
+    """Grow the observed region by `layers` voxels, continuing the field linearly.
+
+    values, observed: X x Y x Z (float32, bool). An unobserved voxel next to an observed
+    one along an axis takes 2 v(o) - v(o') from the two observed voxels o, o' before it on
+    that axis (the mean over the axes that have two; clipped to [-1, 1]), or, with no such
+    pair, the mean of its observed neighbours; it then counts as observed. A linear field
+    (a plane's TSDF) continues exactly, so a surface whose observed band stops (at a
+    frustum edge, the depth range, a pixel without depth) goes on one voxel, and
+    free space (-1) stays -1, so no surface appears there. Returns new arrays."""
+    values = np.array(values, dtype=np.float32, copy=True)
+    observed = np.array(observed, dtype=bool, copy=True)
+    for _ in range(int(layers)):
+        lin_sum = np.zeros(values.shape, np.float32)
+        lin_n = np.zeros(values.shape, np.float32)
+        one_sum = np.zeros(values.shape, np.float32)
+        one_n = np.zeros(values.shape, np.float32)
+        for axis in range(3):
+            for step in (1, -1):
+                o1, v1 = _shifted(observed, axis, step, False), _shifted(values, axis, step, 0.0)
+                o2, v2 = _shifted(observed, axis, 2 * step, False), _shifted(values, axis, 2 * step, 0.0)
+                one_sum += np.where(o1, v1, 0)
+                one_n += o1
+                pair = o1 & o2
+                lin_sum += np.where(pair, 2 * v1 - v2, 0)
+                lin_n += pair
+        new = ~observed & (one_n > 0)
+        if not new.any():
+            break
+        est = np.where(lin_n > 0, lin_sum / np.maximum(lin_n, 1), one_sum / np.maximum(one_n, 1))
+        values[new] = np.clip(est[new], -1.0, 1.0)
+        observed |= new
+    return values, observed
+
+
+def tsdf_to_mesh(volume: TSDFVolume, level: float = 0.0, max_jump: float = 1.5, extend: int = 1) -> trimesh.Trimesh:
     """Marching cubes at `level` over the observed voxels.
 
-    Every vertex lies on a grid edge; it is kept only when both ends of that edge were
-    observed and their values differ by at most `max_jump`. The first rule removes the
-    stray faces where observed space meets unobserved space (at frustum and depth-range
+    First the observed region grows by `extend` voxels (`extend_observed`). Then every
+    vertex lies on a grid edge; it is kept only when both ends of that edge are observed
+    and their values differ by at most `max_jump`. The first rule removes the stray
+    faces where observed space meets unobserved space (at frustum and depth-range
     edges); the second the -1/+1 steps of volumes without weights (a predicted TSDF).
     Projective TSDFs change fast at grazing angles, so a real edge can jump by more than
     1: at 1.0 the GT meshes of the synthetic test scenes lost 4-10 % recall.
+
+    Why the extension: a surface is observed up to where its band of voxels (in front of
+    it and behind it) is; the voxel behind a surface seen at the edge of an image, at the
+    depth limit or next to a pixel without depth is not observed, so without it the
+    both-ends rule cuts every surface one cell before its observed end. The evaluation's
+    trim re-fuses the mesh rendered at the cameras, which cut it once more: the oracle
+    (GT depth fused at 4 cm) lost 10 % recall at those rims, as holes along every
+    frustum edge and the 3 m limit (0.896 -> 0.974 on the quick benchmark with one layer).
     """
     from skimage.measure import marching_cubes
 
@@ -212,6 +270,9 @@ def tsdf_to_mesh(volume: TSDFVolume, level: float = 0.0, max_jump: float = 1.5) 
         return trimesh.Trimesh()
     observed = volume.observed
     values = np.where(observed, tsdf, 1.0).astype(np.float32)
+    if extend > 0:
+        values, observed = extend_observed(values, observed, extend)
+        values = np.where(observed, values, 1.0).astype(np.float32)
     if not (values.min() < level < values.max()):
         return trimesh.Trimesh()
     verts, faces, _, _ = marching_cubes(values, level=level, allow_degenerate=False)

@@ -168,3 +168,50 @@ def test_look_at_points_z_at_the_target_with_y_down():
     # looking straight along `up` still gives a rotation
     T = look_at([0, 0, 0], [0, 0, 1], up=(0, 0, 1))
     assert np.linalg.det(T[:3, :3]) == pytest.approx(1.0)
+
+
+def _views_seeing(points, frames, depth_max, tol=0.02):
+    """(N,) how many frames (depth, K, cam_to_world) see each point: inside the image, at
+    z-depth <= depth_max, and not behind the rendered surface."""
+    count = np.zeros(len(points), int)
+    for depth, K_, cam_to_world in frames:
+        h, w = depth.shape
+        uv, z = project_points(points, K_, invert_pose(cam_to_world))
+        u, v = np.round(uv[:, 0]).astype(int), np.round(uv[:, 1]).astype(int)
+        inside = (z > 0) & (u >= 0) & (u < w) & (v >= 0) & (v < h)
+        d = np.zeros(len(points))
+        d[inside] = depth[v[inside], u[inside]]
+        count += inside & (z <= depth_max) & (np.abs(d - z) < tol)
+    return count
+
+
+def test_tsdf_mesh_has_no_hole_where_three_frames_saw_the_wall():
+    # A box room seen by five frames turning about the vertical, fused with a 3 m depth
+    # limit that cuts floor, ceiling and walls. The mesh is then rendered at the same
+    # frames and fused again, as the evaluation's trim does (metrics.visibility). Every
+    # wall point that three frames saw stays on both meshes: the rims at frustum edges
+    # and at the depth limit used to lose a cell at each meshing (the oracle's holes).
+    room = trimesh.creation.box(extents=[8.0, 6.0, 2.6])
+    room.invert()  # seen from inside
+    renderer = MeshRenderer(room)
+    look_along_x = np.array([[0, 0, 1], [-1, 0, 0], [0, -1, 0]], float)  # camera z = world x, y down
+    frames = []
+    for yaw in np.linspace(-0.5, 0.5, 5):
+        T = np.eye(4)
+        T[:3, :3] = trimesh.transformations.rotation_matrix(yaw, [0, 0, 1])[:3, :3] @ look_along_x
+        T[:3, 3] = [-0.5, 0.3, 0.2]
+        frames.append((renderer.depth(K, T, (120, 160)), K, T))
+    depth_max = 3.0
+    mesh = tsdf_to_mesh(fuse_depth_maps(frames, voxel_size=0.04, depth_max=depth_max))
+    again = MeshRenderer(mesh)
+    refused = [(again.depth(K_, T, depth.shape), K_, T) for depth, K_, T in frames]
+    bounds = np.stack([mesh.bounds[0] - 0.1, mesh.bounds[1] + 0.1])
+    trimmed = tsdf_to_mesh(fuse_depth_maps(refused, voxel_size=0.04, depth_max=10.0, bounds=bounds))
+    pts, _ = trimesh.sample.sample_surface(room, 40000, seed=0)
+    seen = pts[_views_seeing(pts, frames, depth_max) >= 3]
+    assert len(seen) > 500
+    for name, m in (("mesh", mesh), ("re-fused mesh", trimmed)):
+        gap = distance_to_mesh(m, seen)
+        assert gap.max() < 0.03, f"{name}: {np.mean(gap >= 0.03):.2%} of the wall seen by >= 3 frames is a hole (worst {gap.max():.3f} m)"
+        off = distance_to_mesh(room, m.vertices)
+        assert np.median(off) < 0.01 and np.percentile(off, 95) < 0.025  # 2 cm: the cut corners
