@@ -122,3 +122,46 @@ def test_scenes_rendered_in_parallel_processes_equal_the_serial_ones(tmp_path):
     for name in ("synth_test_0000", "synth_test_0001"):
         for rel in ("depth/2.png", "pose/1.txt", "color/0.jpg", f"{name}_vh_clean_2.ply", f"{name}.txt"):
             assert (serial / "scans" / name / rel).read_bytes() == (parallel / "scans" / name / rel).read_bytes(), rel
+
+
+def _scannet_sizes(**extra):
+    sets = {"frames": 3, "color_hw": "[60,80]", "depth_hw": "[30,40]", "gt_ray_hw": "[30,40]", **extra}
+    return load_synthetic_config(path="synthetic/scannet-sizes.yaml", overrides=[f"{k}={v}" for k, v in sets.items()])
+
+
+def test_scannet_sizes_profile_holds_scannets_real_sizes_and_file_quirks():
+    cfg = load_synthetic_config(path="synthetic/scannet-sizes.yaml")
+    assert cfg.color_hw == (968, 1296) and cfg.depth_hw == (480, 640)  # ScanNet's SensReader export
+    assert cfg.pose_decimals == 6 and cfg.depth_noise > 0 and cfg.depth_holes > 0
+
+
+def test_scannet_sizes_profile_writes_6_decimal_poses_and_noisy_depth_with_holes_at_the_sizes_asked(tmp_path):
+    cfg = _scannet_sizes()
+    d = write_scene(tmp_path / "a", "synth_test_0000", 7, cfg, "room")
+    recipe = scene_recipe(7, cfg, "room")
+    for i in range(3):
+        rows = (d / "pose" / f"{i}.txt").read_text().split("\n")
+        numbers = " ".join(rows).split()
+        assert len(numbers) == 16 and all(len(x.split(".")[1]) == 6 for x in numbers)  # `%f`
+        np.testing.assert_allclose(read_matrix(d / "pose" / f"{i}.txt"), recipe.poses[i], atol=5e-7)
+        assert Image.open(d / "color" / f"{i}.jpg").size == (80, 60)
+        mm = np.asarray(Image.open(d / "depth" / f"{i}.png"))
+        assert mm.shape == (30, 40)
+        assert 0.01 < (mm == 0).mean() < 0.5  # holes, as a Kinect gives
+    # noise: the depth differs from the exact rendering, by about the Kinect's few mm
+    exact = dataclasses.replace(cfg, depth_noise=0.0, depth_holes=0.0)
+    _, _, clean = next(iter(scene_recipe(7, exact, "room").frames()))
+    mm = np.asarray(Image.open(d / "depth" / "0.png")) / 1000.0
+    both = (mm > 0) & (clean > 0)
+    err = np.abs(mm[both] - clean[both])
+    assert 0.0005 < np.median(err) < 0.02
+    # seeded: the same scene again is the same bytes
+    d2 = write_scene(tmp_path / "b", "synth_test_0000", 7, cfg, "room")
+    for sub in ("depth/0.png", "depth/2.png", "pose/1.txt"):
+        assert (d / sub).read_bytes() == (d2 / sub).read_bytes()
+
+
+def test_new_generator_fields_at_their_defaults_keep_the_version_of_existing_data():
+    text = writer.version_text(SyntheticConfig())
+    assert "pose_decimals" not in text and "depth_noise" not in text and "depth_holes" not in text
+    assert "pose_decimals" in writer.version_text(SyntheticConfig(pose_decimals=6))

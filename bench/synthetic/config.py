@@ -12,6 +12,10 @@ SPLIT_STRIDE = 300_000
 SEED_STRIDE = len(SPLITS) * SPLIT_STRIDE
 SPLIT_OFFSET = {name: i * SPLIT_STRIDE for i, name in enumerate(SPLITS)}
 
+# fields added after generator version 2, with their defaults: at those values they stay
+# out of VERSION (bench.synthetic.writer.version_text), so data written before is current
+LATER_FIELDS = {"pose_decimals": 9, "depth_noise": 0.0, "depth_holes": 0.0}
+
 
 @dataclass
 class SyntheticConfig:
@@ -32,6 +36,9 @@ class SyntheticConfig:
     jpeg_quality: int = 92
     noise_sigma: float = 1.5          # colour sensor noise, in 8-bit levels
     exposure_spread: float = 0.08     # per-frame auto-exposure drift (log gain std)
+    pose_decimals: int = 9            # digits of the pose files (ScanNet's exporter prints 6, `%f`)
+    depth_noise: float = 0.0          # Kinect-like axial depth noise, scale of kinect_sigma (0 = exact depth)
+    depth_holes: float = 0.0          # fraction of depth pixels dropped in blobs, plus edge shadows (0 = none)
 
     def __post_init__(self):
         from bench.synthetic.layout import KINDS
@@ -49,6 +56,10 @@ class SyntheticConfig:
         unknown = set(self.kinds) - set(KINDS)
         if not self.kinds or unknown:
             raise ValueError(f"synthetic config: kinds must be some of {', '.join(KINDS)}, got {list(self.kinds)}")
+        if not 1 <= self.pose_decimals <= 17:
+            raise ValueError(f"synthetic config: pose_decimals must be 1..17, got {self.pose_decimals}")
+        if self.depth_noise < 0 or not 0 <= self.depth_holes < 1:
+            raise ValueError("synthetic config: depth_noise must be >= 0 and depth_holes in [0, 1)")
         if self.key_translation_m <= 0 or self.key_rotation_deg <= 0 or self.gt_max_edge_m <= 0:
             raise ValueError("synthetic config: key_translation_m, key_rotation_deg and gt_max_edge_m must be > 0")
 

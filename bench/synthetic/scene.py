@@ -14,6 +14,7 @@ from bench.synthetic.config import SyntheticConfig
 from bench.synthetic.gtmesh import keep_faces, observed_faces, tessellate
 from bench.synthetic.layout import SyntheticRoom, make_room
 from bench.synthetic.render import exposures, render_color
+from bench.synthetic.sensor import kinect_depth
 from bench.synthetic.trajectory import camera_path
 from geometry.camera import scale_intrinsics
 from geometry.render import MeshRenderer
@@ -53,7 +54,8 @@ class SceneRecipe:
         return self._fine
 
     def frames(self) -> Iterator[tuple[int, np.ndarray, np.ndarray]]:
-        """(index, colour H x W x 3 uint8, depth h x w float32 m) of every frame.
+        """(index, colour H x W x 3 uint8, depth h x w float32 m) of every frame; depth
+        with Kinect-like noise and holes when the config asks (depth_noise, depth_holes).
 
         When the colour grid is the GT mesh's visibility grid, colour rays are cast on the
         fine mesh and its observed faces are recorded on the way (one cast serves both)."""
@@ -77,6 +79,10 @@ class SceneRecipe:
                 depth = np.where(hit["primitive_ids"] >= 0, hit["t_hit"], 0).astype(np.float32)
             else:
                 depth = coarse.depth(self.K_depth, T, self.depth_hw)
+            if self.cfg.depth_noise > 0 or self.cfg.depth_holes > 0:
+                # the sensor's own generator per frame: the colour noise stays as it was
+                sensor = np.random.default_rng([self.seed, 4, i])
+                depth = kinect_depth(depth, sensor, self.cfg.depth_noise, self.cfg.depth_holes)
             yield i, color, depth
         if record:
             self._seen = seen

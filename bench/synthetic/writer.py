@@ -27,7 +27,7 @@ import numpy as np
 from PIL import Image
 from tqdm import tqdm
 
-from bench.synthetic.config import SyntheticConfig, check_split, load_synthetic_config, scene_name, scene_seed
+from bench.synthetic.config import LATER_FIELDS, SyntheticConfig, check_split, load_synthetic_config, scene_name, scene_seed
 from bench.synthetic.scene import scene_recipe
 
 GENERATOR_VERSION = "2"  # bump whenever the generator's output changes
@@ -48,8 +48,8 @@ def _write_text(path: Path, text: str) -> None:
     os.replace(tmp, path)
 
 
-def _matrix(M: np.ndarray) -> str:
-    return "\n".join(" ".join(f"{x:.9f}" for x in row) for row in M) + "\n"
+def _matrix(M: np.ndarray, decimals: int = 9) -> str:
+    return "\n".join(" ".join(f"{x:.{decimals}f}" for x in row) for row in M) + "\n"
 
 
 def _intrinsic4(K: np.ndarray) -> np.ndarray:
@@ -102,7 +102,7 @@ def write_scene(scans_dir: str | Path, name: str, seed: int, cfg: SyntheticConfi
             Image.fromarray(color).save(tmp / "color" / f"{i}.jpg", quality=cfg.jpeg_quality)
             mm = np.clip(np.rint(depth * 1000.0), 0, np.iinfo(np.uint16).max).astype(np.uint16)
             Image.fromarray(mm).save(tmp / "depth" / f"{i}.png")
-            (tmp / "pose" / f"{i}.txt").write_text(_matrix(recipe.poses[i]))
+            (tmp / "pose" / f"{i}.txt").write_text(_matrix(recipe.poses[i], cfg.pose_decimals))
         (tmp / "intrinsic" / "intrinsic_color.txt").write_text(_matrix(_intrinsic4(recipe.K_color)))
         (tmp / "intrinsic" / "intrinsic_depth.txt").write_text(_matrix(_intrinsic4(recipe.K_depth)))
         for cam in ("color", "depth"):
@@ -127,7 +127,10 @@ SCENE_COUNT_FIELDS = tuple(f"{split}_scenes" for split in ("train", "val", "test
 
 
 def version_text(cfg: SyntheticConfig) -> str:
-    settings = {k: v for k, v in dataclasses.asdict(cfg).items() if k not in SCENE_COUNT_FIELDS}
+    settings = {
+        k: v for k, v in dataclasses.asdict(cfg).items()
+        if k not in SCENE_COUNT_FIELDS and not (k in LATER_FIELDS and v == LATER_FIELDS[k])
+    }
     return json.dumps({"generator": GENERATOR_VERSION, "config": settings}, sort_keys=True) + "\n"
 
 
