@@ -28,6 +28,7 @@ from geometry.types import Scene
 from methods.base import DepthPrediction, Method, Reconstruction
 from methods.colmap_io import Workspace, read_dense_map, write_dense_map
 from methods.config import load_config
+from methods.isolate import run_isolated, stage
 from methods.stereo.multiview import scene_depth_maps
 from methods.stereo.plane_sweep import StereoConfig, depth_normals
 
@@ -53,6 +54,8 @@ class ColmapConfig:
     fusion_max_depth_error: float = 0.01  # relative (COLMAP's default)
     poisson_depth: int = 10  # octree depth (COLMAP: 13; 10 is ~1 cm cells over a 10 m scene)
     poisson_trim: float = 5.0  # COLMAP's default 10 trims everything here; 0-5 works
+    poisson_min_points: int = 1000  # a smaller fused cloud is refused, not meshed (pycolmap 4.2's Poisson segfaults on 7 points)
+    isolate: bool = True  # pycolmap's stages in a child process: a native crash fails the scene, not the run
     workspace: str = ""  # "" = a temporary folder, removed afterwards
     keep_workspace: bool = False
 
@@ -123,6 +126,7 @@ def sparse_with_known_poses(pycolmap, ws: Workspace, names, K, poses, cfg: Colma
     reader.camera_params = ",".join(f"{p:.9g}" for p in colmap_camera_params(K))
     extraction = pycolmap.FeatureExtractionOptions()
     extraction.sift.max_num_features = cfg.max_num_features
+    stage("extract_features")
     pycolmap.extract_features(
         ws.database, ws.images, image_names=names, camera_mode=pycolmap.CameraMode.SINGLE,
         reader_options=reader, extraction_options=extraction, device=device,
@@ -130,6 +134,7 @@ def sparse_with_known_poses(pycolmap, ws: Workspace, names, K, poses, cfg: Colma
     exhaustive = cfg.matching == "exhaustive" or (cfg.matching == "auto" and len(names) <= cfg.exhaustive_max_frames)
     if cfg.matching not in ("auto", "sequential", "exhaustive"):
         raise ValueError(f"ColmapConfig.matching must be auto, sequential or exhaustive, got {cfg.matching!r}")
+    stage("match_exhaustive" if exhaustive else "match_sequential")
     if exhaustive:
         pycolmap.match_exhaustive(ws.database, device=device)
     else:
@@ -155,6 +160,7 @@ def sparse_with_known_poses(pycolmap, ws: Workspace, names, K, poses, cfg: Colma
     options = pycolmap.IncrementalPipelineOptions()
     options.triangulation.min_angle = cfg.tri_min_angle_deg
     options.mapper.filter_min_tri_angle = cfg.tri_min_angle_deg
+    stage("triangulate_points")
     sparse = pycolmap.triangulate_points(rec, ws.database, ws.images, ws.sparse, options=options)
     return sparse, {"matching": "exhaustive" if exhaustive else "sequential", "verified_pairs": int(pairs)}
 
@@ -191,30 +197,91 @@ def drop_far_depth(ws: Workspace, names, max_depth: float) -> None:
                 write_dense_map(path, np.where(d > max_depth, 0, d))
 
 
-def fuse_and_mesh(pycolmap, ws: Workspace, cfg: ColmapConfig):
+def fuse(pycolmap, ws: Workspace, cfg: ColmapConfig) -> int:
     """COLMAP's stereo_fusion of the workspace's geometric depth / normal maps into
-    dense/fused.ply, then poisson_meshing into dense/meshed-poisson.ply. Returns
-    (number of fused points, trimesh.Trimesh or None when there is no surface)."""
-    import trimesh
-
+    dense/fused.ply. Returns the number of fused points."""
     fusion = pycolmap.StereoFusionOptions()
     fusion.min_num_pixels = cfg.fusion_min_num_pixels
     fusion.max_reproj_error = cfg.fusion_max_reproj_error
     fusion.max_depth_error = cfg.fusion_max_depth_error
+    stage("stereo_fusion")
     fused = pycolmap.stereo_fusion(ws.fused, ws.dense, input_type="geometric", options=fusion, output_type="ply")
-    n = int(fused.num_points3D())
-    if n == 0:
-        return 0, None
+    return int(fused.num_points3D())
+
+
+def poisson(pycolmap, ws: Workspace, cfg: ColmapConfig) -> None:
+    """poisson_meshing of dense/fused.ply into dense/meshed-poisson.ply."""
     options = pycolmap.PoissonMeshingOptions()
     options.depth = cfg.poisson_depth
     options.trim = cfg.poisson_trim
+    stage("poisson_meshing")
     pycolmap.poisson_meshing(ws.fused, ws.meshed, options)
+
+
+def load_mesh(ws: Workspace):
+    """The Poisson mesh as a trimesh.Trimesh, or None when there is no surface."""
+    import trimesh
+
     if not ws.meshed.exists():
-        return n, None
+        return None
     mesh = trimesh.load(ws.meshed, process=False, force="mesh")
     if len(mesh.faces) == 0:
+        return None
+    return trimesh.Trimesh(np.asarray(mesh.vertices, np.float64), np.asarray(mesh.faces), process=False)
+
+
+def fuse_and_mesh(pycolmap, ws: Workspace, cfg: ColmapConfig):
+    """fuse, then poisson unless the cloud is smaller than cfg.poisson_min_points.
+    Returns (number of fused points, trimesh.Trimesh or None when there is no surface)."""
+    n = fuse(pycolmap, ws, cfg)
+    if n < max(cfg.poisson_min_points, 1):
         return n, None
-    return n, trimesh.Trimesh(np.asarray(mesh.vertices, np.float64), np.asarray(mesh.faces), process=False)
+    poisson(pycolmap, ws, cfg)
+    return n, load_mesh(ws)
+
+
+# The stages as they run in run_isolated's child: module-level, plain arguments.
+
+def _sparse_stage(root: str, names, K, poses, cfg: ColmapConfig, use_cuda: bool) -> tuple[int, dict]:
+    """SIFT, matching and known-pose triangulation, then (with enough points) the
+    undistorted dense workspace. Returns (triangulated points, facts)."""
+    pycolmap = _pycolmap()
+    ws = Workspace(Path(root))
+    device = pycolmap.Device.cuda if use_cuda else pycolmap.Device.cpu
+    sparse, facts = sparse_with_known_poses(pycolmap, ws, names, K, poses, cfg, device)
+    n = int(sparse.num_points3D())
+    if n >= cfg.min_points:
+        stage("undistort_images")
+        pycolmap.undistort_images(ws.dense, ws.sparse, ws.images)
+    return n, facts
+
+
+def _patchmatch_stage(root: str, cfg: ColmapConfig) -> dict:  # pragma: no cover - CUDA only
+    stage("patch_match_stereo")
+    return patchmatch_into_workspace(_pycolmap(), Workspace(Path(root)), cfg)
+
+
+def _fusion_stage(root: str, cfg: ColmapConfig) -> tuple[int, dict]:
+    """stereo_fusion; returns (fused points, {image name: (PINHOLE params, height, width)})
+    of the dense model, which the depth maps' K come from."""
+    pycolmap = _pycolmap()
+    ws = Workspace(Path(root))
+    n = fuse(pycolmap, ws, cfg)
+    stage("read dense model")
+    dense = pycolmap.Reconstruction(ws.dense / "sparse")
+    cameras = {}
+    for image in dense.images.values():
+        cam = dense.camera(image.camera_id)
+        cameras[image.name] = ([float(p) for p in cam.params], int(cam.height), int(cam.width))
+    return n, cameras
+
+
+def _poisson_stage(root: str, cfg: ColmapConfig) -> None:
+    poisson(_pycolmap(), Workspace(Path(root)), cfg)
+
+
+def _call_inline(who, fn, *args):
+    return fn(*args)
 
 
 class Colmap(Method):
@@ -247,6 +314,7 @@ class Colmap(Method):
 
     def _run(self, pycolmap, scene: Scene, ws: Workspace, kind: str, label: str, progress: bool) -> Reconstruction:
         cfg: ColmapConfig = self.config
+        call = run_isolated if cfg.isolate else _call_inline  # each pycolmap stage: a child process
         info: dict = {"stereo": kind}
         if cfg.workspace or cfg.keep_workspace:
             info["workspace"] = str(ws.root)
@@ -254,46 +322,52 @@ class Colmap(Method):
         t = time.perf_counter()
         hw = (min(cfg.image_height, scene.color_hw[0]), min(cfg.image_width, scene.color_hw[1]))
         use_cuda = self.device.startswith("cuda") and pycolmap.has_cuda
-        device = pycolmap.Device.cuda if use_cuda else pycolmap.Device.cpu
         names, K = write_images(scene, ws, hw)
-        sparse, facts = sparse_with_known_poses(pycolmap, ws, names, K, scene.poses, cfg, device)
-        info.update(facts, sparse_points=int(sparse.num_points3D()))
+        n_sparse, facts = call(self.name, _sparse_stage, str(ws.root), names, K, np.asarray(scene.poses), cfg, use_cuda)
+        info.update(facts, sparse_points=n_sparse)
         timings["sparse"] = time.perf_counter() - t
-        if sparse.num_points3D() < cfg.min_points:
+        if n_sparse < cfg.min_points:
             info["reason"] = (
-                f"COLMAP triangulated {sparse.num_points3D()} points (< min_points {cfg.min_points}) "
+                f"COLMAP triangulated {n_sparse} points (< min_points {cfg.min_points}) "
                 f"from {facts['verified_pairs']} verified image pairs: too few matches"
             )
             return Reconstruction(label=label, info=info)
         t = time.perf_counter()
-        pycolmap.undistort_images(ws.dense, ws.sparse, ws.images)
         if kind == "patchmatch":
-            info.update(patchmatch_into_workspace(pycolmap, ws, cfg))
+            info.update(call(self.name, _patchmatch_stage, str(ws.root), cfg))
         else:
             info.update(planesweep_into_workspace(scene, ws, names, cfg, self.device, progress))
         drop_far_depth(ws, names, cfg.max_depth)
         timings["stereo"] = time.perf_counter() - t
         t = time.perf_counter()
-        n_fused, mesh = fuse_and_mesh(pycolmap, ws, cfg)
+        n_fused, cameras = call(self.name, _fusion_stage, str(ws.root), cfg)
         info["fused_points"] = n_fused
+        mesh = None
+        if n_fused >= max(cfg.poisson_min_points, 1):
+            call(self.name, _poisson_stage, str(ws.root), cfg)
+            mesh = load_mesh(ws)
         timings["fusion_meshing"] = time.perf_counter() - t
-        depths = self._depth_maps(pycolmap, ws, names, scene)
+        depths = self._depth_maps(ws, names, scene, cameras)
         if n_fused == 0:
             info["reason"] = "stereo fusion kept no point (no depth map agreed with its neighbours)"
+        elif n_fused < cfg.poisson_min_points:
+            info["reason"] = (
+                f"stereo fusion kept {n_fused} points (< poisson_min_points {cfg.poisson_min_points}) "
+                f"from {len(depths)} depth maps: too few to mesh, Poisson not run"
+            )
         elif mesh is None:
             info["reason"] = "Poisson meshing returned no surface"
         return Reconstruction(mesh=mesh, depths=depths, label=label, info=info)
 
-    def _depth_maps(self, pycolmap, ws: Workspace, names, scene: Scene) -> dict[str, DepthPrediction]:
-        """The geometric depth maps that fusion read, each with K at its resolution."""
-        dense = pycolmap.Reconstruction(ws.dense / "sparse")
+    def _depth_maps(self, ws: Workspace, names, scene: Scene, cameras: dict) -> dict[str, DepthPrediction]:
+        """The geometric depth maps that fusion read, each with K at its resolution.
+        cameras: image name -> (PINHOLE params, height, width) of the dense model."""
         out = {}
-        for image in dense.images.values():
-            path = ws.depth_map(image.name)
+        for name, (params, height, width) in cameras.items():
+            path = ws.depth_map(name)
             if not path.exists():
                 continue
             depth = read_dense_map(path)
-            cam = dense.camera(image.camera_id)
-            K = K_from_colmap(cam.params, (cam.height, cam.width), depth.shape)
-            out[scene.frame_ids[names.index(image.name)]] = DepthPrediction(depth, K)
+            K = K_from_colmap(params, (height, width), depth.shape)
+            out[scene.frame_ids[names.index(name)]] = DepthPrediction(depth, K)
         return out

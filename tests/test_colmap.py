@@ -1,5 +1,8 @@
 """The colmap method: COLMAP's .bin dense maps, the workspace, known-pose triangulation,
 fusion and meshing from given depth maps, and the failure path."""
+import os
+import signal
+
 import numpy as np
 import pytest
 import torch
@@ -164,3 +167,53 @@ def test_colmap_reconstructs_a_tiny_synthetic_room(tiny_synthetic_scene, tmp_pat
     m = (gt > 0) & (pred.depth_m > 0)
     assert np.median(np.abs(pred.depth_m[m] - gt[m]) / gt[m]) < 0.03
     assert (tmp_path / scene.name / "dense" / "meshed-poisson.ply").is_file()
+
+
+def _segfault_in_poisson(root, cfg):
+    from methods.isolate import stage
+
+    stage("poisson_meshing")
+    os.kill(os.getpid(), signal.SIGSEGV)
+
+
+def _sparse_ok(root, names, K, poses, cfg, use_cuda):
+    return 500, {"matching": "exhaustive", "verified_pairs": 10}
+
+
+def _fusion_5000(root, cfg):
+    return 5000, {}
+
+
+def _fusion_7(root, cfg):
+    return 7, {}  # the 7 points of issue 13
+
+
+def _no_stereo(*args, **kwargs):
+    return {}
+
+
+def test_a_segfault_in_poisson_meshing_is_the_scenes_failed_row_naming_stage_and_signal(tmp_path, monkeypatch):
+    # the stages run in a spawned child: a signal there ends the child, not this process
+    import methods.colmap as colmap
+    from bench.evaluate import EvalConfig
+    from bench.runner import run_scene
+
+    monkeypatch.setattr(colmap, "_sparse_stage", _sparse_ok)
+    monkeypatch.setattr(colmap, "planesweep_into_workspace", _no_stereo)
+    monkeypatch.setattr(colmap, "_fusion_stage", _fusion_5000)
+    monkeypatch.setattr(colmap, "_poisson_stage", _segfault_in_poisson)
+    row = run_scene(Colmap(), _blank_scene(), "synthetic", tmp_path, EvalConfig())
+    assert row["status"] == "failed"
+    assert "colmap: poisson_meshing died with SIGSEGV" in row["error"]
+
+
+def test_a_cloud_too_small_to_mesh_is_refused_before_poisson(monkeypatch):
+    import methods.colmap as colmap
+
+    monkeypatch.setattr(colmap, "_sparse_stage", _sparse_ok)
+    monkeypatch.setattr(colmap, "planesweep_into_workspace", _no_stereo)
+    monkeypatch.setattr(colmap, "_fusion_stage", _fusion_7)
+    monkeypatch.setattr(colmap, "_poisson_stage", _segfault_in_poisson)  # would kill this process inline
+    rec = Colmap(overrides=["isolate=false"]).reconstruct(_blank_scene())
+    assert rec.mesh is None
+    assert "kept 7 points (< poisson_min_points 1000)" in rec.info["reason"] and "Poisson not run" in rec.info["reason"]

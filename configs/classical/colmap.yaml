@@ -34,5 +34,7 @@ fusion_max_reproj_error: 2.0
 fusion_max_depth_error: 0.01
 poisson_depth: 10            # COLMAP's default 13
 poisson_trim: 5.0            # COLMAP's default 10 gives an empty mesh here
+poisson_min_points: 1000     # a smaller fused cloud is refused (pycolmap 4.2's Poisson segfaults on 7 points)
+isolate: true                # pycolmap's stages in a child process: a native crash fails the scene, not the run
 workspace: ""                # "" = temporary, removed afterwards
 keep_workspace: false
