@@ -65,3 +65,16 @@ def test_oracle_is_registered_and_says_it_reads_gt_depth():
     m = load_method("gt-tsdf")
     assert isinstance(m, GTTSDF) and "oracle" in m.description and "GT depth" in m.description
     assert m.config_hash() != GTTSDF(config=GTTSDFConfig(voxel_size=0.08)).config_hash()
+
+
+def test_oracle_recall_under_the_atlas_protocol_is_above_097(tiny_synthetic_scene):
+    # The atlas protocol meshes twice (the oracle's TSDF, then the trim's re-fusion of the
+    # rendered mesh): rims cut a cell short at each meshing cost the oracle 0.896 recall on
+    # the quick benchmark; a room seen by 20 frames must come back whole.
+    from metrics.mesh import mesh_metrics
+
+    scene = tiny_synthetic_scene
+    rec = GTTSDF().reconstruct(scene)
+    cameras = [(f.K_depth, f.cam_to_world, f.depth.shape) for f in scene]
+    m = mesh_metrics(rec.mesh, scene.mesh(), protocol="atlas", cameras=cameras)
+    assert m["recall"] >= 0.97 and m["prec"] >= 0.98, m
