@@ -52,6 +52,8 @@ class ColmapConfig:
     fusion_min_num_pixels: int = 3  # pixels that must agree on a fused point (COLMAP: 5)
     fusion_max_reproj_error: float = 2.0  # px (COLMAP's default)
     fusion_max_depth_error: float = 0.01  # relative (COLMAP's default)
+    fusion_max_normal_error: float = 20.0  # degrees (COLMAP: 10, for PatchMatch's normals; ours come from depth)
+    normal_window: int = 7  # plane-sweep normals: from the depth averaged over this window (the ZNCC window)
     poisson_depth: int = 10  # octree depth (COLMAP: 13; 10 is ~1 cm cells over a 10 m scene)
     poisson_trim: float = 5.0  # COLMAP's default 10 trims everything here; 0-5 works
     poisson_min_points: int = 1000  # a smaller fused cloud is refused, not meshed (pycolmap 4.2's Poisson segfaults on 7 points)
@@ -165,12 +167,36 @@ def sparse_with_known_poses(pycolmap, ws: Workspace, names, K, poses, cfg: Colma
     return sparse, {"matching": "exhaustive" if exhaustive else "sequential", "verified_pairs": int(pairs)}
 
 
+def window_normals(depth_m: np.ndarray, K: np.ndarray, window: int) -> np.ndarray:
+    """Camera-frame unit normals (H x W x 3, zero where depth is 0) of a depth map (H x W),
+    from its mean over window x window valid pixels (where at least half are valid).
+
+    COLMAP's fusion compares normals across views (max_normal_error). PatchMatch's normals
+    are fitted over its window; central differences of a plane-sweep depth 1 pixel apart
+    scatter by tens of degrees, so at COLMAP's 10 degrees fusion kept about 1 % of the
+    valid pixels (2 488 points from 20 depth maps). Averaging over the stereo's own ZNCC
+    window gives normals of that window's plane, as PatchMatch's are."""
+    import torch.nn.functional as F
+
+    d = torch.from_numpy(np.ascontiguousarray(depth_m, np.float32))[None, None].double()
+    valid = (d > 0).double()
+    r = max(int(window), 1) // 2
+    size = 2 * r + 1
+    total = F.avg_pool2d(d, size, 1, r, count_include_pad=False)
+    count = F.avg_pool2d(valid, size, 1, r, count_include_pad=False)
+    smooth = torch.where(count >= 0.5, total / count.clamp(min=1e-9), torch.zeros_like(total))[0, 0]
+    normals = depth_normals(smooth.float(), torch.from_numpy(np.asarray(K, np.float64))).numpy()
+    normals[np.asarray(depth_m) <= 0] = 0
+    return normals
+
+
 def planesweep_into_workspace(scene: Scene, ws: Workspace, names, cfg: ColmapConfig, device: str,
                               progress: bool = False) -> dict:
-    """Plane-sweep depth and normal maps written as COLMAP's geometric maps."""
+    """Plane-sweep depth maps and their normals (window_normals) written as COLMAP's
+    geometric maps."""
     depths, K, info = scene_depth_maps(scene, cfg.planesweep, device, progress=progress)
     for i, depth in depths.items():
-        normals = depth_normals(torch.from_numpy(depth), torch.from_numpy(K)).numpy()
+        normals = window_normals(depth, K, cfg.normal_window)
         write_dense_map(ws.depth_map(names[i]), depth)
         write_dense_map(ws.normal_map(names[i]), normals)
     return info
@@ -204,6 +230,7 @@ def fuse(pycolmap, ws: Workspace, cfg: ColmapConfig) -> int:
     fusion.min_num_pixels = cfg.fusion_min_num_pixels
     fusion.max_reproj_error = cfg.fusion_max_reproj_error
     fusion.max_depth_error = cfg.fusion_max_depth_error
+    fusion.max_normal_error = cfg.fusion_max_normal_error
     stage("stereo_fusion")
     fused = pycolmap.stereo_fusion(ws.fused, ws.dense, input_type="geometric", options=fusion, output_type="ply")
     return int(fused.num_points3D())

@@ -217,3 +217,27 @@ def test_a_cloud_too_small_to_mesh_is_refused_before_poisson(monkeypatch):
     rec = Colmap(overrides=["isolate=false"]).reconstruct(_blank_scene())
     assert rec.mesh is None
     assert "kept 7 points (< poisson_min_points 1000)" in rec.info["reason"] and "Poisson not run" in rec.info["reason"]
+
+
+def test_plane_sweep_normals_agree_within_colmaps_fusion_tolerance_despite_depth_noise():
+    # COLMAP's fusion drops a pixel whose normal differs from the fused point's by more
+    # than max_normal_error: normals of a plane seen with 1 % depth noise must be close
+    from methods.colmap import window_normals
+
+    h, w = 120, 160
+    K = np.array([[144.0, 0, 79.5], [0, 144.0, 59.5], [0, 0, 1]])
+    n = np.array([0.3, -0.2, -1.0])
+    n /= np.linalg.norm(n)  # facing the camera
+    v, u = np.mgrid[0:h, 0:w].astype(np.float64)
+    rays = np.stack([(u - K[0, 2]) / K[0, 0], (v - K[1, 2]) / K[1, 1], np.ones_like(u)], -1)
+    depth = (-2.0 / (rays @ n)).astype(np.float32)  # the plane n . X = -2 (2 m away)
+    depth *= 1 + 0.01 * np.random.default_rng(0).standard_normal(depth.shape).astype(np.float32)
+
+    def angle_deg(normals):
+        inner = normals[5:-5, 5:-5].reshape(-1, 3)
+        return np.degrees(np.arccos(np.clip(inner @ n, -1, 1)))
+
+    ours = angle_deg(window_normals(depth, K, 7))
+    central = angle_deg(depth_normals(torch.from_numpy(depth), torch.from_numpy(K)).numpy())
+    assert np.percentile(ours, 90) < ColmapConfig().fusion_max_normal_error
+    assert np.median(central) > 2 * np.median(ours)

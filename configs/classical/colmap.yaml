@@ -32,6 +32,8 @@ max_depth: 5.0               # Atlas's COLMAP baseline: depth beyond 5 m dropped
 fusion_min_num_pixels: 3     # COLMAP's default 5
 fusion_max_reproj_error: 2.0
 fusion_max_depth_error: 0.01
+fusion_max_normal_error: 20.0  # COLMAP's 10 is for PatchMatch's normals; plane-sweep ones come from depth
+normal_window: 7             # plane-sweep normals from the depth averaged over the ZNCC window
 poisson_depth: 10            # COLMAP's default 13
 poisson_trim: 5.0            # COLMAP's default 10 gives an empty mesh here
 poisson_min_points: 1000     # a smaller fused cloud is refused (pycolmap 4.2's Poisson segfaults on 7 points)
