@@ -244,10 +244,11 @@ def extend_observed(values: np.ndarray, observed: np.ndarray, layers: int = 1) -
     return values, observed
 
 
-def tsdf_to_mesh(volume: TSDFVolume, level: float = 0.0, max_jump: float = 1.5, extend: int = 1) -> trimesh.Trimesh:
+def tsdf_to_mesh(volume: TSDFVolume, level: float = 0.0, max_jump: float = 1.5, extend: int = 0) -> trimesh.Trimesh:
     """Marching cubes at `level` over the observed voxels.
 
-    First the observed region grows by `extend` voxels (`extend_observed`). Then every
+    First the observed region grows by `extend` voxels (`extend_observed`; 0 = not at
+    all). Then every
     vertex lies on a grid edge; it is kept only when both ends of that edge are observed
     and their values differ by at most `max_jump`. The first rule removes the stray
     faces where observed space meets unobserved space (at frustum and depth-range
@@ -261,7 +262,10 @@ def tsdf_to_mesh(volume: TSDFVolume, level: float = 0.0, max_jump: float = 1.5, 
     both-ends rule cuts every surface one cell before its observed end. The evaluation's
     trim re-fuses the mesh rendered at the cameras, which cut it once more: the oracle
     (GT depth fused at 4 cm) lost 10 % recall at those rims, as holes along every
-    frustum edge and the 3 m limit (0.896 -> 0.974 on the quick benchmark with one layer).
+    frustum edge and the 3 m limit (0.896 -> 0.975 on the quick benchmark with one layer
+    in both). It is for volumes fused from exact depth (GT, a rendered mesh): on a noisy
+    stereo volume, thinned by a weight threshold, continuing its ragged rims adds
+    surfaces that are not there (planesweep-tsdf's median error doubled to 4 cm).
     """
     from skimage.measure import marching_cubes
 

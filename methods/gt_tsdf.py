@@ -23,6 +23,7 @@ class GTTSDFConfig:
     depth_max: float = 3.0  # metres; depth beyond it is ignored, as Atlas fuses its GT TSDFs
     bounds_margin: float = 0.25  # metres around the depth points' quantiles (as bench.gt: holds the band)
     bounds_quantile: float = 0.005  # robust bounds against stray depth pixels
+    mesh_extend: int = 1  # tsdf_to_mesh(extend=): exact depth, so rims go on one voxel (ours; no holes at frustum edges)
 
 
 class GTTSDF(Method):
@@ -48,5 +49,5 @@ class GTTSDF(Method):
         for depth_m, K, cam_to_world in tqdm(frames, desc=f"{self.name} fuse", leave=False, disable=not progress):
             integrator.integrate(depth_m, K, cam_to_world)
         volume = integrator.volume()
-        mesh = tsdf_to_mesh(volume)
+        mesh = tsdf_to_mesh(volume, extend=cfg.mesh_extend)
         return Reconstruction(mesh=mesh, tsdf=volume, info={"frames_fused": integrator.frames})

@@ -52,7 +52,9 @@ def trim_by_refusion(
     device: str = "cpu",
 ) -> trimesh.Trimesh:
     """The mesh rendered at every camera, the depths fused at `voxel_size` over the
-    mesh's bounds (+ margin) and meshed again at level 0."""
+    mesh's bounds (+ margin) and meshed again at level 0. The rendered depth is exact, so
+    the meshing continues rims by one voxel (tsdf_to_mesh extend=1): else each frustum
+    edge and each border of the mesh cut the trimmed mesh one cell short again."""
     if mesh is None or len(mesh.faces) == 0:
         return trimesh.Trimesh()
     cams = check_cameras(cameras, "trim_by_refusion")
@@ -63,7 +65,7 @@ def trim_by_refusion(
         return trimesh.Trimesh()
     bounds = np.stack([mesh.bounds[0] - margin, mesh.bounds[1] + margin])
     volume = fuse_depth_maps(frames, voxel_size, trunc_voxels, depth_max, bounds=bounds, device=device)
-    return tsdf_to_mesh(volume)
+    return tsdf_to_mesh(volume, extend=1)
 
 
 def visible_mask(

@@ -202,11 +202,11 @@ def test_tsdf_mesh_has_no_hole_where_three_frames_saw_the_wall():
         T[:3, 3] = [-0.5, 0.3, 0.2]
         frames.append((renderer.depth(K, T, (120, 160)), K, T))
     depth_max = 3.0
-    mesh = tsdf_to_mesh(fuse_depth_maps(frames, voxel_size=0.04, depth_max=depth_max))
+    mesh = tsdf_to_mesh(fuse_depth_maps(frames, voxel_size=0.04, depth_max=depth_max), extend=1)
     again = MeshRenderer(mesh)
     refused = [(again.depth(K_, T, depth.shape), K_, T) for depth, K_, T in frames]
     bounds = np.stack([mesh.bounds[0] - 0.1, mesh.bounds[1] + 0.1])
-    trimmed = tsdf_to_mesh(fuse_depth_maps(refused, voxel_size=0.04, depth_max=10.0, bounds=bounds))
+    trimmed = tsdf_to_mesh(fuse_depth_maps(refused, voxel_size=0.04, depth_max=10.0, bounds=bounds), extend=1)
     pts, _ = trimesh.sample.sample_surface(room, 40000, seed=0)
     seen = pts[_views_seeing(pts, frames, depth_max) >= 3]
     assert len(seen) > 500
