@@ -10,6 +10,10 @@ stereo ran: `colmap (patchmatch)` or `colmap (planesweep)`. As Atlas's COLMAP ba
 depth beyond 5 m is dropped before fusion. The per-image depth maps that fusion consumed
 (`dense/stereo/depth_maps/*.geometric.bin`, read back) feed the 2D metrics; the Poisson
 mesh feeds the 3D ones.
+
+Every pycolmap stage runs in a spawned child process (methods.isolate, `isolate: true`):
+a segfault there is this scene's failure ("colmap: poisson_meshing died with SIGSEGV"),
+not the end of the run. A fused cloud smaller than `poisson_min_points` is not meshed.
 """
 from __future__ import annotations
 
