@@ -1,5 +1,8 @@
 """The colmap method: COLMAP's .bin dense maps, the workspace, known-pose triangulation,
 fusion and meshing from given depth maps, and the failure path."""
+import os
+import signal
+
 import numpy as np
 import pytest
 import torch
@@ -164,3 +167,77 @@ def test_colmap_reconstructs_a_tiny_synthetic_room(tiny_synthetic_scene, tmp_pat
     m = (gt > 0) & (pred.depth_m > 0)
     assert np.median(np.abs(pred.depth_m[m] - gt[m]) / gt[m]) < 0.03
     assert (tmp_path / scene.name / "dense" / "meshed-poisson.ply").is_file()
+
+
+def _segfault_in_poisson(root, cfg):
+    from methods.isolate import stage
+
+    stage("poisson_meshing")
+    os.kill(os.getpid(), signal.SIGSEGV)
+
+
+def _sparse_ok(root, names, K, poses, cfg, use_cuda):
+    return 500, {"matching": "exhaustive", "verified_pairs": 10}
+
+
+def _fusion_5000(root, cfg):
+    return 5000, {}
+
+
+def _fusion_7(root, cfg):
+    return 7, {}  # the 7 points of issue 13
+
+
+def _no_stereo(*args, **kwargs):
+    return {}
+
+
+def test_a_segfault_in_poisson_meshing_is_the_scenes_failed_row_naming_stage_and_signal(tmp_path, monkeypatch):
+    # the stages run in a spawned child: a signal there ends the child, not this process
+    import methods.colmap as colmap
+    from bench.evaluate import EvalConfig
+    from bench.runner import run_scene
+
+    monkeypatch.setattr(colmap, "_sparse_stage", _sparse_ok)
+    monkeypatch.setattr(colmap, "planesweep_into_workspace", _no_stereo)
+    monkeypatch.setattr(colmap, "_fusion_stage", _fusion_5000)
+    monkeypatch.setattr(colmap, "_poisson_stage", _segfault_in_poisson)
+    row = run_scene(Colmap(), _blank_scene(), "synthetic", tmp_path, EvalConfig())
+    assert row["status"] == "failed"
+    assert "colmap: poisson_meshing died with SIGSEGV" in row["error"]
+
+
+def test_a_cloud_too_small_to_mesh_is_refused_before_poisson(monkeypatch):
+    import methods.colmap as colmap
+
+    monkeypatch.setattr(colmap, "_sparse_stage", _sparse_ok)
+    monkeypatch.setattr(colmap, "planesweep_into_workspace", _no_stereo)
+    monkeypatch.setattr(colmap, "_fusion_stage", _fusion_7)
+    monkeypatch.setattr(colmap, "_poisson_stage", _segfault_in_poisson)  # would kill this process inline
+    rec = Colmap(overrides=["isolate=false"]).reconstruct(_blank_scene())
+    assert rec.mesh is None
+    assert "kept 7 points (< poisson_min_points 1000)" in rec.info["reason"] and "Poisson not run" in rec.info["reason"]
+
+
+def test_plane_sweep_normals_agree_within_colmaps_fusion_tolerance_despite_depth_noise():
+    # COLMAP's fusion drops a pixel whose normal differs from the fused point's by more
+    # than max_normal_error: normals of a plane seen with 1 % depth noise must be close
+    from methods.colmap import window_normals
+
+    h, w = 120, 160
+    K = np.array([[144.0, 0, 79.5], [0, 144.0, 59.5], [0, 0, 1]])
+    n = np.array([0.3, -0.2, -1.0])
+    n /= np.linalg.norm(n)  # facing the camera
+    v, u = np.mgrid[0:h, 0:w].astype(np.float64)
+    rays = np.stack([(u - K[0, 2]) / K[0, 0], (v - K[1, 2]) / K[1, 1], np.ones_like(u)], -1)
+    depth = (-2.0 / (rays @ n)).astype(np.float32)  # the plane n . X = -2 (2 m away)
+    depth *= 1 + 0.01 * np.random.default_rng(0).standard_normal(depth.shape).astype(np.float32)
+
+    def angle_deg(normals):
+        inner = normals[5:-5, 5:-5].reshape(-1, 3)
+        return np.degrees(np.arccos(np.clip(inner @ n, -1, 1)))
+
+    ours = angle_deg(window_normals(depth, K, 7))
+    central = angle_deg(depth_normals(torch.from_numpy(depth), torch.from_numpy(K)).numpy())
+    assert np.percentile(ours, 90) < ColmapConfig().fusion_max_normal_error
+    assert np.median(central) > 2 * np.median(ours)
