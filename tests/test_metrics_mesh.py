@@ -188,8 +188,11 @@ def test_on_a_rendered_room_atlas_keeps_unseen_gt_while_culled_drops_it(tiny_syn
     # visible GT sample within 5 cm
     assert culled["fscore"] > 0.999 and culled["n_pred_dropped"] > 0  # 20 frames miss some of the room
     atlas = mesh_metrics(gt, gt, "atlas", cams)
-    # the trim re-fuses the rendered mesh at 4 cm: a projective TSDF seen at grazing angles
-    # puts a handful of vertices (here 8 of 12 788) more than 5 cm off; everything else is on it
-    assert atlas["prec"] > 0.999 and atlas["acc"] < 0.012
+    # the trim re-fuses the rendered mesh at 4 cm and continues its rims by one voxel
+    # (tsdf_to_mesh extend=1): at grazing angles and where a band continues behind an
+    # occluder into surface the observed-only GT lacks, 0.4 % of the vertices (54 of 15 596;
+    # 10 of 14 975 without the rim continuation, which cut recall to 0.92) lie more than
+    # 5 cm off; everything else is on it
+    assert atlas["prec"] > 0.995 and atlas["acc"] < 0.012
     # Atlas trims the prediction only: GT surfaces no camera saw count as missed
     assert 0.8 < atlas["recall"] < 1.0
