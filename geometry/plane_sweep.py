@@ -115,10 +115,13 @@ def warp_to_planes(
     lo = border - 0.5
     inside = (z > 1e-9) & (u >= lo) & (u <= ws - 1 - lo) & (v >= lo) & (v <= hs - 1 - lo)
     # samples outside (or behind the camera) are pushed far outside: zeros padding gives 0
-    grid = normalize_pixels(uv, hs, ws).masked_fill(~inside[..., None], -2.0).to(src_img.dtype)
+    # the grid never in bf16 / fp16 (pixel 64 would be off by up to 0.25 px): a low-precision
+    # image is sampled in fp32 and handed back in its own dtype
+    work = torch.promote_types(src_img.dtype, torch.float32)
+    grid = normalize_pixels(uv, hs, ws).masked_fill(~inside[..., None], -2.0).to(work)
     out = F.grid_sample(
-        src_img, grid.reshape(b, d * h, w, 2), mode="bilinear", padding_mode="zeros", align_corners=False
-    ).reshape(b, c, d, h, w)
+        src_img.to(work), grid.reshape(b, d * h, w, 2), mode="bilinear", padding_mode="zeros", align_corners=False
+    ).reshape(b, c, d, h, w).to(src_img.dtype)
     if return_mask:
         return out, inside
     return out

@@ -15,7 +15,7 @@ import torch.nn as nn
 
 from geometry.types import Scene
 from methods.base import Method, Reconstruction
-from methods.precision import autocast, resolve_precision
+from methods.precision import autocast, geometry_dtype, resolve_precision
 from methods.volumefusion.cost_volume import scale_K_torch
 from methods.volumefusion.features import FeatureExtractor
 from methods.volumefusion.hourglass import StackedHourglass3D
@@ -42,7 +42,7 @@ class AtlasNet(nn.Module):
     def image_features(self, images, K):
         """(features V x C x h x w, K_feat V x 3 x 3)."""
         f = self.features(images)
-        return f, scale_K_torch(K.to(f.dtype), tuple(images.shape[-2:]), tuple(f.shape[-2:]))
+        return f, scale_K_torch(K.to(geometry_dtype(f.dtype)), tuple(images.shape[-2:]), tuple(f.shape[-2:]))
 
     def volume(self, features, K_feat, cam_to_world, grid: VoxelGrid, views=None):
         """Mean back-projected features (C x X x Y x Z) and the view count."""

@@ -39,6 +39,12 @@ def resolve_precision(precision: str, device: str | torch.device) -> str:
     return precision
 
 
+def geometry_dtype(dtype: torch.dtype) -> torch.dtype:
+    """The dtype for cameras, sample grids and coordinates beside tensors of `dtype`: never
+    below fp32 (bf16 keeps 8 bits of mantissa: pixel 64 +- 0.25)."""
+    return torch.promote_types(dtype, torch.float32)
+
+
 def autocast(device: str | torch.device, precision: str):
     """A context that runs the enclosed forward pass in `precision` (an already resolved
     'fp32', 'bf16' or 'fp16') on `device`."""
@@ -47,4 +53,4 @@ def autocast(device: str | torch.device, precision: str):
     return torch.autocast(torch.device(device).type, dtype=_DTYPES[precision])
 
 
-__all__ = ["PRECISIONS", "autocast", "cpu_has_fast_bf16", "resolve_precision"]
+__all__ = ["PRECISIONS", "autocast", "cpu_has_fast_bf16", "geometry_dtype", "resolve_precision"]

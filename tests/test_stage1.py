@@ -160,3 +160,23 @@ def test_end_frames_use_the_two_nearest_neighbours():
     assert neighbour_indices(9, 10) == [8, 7]
     with pytest.raises(ValueError, match="3 frames"):
         neighbour_indices(0, 2)
+
+
+def test_under_bf16_autocast_cameras_and_sample_grids_stay_fp32():
+    # bf16 keeps 8 bits of mantissa: pixel 60 would be sampled up to 0.25 px off, about the
+    # parallax stage 1 has to see (docs/models.md, `perf parallax`)
+    from geometry.plane_sweep import warp_to_planes
+
+    u = torch.arange(64, dtype=torch.float32).expand(1, 1, 48, 64)  # a ramp: value = u
+    K = torch.tensor([[50.0, 0, 31.5], [0, 50.0, 23.5], [0, 0, 1]])
+    same_camera = torch.eye(4).expand(1, 4, 4)
+    out = warp_to_planes(u.to(torch.bfloat16), K, K, same_camera, torch.tensor([1.0, 2.0]))
+    assert out.dtype == torch.bfloat16
+    torch.testing.assert_close(out.float()[..., 1:-1], u.expand(1, 1, 2, 48, 64)[..., 1:-1], rtol=0, atol=0)
+    cfg = Stage1Config(feature_channels=4, depth_planes=4, hourglass_channels=4, hourglass_stacks=1)
+    net = Stage1Net(cfg)
+    Kb = torch.tensor([[60.0, 0, 31.5], [0, 60.0, 23.5], [0, 0, 1]])[None]
+    with torch.no_grad(), torch.autocast("cpu", dtype=torch.bfloat16):
+        res = net(torch.rand(1, 3, 48, 64), torch.rand(1, 2, 3, 48, 64), Kb, torch.eye(4).expand(1, 2, 4, 4))
+    assert res["K_feat"].dtype == torch.float32
+    torch.testing.assert_close(res["K_feat"], scale_K_torch(Kb, (48, 64), (12, 16)))

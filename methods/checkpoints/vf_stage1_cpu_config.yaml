@@ -1,9 +1,9 @@
 stage1:
-  image_height: 96
-  image_width: 128
+  image_height: 192
+  image_width: 256
   feature_stride: 4
   feature_channels: 8
-  depth_planes: 32
+  depth_planes: 48
   z_min: 0.5
   neighbours:
   - -1
@@ -22,13 +22,13 @@ stage1:
 stage2:
   voxel_size: 0.08
   train_volume:
-  - 64
+  - 48
+  - 48
   - 40
-  - 64
   test_volume:
   - 96
-  - 48
   - 96
+  - 48
   views_per_volume: 8
   kernel_size: 3
   rotation: discrete
@@ -39,6 +39,7 @@ stage2:
   hourglass_stacks: 2
   trunc_voxels: 3.0
   gamma_tsdf: 2.0
+  tsdf_loss_voxels: balanced
   chunk_voxels: 64
   chunk_overlap: 8
   view_mean: observed
@@ -48,14 +49,22 @@ stage2:
   frames_stride: 1
   norm: group
 train:
-  epochs: 4
-  lr: 0.001
+  epochs: 3
+  lr: 0.0005
+  lr_schedule: cosine
   lr_halve_at: 0.5
+  lr_min: 1.0e-05
+  warmup_steps: 200
+  ema_decay: 0.999
+  augment: true
+  precision: auto
   batch_size: 1
   seed: 0
   num_workers: 0
   train_scenes: 0
   val_every: 1
-  amp: false
+  val_samples: 240
+  checkpoint_minutes: 5.0
   grad_clip: 0.0
   frames_per_scene: 0
+  init: methods/checkpoints/vf_stage1_cpu.pt

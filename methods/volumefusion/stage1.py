@@ -13,6 +13,7 @@ import torch.nn as nn
 
 from geometry.plane_sweep import plane_depths
 from methods.volumefusion.config import Stage1Config
+from methods.precision import geometry_dtype
 from methods.volumefusion.cost_volume import build_cost_volume, scale_K_torch
 from methods.volumefusion.features import FeatureExtractor
 from methods.volumefusion.hourglass import StackedHourglass3D
@@ -93,7 +94,9 @@ class Stage1Net(nn.Module):
         feats = feats.unflatten(0, (b, 1 + s))
         ref_feat, src_feat = feats[:, 0], feats[:, 1:]
         h, w = ref_feat.shape[-2:]
-        K_feat = scale_K_torch(K.to(ref_feat.dtype), (H, W), (h, w))
+        # geometry in fp32 (or the caller's fp64) whatever autocast does to the features:
+        # in bf16 a pixel coordinate near 64 is off by up to 0.25 px, the parallax sought
+        K_feat = scale_K_torch(K.to(geometry_dtype(ref_feat.dtype)), (H, W), (h, w))
         volume = build_cost_volume(ref_feat, src_feat, K_feat, ref_to_src, self.depths)
         heads = self.aggregate(volume)
         depth, prob = soft_argmax_depth(heads["cost"][:, 0].float(), self.depths)

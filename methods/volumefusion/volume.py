@@ -74,8 +74,10 @@ def backproject_features(features: torch.Tensor, K: torch.Tensor, cam_to_world: 
     features."""
     c, h, w = features.shape
     uv, valid = project_voxels(grid, K, cam_to_world, (h, w), max_depth)
-    g = normalize_pixels(uv.reshape(1, 1, -1, 2), h, w).to(features.dtype)
-    sampled = F.grid_sample(features.unsqueeze(0), g, mode="bilinear", padding_mode="border", align_corners=False)
+    work = torch.promote_types(features.dtype, torch.float32)  # never a bf16 sample grid
+    g = normalize_pixels(uv.reshape(1, 1, -1, 2), h, w).to(work)
+    sampled = F.grid_sample(features.unsqueeze(0).to(work), g, mode="bilinear", padding_mode="border",
+                            align_corners=False).to(features.dtype)
     vol = sampled.reshape(c, *grid.shape) * valid.to(features.dtype)
     return vol, valid
 
