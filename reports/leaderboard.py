@@ -16,6 +16,7 @@ import pandas as pd
 # (header, row key, higher is better) in the paper's order (Table 1)
 COLUMNS = [
     ("AbsRel", "abs_rel", False),
+    ("Cov", "completeness", True),  # share of GT pixels the scored depth covers: AbsRel is over those
     ("AbsDiff", "abs_diff", False),
     ("SqRel", "sq_rel", False),
     ("RMSE", "rmse", False),
@@ -26,7 +27,7 @@ COLUMNS = [
     ("Recall", "recall", True),
     ("F-score", "fscore", True),
 ]
-DEPTH_KEYS = ("abs_rel", "abs_diff", "sq_rel", "rmse")
+DEPTH_KEYS = ("abs_rel", "completeness", "abs_diff", "sq_rel", "rmse")
 CI_KEYS = ("fscore", "abs_rel")  # the bootstrap interval goes with these
 BOOTSTRAP_SAMPLES = 2000
 CI_LEVEL = 0.95
@@ -158,7 +159,9 @@ def markdown_tables(board: pd.DataFrame) -> str:
         parts.append("\n".join(lines) + "\n")
     parts.append(
         "`depth from`: the 2D columns score the method's own depth maps (`method`) or depth rendered from its "
-        "mesh at the GT cameras (`mesh`, the paper's depth after fusion). Means over the scenes that ran "
+        "mesh at the GT cameras (`mesh`, the paper's depth after fusion); `Cov` is the share of valid GT pixels "
+        "that depth covers, the pixels AbsRel and the other 2D columns are averaged over (a filtered stereo "
+        "depth covers fewer than a dense one). Means over the scenes that ran "
         f"(`scenes` = ok/total); best per column in bold, among the methods with an ok row on every scene of "
         f"the table; {int(CI_LEVEL * 100)} % bootstrap intervals over scenes for F-score and AbsRel are in "
         "leaderboard.csv.\n"
