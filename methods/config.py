@@ -129,7 +129,3 @@ def load_config(cls, path=None, overrides: typing.Sequence[str] = ()):
             raise ConfigError(f"override {item!r}: {raw!r} is not a value ({' '.join(str(e).split())})") from None
         _set_dotted(data, key.strip(), value)
     return from_dict(cls, data, where=where)
-
-
-def to_dict(cfg) -> dict:
-    return dataclasses.asdict(cfg)

@@ -48,16 +48,3 @@ def keep_faces(mesh: trimesh.Trimesh, keep: np.ndarray) -> trimesh.Trimesh:
     out.remove_unreferenced_vertices()
     out.merge_vertices()
     return out
-
-
-def observed_gt_mesh(
-    mesh: trimesh.Trimesh,
-    cameras: list[tuple[np.ndarray, np.ndarray]],
-    hw: tuple[int, int],
-    depth_max: float = 3.0,
-    max_edge_m: float = 0.05,
-) -> trimesh.Trimesh:
-    """Tessellate `mesh` to max_edge_m, then keep only the faces that the cameras
-    (list of (K at hw, cam_to_world)) observe within depth_max."""
-    fine, _ = tessellate(mesh, max_edge_m)
-    return keep_faces(fine, observed_faces(fine, cameras, hw, depth_max))
