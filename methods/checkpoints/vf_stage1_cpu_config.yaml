@@ -40,21 +40,21 @@ stage2:
   trunc_voxels: 3.0
   gamma_tsdf: 2.0
   tsdf_loss_voxels: balanced
-  chunk_voxels: 64
-  chunk_overlap: 8
+  chunk_voxels: 96
+  chunk_overlap: 16
   view_mean: observed
   frustum_max_depth: 0.0
   bounds_margin: 0.2
   depth_max: 5.0
   frames_stride: 1
-  norm: group
+  norm: batch
 train:
-  epochs: 3
-  lr: 0.0005
+  epochs: 1
+  lr: 0.0002
   lr_schedule: cosine
   lr_halve_at: 0.5
   lr_min: 1.0e-05
-  warmup_steps: 200
+  warmup_steps: 100
   ema_decay: 0.999
   augment: true
   precision: auto
@@ -68,3 +68,4 @@ train:
   grad_clip: 0.0
   frames_per_scene: 0
   init: methods/checkpoints/vf_stage1_cpu.pt
+  freeze: []
