@@ -95,7 +95,7 @@ class TrainConfig:
         from methods.precision import PRECISIONS
 
         def bad(msg):
-            raise ValueError(f"train: {msg}")
+            raise ValueError(msg)
 
         if self.epochs < 1:
             bad(f"epochs must be >= 1, got {self.epochs}")
