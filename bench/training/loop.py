@@ -7,9 +7,9 @@ in cfg.train.precision (bf16 autocast where the hardware has it, `methods.precis
 an optional EMA of the weights (`torch.optim.swa_utils.AveragedModel`), which is what is
 validated and what `model` of a checkpoint holds; validation every epoch; `log.csv` (one
 row per epoch), `curves.png`, `config.yaml`, `last.pt` (every epoch, every
-checkpoint_minutes and at a --max-steps stop) and `best.pt` (best validation value of
-the task's `select_metric`, lowest wins; default the loss) under the output folder; exact resume from
-`last.pt`, also mid-epoch.
+checkpoint_minutes and at a --max-steps stop) and `best.pt` (the lowest validation value
+of the task's `select_metric`, default the loss) under the output folder; exact resume
+from `last.pt`, also mid-epoch. `train.freeze` keeps child modules as initialised.
 
 Distributed data parallel when launched by torchrun (WORLD_SIZE > 1): gloo on CPU, nccl
 on CUDA (device cuda:LOCAL_RANK), a DistributedSampler per split; rank 0 writes the files.
