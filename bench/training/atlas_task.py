@@ -7,7 +7,7 @@ import torch
 from bench.training import DataArgs
 from bench.training.frozen_cache import FrozenFrameCache, frozen
 from bench.training.stage2_task import volume_datasets
-from bench.training.volume_data import batch_grid, model_dtype, unbatch
+from bench.training.volume_data import bare_model, batch_grid, model_dtype, unbatch
 from methods.atlas import ARCH_FIELDS, AtlasNet
 from methods.volumefusion.model import tsdf_loss
 
@@ -35,7 +35,7 @@ class AtlasTask:
         images, K = b["images"][:, 0].to(dtype), b["K"].to(dtype)
         known = None
         if frozen(model, "features"):
-            net = model.module if hasattr(model, "module") else model
+            net = bare_model(model)
 
             def compute(i):
                 f, K_feat = net.image_features(images[i : i + 1], K[i : i + 1])

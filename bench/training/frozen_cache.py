@@ -41,6 +41,7 @@ class FrozenFrameCache:
 
 def frozen(model: torch.nn.Module, name: str) -> bool:
     """Whether child module `name` of `model` (or of its DDP wrapper's module) is frozen."""
-    net = model.module if hasattr(model, "module") else model
-    child = getattr(net, name, None)
+    from bench.training.volume_data import bare_model
+
+    child = getattr(bare_model(model), name, None)
     return child is not None and not any(p.requires_grad for p in child.parameters())

@@ -8,7 +8,7 @@ import torch
 from bench.training import DataArgs
 from bench.training.data import open_scenes
 from bench.training.frozen_cache import FrozenFrameCache, frozen
-from bench.training.volume_data import VolumeDataset, batch_grid, model_dtype, unbatch
+from bench.training.volume_data import VolumeDataset, bare_model, batch_grid, model_dtype, unbatch
 from methods.volumefusion.model import VolumeFusionNet, volumefusion_loss
 from methods.volumefusion.vf_method import VolumeFusion
 
@@ -58,7 +58,7 @@ class Stage2Task:
         gt_depth = b["gt_depth"].to(dtype)
         stage1 = None
         if frozen(model, "stage1"):
-            net = model.module if hasattr(model, "module") else model
+            net = bare_model(model)
 
             def compute(i):
                 out = net.run_stage1(images[i : i + 1], K[i : i + 1], poses[i : i + 1])

@@ -165,10 +165,14 @@ def batch_grid(batch: dict):
     return VoxelGrid(tuple(float(x) for x in origin), float(vs), shape)
 
 
+def bare_model(model) -> torch.nn.Module:
+    """The model itself, or the module inside its DDP wrapper."""
+    return model.module if hasattr(model, "module") else model
+
+
 def model_dtype(model) -> torch.dtype:
     """The dtype the model (or the module inside its DDP wrapper) computes in."""
-    net = model.module if hasattr(model, "module") else model
-    return next(net.parameters()).dtype
+    return next(bare_model(model).parameters()).dtype
 
 
 def unbatch(batch: dict) -> dict:
