@@ -18,6 +18,8 @@ for method in volumefusion-stage1 volumefusion atlas; do
         --scenes 1 --max-frames 20 --max-steps 3 --device cuda --set "stage2.train_volume=[96,96,48]" \
         --out "$OUT/train-$method" 2>&1 | tee "$OUT/train-$method.log" || status=1
 done
-python3 -m bench perf train-stage1 --config volumefusion/paper.yaml --device cuda --steps 10 \
-    --precision fp32,auto 2>&1 | tee "$OUT/perf-train-stage1.log" || status=1
+for method in volumefusion-stage1 volumefusion atlas; do
+    python3 -m bench perf train --method "$method" --config volumefusion/paper.yaml --device cuda --steps 10 \
+        --set "stage2.train_volume=[96,96,48]" --precision fp32,auto 2>&1 | tee "$OUT/perf-train-$method.log" || status=1
+done
 exit $status

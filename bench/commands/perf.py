@@ -14,7 +14,7 @@ TARGETS: dict[str, str] = {
     "synthetic": "bench.perf.synthetic",
     "harness": "bench.perf.harness",
     "planesweep": "bench.perf.planesweep",
-    "train-stage1": "bench.training.perf",
+    "train": "bench.training.perf",
     "parallax": "bench.perf.parallax",
     "depth-use": "bench.perf.depth_use",
 }
