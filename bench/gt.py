@@ -14,8 +14,6 @@ from __future__ import annotations
 import dataclasses
 import hashlib
 import json
-import os
-import tempfile
 from dataclasses import dataclass
 from pathlib import Path
 
@@ -23,6 +21,7 @@ import numpy as np
 import trimesh
 from tqdm import tqdm
 
+from geometry.files import atomic_write, atomic_write_text
 from geometry.tsdf import TSDFIntegrator, bounds_from_depths, tsdf_to_mesh
 from geometry.types import Scene, TSDFVolume
 
@@ -84,10 +83,7 @@ def _fingerprint(scene: Scene, cfg: GTConfig) -> dict:
 
 
 def _write_json(path: Path, data: dict) -> None:
-    fd, tmp = tempfile.mkstemp(dir=path.parent, prefix=f".{path.name}.", suffix=".tmp")
-    with os.fdopen(fd, "w") as f:
-        json.dump(data, f, indent=1, sort_keys=True)
-    os.replace(tmp, path)
+    atomic_write_text(path, json.dumps(data, indent=1, sort_keys=True))
 
 
 def _normalise(cfg: GTConfig) -> GTConfig:
@@ -165,8 +161,6 @@ def attach_gt(
             scene.gt_mesh = trimesh.load(path, process=False)
         else:
             scene.gt_mesh = tsdf_to_mesh(scene.gt_tsdf)
-            fd, tmp = tempfile.mkstemp(dir=path.parent, prefix=f".{path.name}.", suffix=".ply")
-            os.close(fd)
-            scene.gt_mesh.export(tmp)
-            os.replace(tmp, path)
+            blob = scene.gt_mesh.export(file_type="ply")
+            atomic_write(path, lambda f: f.write(blob))
     return scene

@@ -1,15 +1,6 @@
-"""The result store: one folder per method and scene, written atomically.
+"""The result store: one folder per method and scene, written atomically, in the layout
+that reports.layout describes (the readers in reports/ take their paths from there too).
 
-    OUT/<method>/<scene>/mesh.ply            the method's mesh (when it returned one)
-    OUT/<method>/<scene>/depth/<frame>.png   the depth its 2D columns score (uint16 mm)
-    OUT/<method>/<scene>/tsdf.npz            its TSDF (when it returned one)
-    OUT/<method>/<scene>/frames.csv          per-frame depth metrics
-    OUT/<method>/<scene>/metrics.json        the scene's row, written last
-    OUT/previews/<dataset>/<scene>/          GT depth, GT mesh and cameras of a few frames,
-                                              so that reports draw pictures without a dataset
-
-A method name may hold a colon (`volumefusion:conv3d`), which some filesystems refuse:
-its folder replaces ':' by '+' (`volumefusion+conv3d`); `metrics.json` keeps the real name.
 A scene whose `metrics.json` exists is done: the file is written after every artefact,
 by temp file and rename, so a crash never leaves a half-written scene looking complete.
 """
@@ -25,22 +16,13 @@ import numpy as np
 from PIL import Image
 
 from reports.io import (  # noqa: F401 - re-exported: the store reads what it writes
-    METRICS_FILE, RESERVED, atomic_write, iter_metrics_files, load_rows, read_depth_png, read_json, read_mesh, write_text,
+    atomic_write, load_rows, read_depth_png, read_json, read_mesh, write_text,
 )
-
-PREVIEWS = "previews"
-
-
-def method_dir_name(method: str) -> str:
-    """Filesystem-safe folder name of a method ('volumefusion:conv3d' -> 'volumefusion+conv3d')."""
-    bad = set('/\\*?"<>|')
-    if any(c in bad for c in method) or method in RESERVED or not method.strip():
-        raise ValueError(f"method name {method!r} cannot name a results folder")
-    return method.replace(":", "+")
-
-
-def scene_dir(out: str | os.PathLike, method: str, scene: str) -> Path:
-    return Path(out) / method_dir_name(method) / scene
+from reports.layout import (  # noqa: F401 - re-exported
+    ARTEFACTS, CAMERAS_FILE, DEPTH_DIR, FRAMES_FILE, GT_DEPTH_DIR, GT_MESH_FILE, MESH_FILE, METRICS_FILE, PREVIEWS,
+    RESERVED, TSDF_FILE, camera_record, cameras_document, depth_png, gt_cache_dir, gt_depth_png, iter_metrics_files, method_dir_name,
+    preview_dir, scene_dir,
+)
 
 
 def _json_safe(value):
@@ -111,24 +93,24 @@ class SceneResult:
         """Remove a previous run's metrics.json first (so a crash mid-scene never leaves an
         old row beside new artefacts), then its artefacts (so none of them outlives it)."""
         self.metrics_path.unlink(missing_ok=True)
-        for name in ("mesh.ply", "tsdf.npz", "frames.csv"):
+        for name in ARTEFACTS:
             (self.dir / name).unlink(missing_ok=True)
-        shutil.rmtree(self.dir / "depth", ignore_errors=True)
+        shutil.rmtree(self.dir / DEPTH_DIR, ignore_errors=True)
 
     def save_reconstruction(self, recon) -> None:
         """mesh.ply and tsdf.npz of a methods.base.Reconstruction, where it has them."""
         if recon.mesh is not None and len(getattr(recon.mesh, "faces", [])) > 0:
-            write_mesh(self.dir / "mesh.ply", recon.mesh)
+            write_mesh(self.dir / MESH_FILE, recon.mesh)
         if recon.tsdf is not None:
-            recon.tsdf.save(self.dir / "tsdf.npz")
+            recon.tsdf.save(self.dir / TSDF_FILE)
 
     def save_depth(self, frame_id: str, depth_m: np.ndarray) -> None:
         """depth/<frame>.png: H x W metres as uint16 millimetres."""
-        write_depth_png(self.dir / "depth" / f"{frame_id}.png", depth_m)
+        write_depth_png(depth_png(self.dir, frame_id), depth_m)
 
     def save_frames(self, rows: list[dict]) -> None:
         if rows:
-            write_rows_csv(self.dir / "frames.csv", rows)
+            write_rows_csv(self.dir / FRAMES_FILE, rows)
 
     def save_row(self, row: dict, cache_key: dict, extra: dict | None = None) -> None:
         """metrics.json: the row, the cache key, anything else worth keeping. Written last."""
@@ -138,14 +120,10 @@ class SceneResult:
 # ---------------------------------------------------------------- previews for reports
 
 
-def preview_dir(out: str | os.PathLike, dataset: str, scene: str) -> Path:
-    return Path(out) / PREVIEWS / dataset / scene
-
-
 def preview_is_current(out, dataset: str, scene: str, fingerprint: dict) -> bool:
     """True when the scene's preview was made from the frames `fingerprint` names
     (bench.runner.scene_fingerprint), not from another root or frame selection."""
-    path = preview_dir(out, dataset, scene) / "cameras.json"
+    path = preview_dir(out, dataset, scene) / CAMERAS_FILE
     if not path.exists():
         return False
     try:
@@ -159,17 +137,16 @@ def save_preview(out, dataset: str, scene: str, frames: list, gt_mesh, fingerpri
     of one scene, for the reports' depth-error and mesh pictures; `fingerprint` says which
     frames they come from."""
     d = preview_dir(out, dataset, scene)
-    (d / "cameras.json").unlink(missing_ok=True)  # written last: no stale preview survives a failure
-    shutil.rmtree(d / "gt_depth", ignore_errors=True)
-    (d / "gt_mesh.ply").unlink(missing_ok=True)
+    (d / CAMERAS_FILE).unlink(missing_ok=True)  # written last: no stale preview survives a failure
+    shutil.rmtree(d / GT_DEPTH_DIR, ignore_errors=True)
+    (d / GT_MESH_FILE).unlink(missing_ok=True)
     cams = []
     for fr in frames:
-        write_depth_png(d / "gt_depth" / f"{fr.frame_id}.png", fr.depth)
-        cams.append({"frame_id": fr.frame_id, "K": np.asarray(fr.K_depth).tolist(),
-                     "cam_to_world": np.asarray(fr.cam_to_world).tolist(), "hw": list(fr.depth.shape)})
+        write_depth_png(gt_depth_png(d, fr.frame_id), fr.depth)
+        cams.append(camera_record(fr.frame_id, fr.K_depth, fr.cam_to_world, fr.depth.shape))
     if gt_mesh is not None and len(gt_mesh.faces) > 0:
-        write_mesh(d / "gt_mesh.ply", gt_mesh)
-    write_json(d / "cameras.json", {"dataset": dataset, "scene": scene, "frames": cams, "fingerprint": fingerprint})
+        write_mesh(d / GT_MESH_FILE, gt_mesh)
+    write_json(d / CAMERAS_FILE, cameras_document(dataset, scene, cams, fingerprint))
 
 
 # ---------------------------------------------------------------- one writer per results folder
@@ -178,8 +155,6 @@ def save_preview(out, dataset: str, scene: str, frames: list, gt_mesh, fingerpri
 def check_writable_dir(path: str | os.PathLike, what: str = "--out") -> Path:
     """Create the folder `path` if needed and prove that a file can be written there,
     before any work: a one-line ValueError when it is a file or cannot be written."""
-    import tempfile
-
     p = Path(path)
     if p.exists() and not p.is_dir():
         raise ValueError(f"{what} {p} is a file, not a folder")
@@ -187,10 +162,12 @@ def check_writable_dir(path: str | os.PathLike, what: str = "--out") -> Path:
         p.mkdir(parents=True, exist_ok=True)
     except OSError as e:
         raise ValueError(f"{what} {p}: cannot create the folder ({e.strerror or e})") from None
+    from geometry import files
+
+    probe = p / ".reconbench-write-test"
     try:
-        fd, tmp = tempfile.mkstemp(dir=p, prefix=".reconbench-write-test.")
-        os.close(fd)
-        os.unlink(tmp)
+        files.atomic_write(probe, lambda f: None)  # the very way every result file is written
+        probe.unlink()
     except OSError as e:
         raise ValueError(f"{what} {p} is not writable ({e.strerror or e})") from None
     return p

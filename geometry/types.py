@@ -2,14 +2,13 @@
 from __future__ import annotations
 
 import os
-import tempfile
 from dataclasses import dataclass, field
-from pathlib import Path
 from typing import Callable, Iterator, Sequence
 
 import numpy as np
 
 from geometry.camera import resize_image
+from geometry.files import atomic_write
 
 
 @dataclass
@@ -139,19 +138,10 @@ class TSDFVolume:
 
     def save(self, path: str | os.PathLike) -> None:
         """Write as .npz atomically (a crash never leaves half a file)."""
-        path = Path(path)
-        path.parent.mkdir(parents=True, exist_ok=True)
         arrays = dict(origin=self.origin, voxel_size=np.float64(self.voxel_size), tsdf=self.tsdf)
         if self.weight is not None:
             arrays["weight"] = self.weight
-        fd, tmp = tempfile.mkstemp(dir=path.parent, suffix=".npz.tmp")
-        try:
-            with os.fdopen(fd, "wb") as f:
-                np.savez_compressed(f, **arrays)
-            os.replace(tmp, path)
-        except BaseException:
-            Path(tmp).unlink(missing_ok=True)
-            raise
+        atomic_write(path, lambda f: np.savez_compressed(f, **arrays))
 
     @classmethod
     def load(cls, path: str | os.PathLike) -> "TSDFVolume":

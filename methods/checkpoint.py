@@ -14,10 +14,11 @@ from __future__ import annotations
 
 import os
 import pickle
-import tempfile
 from pathlib import Path
 
 import torch
+
+from geometry.files import atomic_write
 
 FORMAT_VERSION = 1
 
@@ -32,20 +33,9 @@ def _first_line(e: BaseException) -> str:
 
 
 def save_checkpoint(path: str | os.PathLike, *, task: str, config: dict, model: dict, **extra) -> Path:
-    """Write a checkpoint atomically (temp file + os.replace). `model` is a state_dict."""
-    path = Path(path)
-    path.parent.mkdir(parents=True, exist_ok=True)
+    """Write a checkpoint atomically (geometry.files.atomic_write). `model` is a state_dict."""
     payload = {"format_version": FORMAT_VERSION, "task": task, "config": config, "model": model, **extra}
-    fd, tmp = tempfile.mkstemp(dir=path.parent, suffix=".pt.tmp")
-    try:
-        with os.fdopen(fd, "wb") as f:
-            torch.save(payload, f)
-        os.chmod(tmp, 0o644)  # mkstemp makes 0600; a checkpoint is meant to be shared
-        os.replace(tmp, path)
-    except BaseException:
-        Path(tmp).unlink(missing_ok=True)
-        raise
-    return path
+    return atomic_write(path, lambda f: torch.save(payload, f))
 
 
 def load_checkpoint(path: str | os.PathLike, task: str | None = None, map_location="cpu") -> dict:

@@ -20,11 +20,12 @@ Layout (what `undistort_images` writes and `stereo_fusion` reads):
 from __future__ import annotations
 
 import os
-import tempfile
 from dataclasses import dataclass
 from pathlib import Path
 
 import numpy as np
+
+from geometry.files import atomic_write_bytes
 
 
 def write_dense_map(path: str | os.PathLike, array: np.ndarray) -> None:
@@ -36,18 +37,9 @@ def write_dense_map(path: str | os.PathLike, array: np.ndarray) -> None:
     if a.ndim != 3:
         raise ValueError(f"{path}: a dense map must be H x W or H x W x C, got shape {a.shape}")
     h, w, c = a.shape
-    path = Path(path)
-    path.parent.mkdir(parents=True, exist_ok=True)
-    fd, tmp = tempfile.mkstemp(dir=path.parent, suffix=".bin.tmp")
-    try:
-        with os.fdopen(fd, "wb") as f:
-            f.write(f"{w}&{h}&{c}&".encode("ascii"))
-            # column-major (w, h, c) == C-order (c, h, w)
-            f.write(np.ascontiguousarray(a.transpose(2, 0, 1)).astype("<f4").tobytes())
-        os.replace(tmp, path)
-    except BaseException:
-        Path(tmp).unlink(missing_ok=True)
-        raise
+    # column-major (w, h, c) == C-order (c, h, w)
+    blob = f"{w}&{h}&{c}&".encode("ascii") + np.ascontiguousarray(a.transpose(2, 0, 1)).astype("<f4").tobytes()
+    atomic_write_bytes(path, blob)
 
 
 def read_dense_map(path: str | os.PathLike) -> np.ndarray:

@@ -1,36 +1,20 @@
-"""Small file helpers the reports and the result store share: atomic writes (temp file
-and rename, so a crash never leaves half a file) and reading stored depth PNGs and meshes."""
+"""Small file helpers the reports and the result store share: atomic writes (the one
+`geometry.files.atomic_write`: temp file and rename, so a crash never leaves half a file)
+and reading stored depth PNGs, meshes and result rows."""
 from __future__ import annotations
 
 import os
-import tempfile
 from pathlib import Path
 
 import numpy as np
 from PIL import Image
 
-
-_UMASK = os.umask(0)
-os.umask(_UMASK)
-
-
-def atomic_write(path: str | os.PathLike, write) -> None:
-    """write(binary file object) into a temp file beside `path`, then rename it over `path`."""
-    path = Path(path)
-    path.parent.mkdir(parents=True, exist_ok=True)
-    fd, tmp = tempfile.mkstemp(dir=path.parent, prefix=f".{path.name}.", suffix=".tmp")
-    try:
-        with os.fdopen(fd, "wb") as f:
-            write(f)
-        os.chmod(tmp, 0o666 & ~_UMASK)  # mkstemp makes 0600; results are for sharing
-        os.replace(tmp, path)
-    except BaseException:
-        Path(tmp).unlink(missing_ok=True)
-        raise
+from geometry.files import atomic_write, atomic_write_text  # noqa: F401 - the one atomic write, re-exported
+from reports.layout import iter_metrics_files
 
 
 def write_text(path: str | os.PathLike, text: str) -> None:
-    atomic_write(path, lambda f: f.write(text.encode("utf-8")))
+    atomic_write_text(path, text)
 
 
 def read_depth_png(path: str | os.PathLike) -> np.ndarray:
@@ -57,11 +41,6 @@ def read_mesh(path: str | os.PathLike):
 
 # ---------------------------------------------------------------- result rows
 
-METRICS_FILE = "metrics.json"
-# folders under OUT that hold no method's results
-RESERVED = {"previews", "plots", "gt"}
-
-
 def _from_json(value):
     """JSON has no inf/nan: the store writes them as the strings 'inf', '-inf', 'nan'."""
     if isinstance(value, dict):
@@ -80,18 +59,6 @@ def read_json(path: str | os.PathLike) -> dict:
         return _from_json(json.loads(Path(path).read_text()))
     except (OSError, ValueError) as e:
         raise ValueError(f"{path}: cannot read result file ({e})") from e
-
-
-def iter_metrics_files(out: str | os.PathLike):
-    """OUT/<method>/<scene>/metrics.json, sorted."""
-    out = Path(out)
-    if not out.is_dir():
-        raise FileNotFoundError(f"{out}: no such results folder")
-    for method_dir in sorted(p for p in out.iterdir() if p.is_dir() and p.name not in RESERVED):
-        for scene in sorted(p for p in method_dir.iterdir() if p.is_dir()):
-            f = scene / METRICS_FILE
-            if f.exists():
-                yield f
 
 
 def load_rows(*outs: str | os.PathLike) -> list[dict]:

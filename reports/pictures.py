@@ -27,6 +27,7 @@ import matplotlib.pyplot as plt  # noqa: E402
 import numpy as np  # noqa: E402
 
 from reports.io import atomic_write, read_depth_png, read_json, read_mesh  # noqa: E402
+from reports.layout import MESH_FILE, gt_depth_png  # noqa: E402
 from reports.render import BACKGROUND, perspective_view, render_pictures, top_view, up_axis  # noqa: E402
 
 ERROR_CMAP = "turbo"  # distance colour map of meshes and depth errors (blue: right, red: off)
@@ -97,7 +98,7 @@ def _faces(mesh, keep: np.ndarray):
 def _pick_camera(cams: list[dict], folder: Path) -> dict:
     """The preview camera that sees the most of the room (largest median GT depth)."""
     def depth(c):
-        p = folder / "gt_depth" / f"{c['frame_id']}.png"
+        p = gt_depth_png(folder, c["frame_id"])
         if not p.exists():
             return 0.0
         d = read_depth_png(p)
@@ -162,7 +163,7 @@ def scene_pictures(rows: list[dict], gt_mesh_path: Path, folder: Path, plots: Pa
     threshold = min(fscore_threshold(r) for r in rows)
     clip = CLIP_FACTOR * threshold
     for r in rows:
-        p = Path(r["result_dir"]) / "mesh.ply"
+        p = Path(r["result_dir"]) / MESH_FILE
         if not p.exists():
             continue
         pred = read_mesh(p)

@@ -23,11 +23,12 @@ def main(args) -> int:
 
     from bench.datasets import open_dataset
     from bench.gt import GTConfig, prepare_scene
+    from reports.layout import gt_cache_dir
 
     kwargs = {"quick": True} if args.quick and args.dataset == "synthetic" and args.root is None else {}
     scenes = [s for s in args.scenes.split(",") if s] if args.scenes else None
     dataset = open_dataset(args.dataset, root=args.root, split=args.split, scenes=scenes, data_dir=args.data_dir, **kwargs)
-    cache_dir = Path(args.cache_dir) if args.cache_dir else Path(args.out) / "gt" / args.dataset
+    cache_dir = Path(args.cache_dir) if args.cache_dir else gt_cache_dir(args.out, args.dataset)
     cfg = GTConfig()
     times = []
     bar = tqdm(dataset, total=len(dataset), desc="GT preparation", unit="scene")

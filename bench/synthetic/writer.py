@@ -32,6 +32,7 @@ from tqdm import tqdm
 
 from bench.synthetic.config import LATER_FIELDS, SyntheticConfig, check_split, load_synthetic_config, scene_name, scene_seed
 from bench.synthetic.scene import scene_recipe
+from geometry.files import atomic_write_text
 
 GENERATOR_VERSION = "2"  # bump whenever the generator's output changes
 
@@ -40,15 +41,6 @@ def default_data_dir() -> Path:
     """$RECONBENCH_DATA, else ~/.cache/reconbench."""
     env = os.environ.get("RECONBENCH_DATA")
     return Path(env).expanduser() if env else Path.home() / ".cache" / "reconbench"
-
-
-def _write_text(path: Path, text: str) -> None:
-    path.parent.mkdir(parents=True, exist_ok=True)
-    fd, tmp = tempfile.mkstemp(dir=path.parent, prefix=f".{path.name}.", suffix=".tmp")
-    with os.fdopen(fd, "w") as f:
-        f.write(text)
-    os.chmod(tmp, 0o644)  # mkstemp makes files private; these are plain data
-    os.replace(tmp, path)
 
 
 def _matrix(M: np.ndarray, decimals: int = 9) -> str:
@@ -196,7 +188,7 @@ def _check_version(root: Path, cfg: SyntheticConfig, regenerate: bool) -> None:
     elif root.exists() and any(root.iterdir()):
         raise ValueError(f"{root}: exists, is not empty and has no VERSION file: not a synthetic benchmark folder")
     root.mkdir(parents=True, exist_ok=True)
-    _write_text(version, want)
+    atomic_write_text(version, want)
 
 
 def default_workers() -> int:
@@ -233,7 +225,7 @@ def generate_split(
             write_scene(*job)
             bar.update()
     bar.close()
-    _write_text(root / "splits" / f"{split}.txt", "".join(n + "\n" for n in names))
+    atomic_write_text(root / "splits" / f"{split}.txt", "".join(n + "\n" for n in names))
     return root
 
 

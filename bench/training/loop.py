@@ -17,14 +17,11 @@ At the end each rank's weight digest is gathered into `ddp_replicas.json`.
 """
 from __future__ import annotations
 
-import csv
 import dataclasses
 import hashlib
-import io
 import json
 import math
 import os
-import tempfile
 import time
 from pathlib import Path
 
@@ -35,6 +32,8 @@ from torch.utils.data import DataLoader, DistributedSampler
 from tqdm import tqdm
 
 from bench.training import DataArgs, TrainTask
+from bench.training.curves import plot_curves, read_csv, write_csv
+from geometry.files import atomic_write_bytes
 from methods.checkpoint import check_config, load_checkpoint, load_matching_state, load_model_state, save_checkpoint
 from methods.precision import autocast, resolve_precision
 
@@ -93,58 +92,6 @@ def even_subset(dataset, n: int):
         return dataset
     idx = sorted({int(round(i * (len(dataset) - 1) / max(n - 1, 1))) for i in range(n)})
     return torch.utils.data.Subset(dataset, idx)
-
-
-def _atomic_write(path: Path, data: bytes) -> None:
-    fd, tmp = tempfile.mkstemp(dir=path.parent, suffix=path.suffix + ".tmp")
-    try:
-        with os.fdopen(fd, "wb") as f:
-            f.write(data)
-        os.chmod(tmp, 0o644)  # mkstemp makes 0600
-        os.replace(tmp, path)
-    except BaseException:
-        Path(tmp).unlink(missing_ok=True)
-        raise
-
-
-def write_csv(path: Path, rows: list[dict]) -> None:
-    fields: list[str] = []
-    for r in rows:
-        fields += [k for k in r if k not in fields]
-    buf = io.StringIO()
-    w = csv.DictWriter(buf, fieldnames=fields)
-    w.writeheader()
-    w.writerows(rows)
-    _atomic_write(path, buf.getvalue().encode())
-
-
-def read_csv(path: Path) -> list[dict]:
-    if not path.exists():
-        return []
-    with open(path, newline="") as f:
-        return list(csv.DictReader(f))
-
-
-def plot_curves(path: Path, rows: list[dict]) -> None:
-    """Train and validation loss per epoch (matplotlib, Agg)."""
-    import matplotlib
-
-    matplotlib.use("Agg")
-    import matplotlib.pyplot as plt
-
-    ep = [float(r["epoch"]) for r in rows]
-    fig, ax = plt.subplots(figsize=(5, 3.2))
-    for key, label in (("train_loss", "train"), ("val_loss", "validation")):
-        ys = [float(r[key]) if r.get(key) not in (None, "", "nan") else math.nan for r in rows]
-        ax.plot(ep, ys, marker="o", label=label)
-    ax.set_xlabel("epoch")
-    ax.set_ylabel("loss")
-    ax.legend()
-    fig.tight_layout()
-    buf = io.BytesIO()
-    fig.savefig(buf, format="png", dpi=100)
-    plt.close(fig)
-    _atomic_write(path, buf.getvalue())
 
 
 def _to_device(batch, device):
@@ -252,7 +199,7 @@ class Trainer:
     def _run(self, cfg) -> dict:
         if self.rank == 0:
             self.out.mkdir(parents=True, exist_ok=True)
-            _atomic_write(self.out / "config.yaml", yaml.safe_dump(plain_config(cfg), sort_keys=False).encode())
+            atomic_write_bytes(self.out / "config.yaml", yaml.safe_dump(plain_config(cfg), sort_keys=False).encode())
         torch.manual_seed(cfg.train.seed)  # same initial weights on every rank
         train_ds, val_ds = self.task.build_datasets(cfg, self.data)
         model = self.task.build_model(cfg)
@@ -386,7 +333,7 @@ class Trainer:
             digests = [None] * self.world
             dist.all_gather_object(digests, state_digest(model))
             if self.rank == 0:
-                _atomic_write(self.out / "ddp_replicas.json", json.dumps({"digests": digests}).encode())
+                atomic_write_bytes(self.out / "ddp_replicas.json", json.dumps({"digests": digests}).encode())
                 if len(set(digests)) != 1:
                     print(f"warning: DDP replicas disagree: {digests}")
             summary["replica_digests"] = digests
