@@ -1,10 +1,12 @@
 """Scoring one Reconstruction against one Scene, by calling `metrics` (never by copies).
 
 - 2D: the method's own depths, resampled to the GT depth camera, against the GT depth
-  (columns abs_rel, abs_diff, sq_rel, rmse, ...); and, for every method with a mesh, depth
-  rendered from that mesh at the GT depth camera, the same metrics prefixed `mesh_` (the
-  paper's "after fusion" depth). `depth_source` says which the leaderboard reads: the
-  method's own depths when it returned any, else the mesh-rendered ones.
+  (columns depth_abs_rel, depth_abs_diff, depth_sq_rel, depth_rmse, ...); and, for every
+  method with a mesh, depth rendered from that mesh at the GT depth camera, the same
+  metrics prefixed `mesh_` (the paper's "after fusion" depth). `depth_from` says which of
+  the two the leaderboard's 2D columns show ("method", "mesh" or "none"): the
+  Reconstruction's `depth_from` when it sets one, else its own depths when it returned
+  any, else the mesh-rendered ones. Both stay in the row under their own names.
 - 3D: `metrics.mesh.mesh_metrics` of the mesh against the scene's GT mesh, with the
   cameras of the evaluated frames (the `culled` protocol needs them).
 - L1: `metrics.tsdf.tsdf_l1` of the method's TSDF against the GT TSDF when it has the GT
@@ -29,6 +31,7 @@ from geometry.camera import reproject_depth
 from geometry.render import MeshRenderer
 from geometry.tsdf import TSDFIntegrator
 from geometry.types import Scene, TSDFVolume
+from reports.layout import DEPTH_COLUMN_PREFIX
 
 
 @dataclass
@@ -134,12 +137,12 @@ def check_reconstruction(recon, scene: Scene) -> str | None:
     the scene has, each an H x W map (at least MIN_DEPTH_SIDE a side) that is finite and
     non-negative, with a 3x3 K whose principal point lies in the map and whose field of
     view is within MAX_FOV_RATIO of the scene's depth camera. TSDF: finite values, a
-    positive voxel size, a weight of the same shape. depth_source: None, method or mesh.
+    positive voxel size, a weight of the same shape. depth_from: None, method or mesh.
     """
-    if not all(hasattr(recon, a) for a in ("mesh", "depths", "tsdf", "depth_source")):
+    if not all(hasattr(recon, a) for a in ("mesh", "depths", "tsdf", "depth_from")):
         return f"method returned {type(recon).__name__}, not a Reconstruction"
-    if recon.depth_source not in (None, "method", "mesh"):
-        return f"method returned depth_source {recon.depth_source!r}, expected 'method' or 'mesh'"
+    if recon.depth_from not in (None, "method", "mesh"):
+        return f"method returned depth_from {recon.depth_from!r}, expected 'method' or 'mesh'"
     if recon.mesh is not None:
         why = _check_mesh(recon.mesh)
         if why:
@@ -155,7 +158,7 @@ def check_reconstruction(recon, scene: Scene) -> str | None:
         why = _check_depth(fid, pred, scene)
         if why:
             return f"method returned garbage: {why}"
-    if depths and _is_empty(recon.mesh) and recon.depth_source != "mesh":
+    if depths and _is_empty(recon.mesh) and recon.depth_from != "mesh":
         if not any((np.asarray(p.depth_m) > 0).any() for p in depths.values()):
             return f"method returned {len(depths)} depth maps without one valid pixel (all zero) and no mesh"
     if recon.tsdf is not None:
@@ -200,7 +203,8 @@ def scene_depth(frame_rows: list[dict]) -> dict:
 def evaluate(recon, scene: Scene, cfg: EvalConfig = EvalConfig(), device: str = "cpu", progress: bool = False,
              save_depth: Callable[[str, np.ndarray], None] | None = None) -> Evaluation:
     """Score `recon` (methods.base.Reconstruction) on `scene` (frames with GT depth, and
-    scene.mesh() / scene.gt_tsdf where the dataset has them). save_depth(frame_id,
+    scene.mesh() / scene.gt_tsdf where the dataset has them). `device` (cpu, cuda, cuda:N)
+    runs the re-fusions: the mesh-only L1's and the atlas protocol's trim. save_depth(frame_id,
     depth_m) receives the depth each evaluated frame's 2D columns score (H x W metres at
     the GT depth camera), as the frames stream by."""
     from metrics.depth import evaluate_depth_maps
@@ -230,9 +234,9 @@ def evaluate(recon, scene: Scene, cfg: EvalConfig = EvalConfig(), device: str = 
 
     eval_idx = set(eval_frame_indices(scene, cfg))
     # frames stream through: only per-frame rows are kept, never a scene's depth maps
-    source = recon.depth_source or ("method" if recon.depths else ("mesh" if has_mesh else "none"))
+    source = recon.depth_from or ("method" if recon.depths else ("mesh" if has_mesh else "none"))
     if source not in ("method", "mesh", "none"):
-        raise ValueError(f"Reconstruction.depth_source {source!r}: expected 'method' or 'mesh'")
+        raise ValueError(f"Reconstruction.depth_from {source!r}: expected 'method' or 'mesh'")
     if source == "mesh" and not has_mesh:
         source = "none"  # an empty mesh: already the scene's failure
     own_rows, mesh_rows, cameras = [], [], []
@@ -268,21 +272,22 @@ def evaluate(recon, scene: Scene, cfg: EvalConfig = EvalConfig(), device: str = 
 
     m = ev.metrics
     if own_rows:
-        m.update(scene_depth(own_rows))
+        m.update(_prefixed(scene_depth(own_rows), DEPTH_COLUMN_PREFIX["method"]))
         ev.frames.extend(dict(r, source="method") for r in own_rows)
         if n_own < len(own_rows):
             ev.notes.append(f"method predicted depth for {n_own} of {len(own_rows)} evaluated frames (the rest score as empty)")
     if mesh_rows:
-        m.update(_prefixed(scene_depth(mesh_rows), "mesh_"))
+        m.update(_prefixed(scene_depth(mesh_rows), DEPTH_COLUMN_PREFIX["mesh"]))
         ev.frames.extend(dict(r, source="mesh") for r in mesh_rows)
-    m["depth_source"] = source
+    m["depth_from"] = source
     m["frames_evaluated"] = len(cameras)
 
     gt_mesh = scene.mesh()
     if gt_mesh is None:
         ev.notes.append("dataset has no GT mesh: no 3D metrics")
     elif mesh is not None:
-        m.update(mesh_metrics(mesh, gt_mesh, protocol=cfg.protocol, cameras=cameras, threshold=cfg.threshold, seed=cfg.seed))
+        m.update(mesh_metrics(mesh, gt_mesh, protocol=cfg.protocol, cameras=cameras, threshold=cfg.threshold, seed=cfg.seed,
+                              device=device))
 
     if gt_tsdf is None:
         ev.notes.append("no GT TSDF: no L1")

@@ -42,9 +42,9 @@ class Reconstruction:
     mesh: trimesh.Trimesh in world metres; depths: frame_id -> DepthPrediction;
     tsdf: TSDFVolume in Atlas's convention; label: how the row is named in a leaderboard
     when it differs from the method name (e.g. 'colmap (planesweep)'); info: free-form
-    facts worth recording (which stereo ran, how many points, warnings); depth_source: what
+    facts worth recording (which stereo ran, how many points, warnings); depth_from: what
     the leaderboard's 2D columns score, "method" (its depths) or "mesh" (depth rendered
-    from its mesh; its depths are then still scored, as the row's own_* columns, e.g.
+    from its mesh; its depths are then still scored, as the row's depth_* columns, e.g.
     VolumeFusion's stage-1 depth before fusion); None: its depths when it has any.
     """
 
@@ -53,7 +53,7 @@ class Reconstruction:
     tsdf: TSDFVolume | None = None
     label: str | None = None
     info: dict = field(default_factory=dict)
-    depth_source: str | None = None
+    depth_from: str | None = None
 
 
 class Method(ABC):

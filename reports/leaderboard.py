@@ -13,6 +13,8 @@ from __future__ import annotations
 import numpy as np
 import pandas as pd
 
+from reports.layout import DEPTH_COLUMN_PREFIX
+
 # (header, row key, higher is better) in the paper's order (Table 1)
 COLUMNS = [
     ("AbsRel", "abs_rel", False),
@@ -27,7 +29,8 @@ COLUMNS = [
     ("Recall", "recall", True),
     ("F-score", "fscore", True),
 ]
-DEPTH_KEYS = ("abs_rel", "completeness", "abs_diff", "sq_rel", "rmse")
+# the leaderboard's 2D columns: each row's figure of the depth its `depth_from` names
+BOARD_DEPTH_KEYS = ("abs_rel", "completeness", "abs_diff", "sq_rel", "rmse")
 CI_KEYS = ("fscore", "abs_rel")  # the bootstrap interval goes with these
 BOOTSTRAP_SAMPLES = 2000
 CI_LEVEL = 0.95
@@ -41,25 +44,36 @@ def md_cell(text) -> str:
 
 
 def scene_frame(rows: list[dict]) -> pd.DataFrame:
-    """Rows as a DataFrame, with the leaderboard's 2D columns picked per row: the method's
-    own depth (abs_rel, ...) when depth_source is 'method', else the mesh-rendered depth
-    (mesh_abs_rel, ...). The original columns stay, under `own_` and `mesh_`."""
+    """Rows as a DataFrame, their columns as stored (the same names as in metrics.json),
+    missing ones added empty, sorted."""
     df = pd.DataFrame(rows)
     if df.empty:
         return df
-    for col in ("dataset", "protocol", "convention", "status", "error", "depth_source", "label", "l1_source", "shard"):
+    for col in ("dataset", "protocol", "convention", "status", "error", "depth_from", "label", "l1_source", "shard"):
         if col not in df:
-            df[col] = "" if col != "depth_source" else "none"
+            df[col] = "" if col != "depth_from" else "none"
     df[["dataset", "protocol", "convention"]] = df[["dataset", "protocol", "convention"]].fillna("")
-    for key in [c[1] for c in COLUMNS] + [f"mesh_{k}" for k in DEPTH_KEYS] + ["seconds", "peak_mb", "split_scenes"]:
+    depth_cols = [f"{p}{k}" for p in DEPTH_COLUMN_PREFIX.values() for k in BOARD_DEPTH_KEYS]
+    keys = [c[1] for c in COLUMNS if c[1] not in BOARD_DEPTH_KEYS] + depth_cols + ["seconds", "peak_mb", "split_scenes"]
+    for key in keys:
         if key not in df:
             df[key] = np.nan
         df[key] = pd.to_numeric(df[key], errors="coerce")
-    use_mesh = df["depth_source"].fillna("none") != "method"
-    for k in DEPTH_KEYS:
-        df[f"own_{k}"] = df[k]
-        df[k] = np.where(use_mesh, df[f"mesh_{k}"], df[f"own_{k}"])
     return df.sort_values(GROUP + ["method", "scene"]).reset_index(drop=True)
+
+
+def scored_depth(df: pd.DataFrame, key: str) -> pd.Series:
+    """Per scene row, the 2D figure `key` (abs_rel, ...) of the depth its `depth_from`
+    names: depth_<key> (its own depth maps) for 'method', else mesh_<key> (rendered
+    from its mesh). A report picks the column; the row keeps both."""
+    own, mesh = (df.get(f"{DEPTH_COLUMN_PREFIX[d]}{key}", np.nan) for d in ("method", "mesh"))
+    use_own = df["depth_from"].fillna("none") == "method"
+    return pd.Series(np.where(use_own, own, mesh), index=df.index, dtype=np.float64)
+
+
+def column(df: pd.DataFrame, key: str) -> pd.Series:
+    """A leaderboard column of scene rows: the scored depth's figure for a 2D key, else the stored column."""
+    return scored_depth(df, key) if key in BOARD_DEPTH_KEYS else df[key]
 
 
 def bootstrap_ci(values: np.ndarray, samples: int = BOOTSTRAP_SAMPLES, level: float = CI_LEVEL, seed: int = 0):
@@ -101,11 +115,11 @@ def leaderboard_frame(df: pd.DataFrame) -> pd.DataFrame:
         r["split_scenes"] = int(max(n_split, n_table)) if np.isfinite(n_split) else n_table
         r["shards"] = ",".join(sorted({s for s in g["shard"].dropna().astype(str) if s and s != "1/1"}))
         for _, key, _ in COLUMNS:
-            vals = ok[key].replace([np.inf, -np.inf], np.nan)
+            vals = column(ok, key).replace([np.inf, -np.inf], np.nan)
             r[key] = float(vals.mean()) if vals.notna().any() else float("nan")
         for key in CI_KEYS:
-            r[f"{key}_ci_low"], r[f"{key}_ci_high"] = bootstrap_ci(ok[key].to_numpy())
-        r["depth_from"] = _depth_from(ok["depth_source"]) if len(ok) else "none"
+            r[f"{key}_ci_low"], r[f"{key}_ci_high"] = bootstrap_ci(column(ok, key).to_numpy())
+        r["depth_from"] = _depth_from(ok["depth_from"]) if len(ok) else "none"
         r["seconds_per_scene"] = float(ok["seconds"].mean()) if ok["seconds"].notna().any() else float("nan")
         r["peak_mb"] = float(ok["peak_mb"].max()) if ok["peak_mb"].notna().any() else float("nan")
         out.append(r)

@@ -14,7 +14,8 @@ from dataclasses import dataclass
 import numpy as np
 import pandas as pd
 
-from reports.leaderboard import scene_frame
+from reports.layout import DEPTH_COLUMN_PREFIX
+from reports.leaderboard import column, scene_frame
 
 # --------------------------------------------------------------------------- the paper's figures
 PAPER_SOURCE = "VolumeFusion paper, ScanNet test (100 scenes)"
@@ -82,7 +83,7 @@ ABLATIONS = (
     ), "The paper's own tables disagree on w/o depth: RMSE .236 / L1 .159 in the main text, .245 / .160 here."),
 )
 MARK_HEADERS = ("Depth fusion", "Conv", "PosedConv", "Overlap")
-DEPTH_KEYS = ("abs_rel", "abs_diff", "sq_rel", "rmse")
+PAPER_DEPTH_KEYS = ("abs_rel", "abs_diff", "sq_rel", "rmse")  # the paper's 2D columns (Table 1)
 
 
 @dataclass(frozen=True)
@@ -95,7 +96,7 @@ class Claim:
 
 CLAIMS = (
     Claim("fused depth (after fusion) is better than stage-1 depth (before fusion)",
-          "volumefusion", "volumefusion@before", DEPTH_KEYS),
+          "volumefusion", "volumefusion@before", PAPER_DEPTH_KEYS),
     Claim("two stage is better than single stage (Atlas)", "volumefusion", "atlas", ("rmse", "l1")),
     Claim("PosedConv is better than Rot interp", "volumefusion", "volumefusion:rot-interp", ("abs_rel", "rmse", "l1", "fscore")),
     Claim("Rot interp is better than 3D Conv", "volumefusion:rot-interp", "volumefusion:conv3d", ("abs_rel", "rmse", "l1", "fscore")),
@@ -106,24 +107,25 @@ CLAIMS = (
 
 # --------------------------------------------------------------------------- numbers of a run
 def method_scores(rows: list[dict]) -> pd.DataFrame:
-    """Per-scene scores, one row per (method, scene) of the ok rows, with the 2D columns the
-    leaderboard reads, plus 'volumefusion@before' rows holding VolumeFusion's stage-1 depth
-    (its own_* columns) as the 2D columns."""
+    """Per-scene scores, one row per (method, scene) of the ok rows: the paper's columns
+    (HEADERS), the 2D ones picked as the leaderboard picks them (reports.leaderboard.column),
+    plus 'volumefusion@before' rows whose 2D columns are VolumeFusion's own stage-1 depth
+    (its depth_* columns, "before fusion") and whose other columns are empty."""
     df = scene_frame(rows)
     if df.empty:
         return df
-    df = df[df["status"] == "ok"].copy()
+    df = df[df["status"] == "ok"]
+    keep = ["method", "scene", "label", "depth_from"]
+    scores = pd.DataFrame({**{c: df[c] for c in keep}, **{k: column(df, k) for k in HEADERS}})
     vf = df[df["method"] == "volumefusion"]
-    if len(vf) and vf[[f"own_{k}" for k in DEPTH_KEYS]].notna().any().any():
-        before = vf.copy()
-        before["method"] = "volumefusion@before"
-        before["label"] = "VolumeFusion stage-1 depth Z~ (before fusion)"
-        for k in DEPTH_KEYS:
-            before[k] = before[f"own_{k}"]
-        for k in ("l1", "acc", "comp", "fscore", "prec", "recall"):
-            before[k] = np.nan
-        df = pd.concat([df, before], ignore_index=True)
-    return df
+    own = [f"{DEPTH_COLUMN_PREFIX['method']}{k}" for k in PAPER_DEPTH_KEYS]
+    if len(vf) and all(c in vf for c in own) and vf[own].notna().any().any():
+        before = pd.DataFrame({"method": "volumefusion@before", "scene": vf["scene"],
+                               "label": "VolumeFusion stage-1 depth Z~ (before fusion)", "depth_from": "method",
+                               **{k: vf[c] for k, c in zip(PAPER_DEPTH_KEYS, own)},
+                               **{k: np.nan for k in HEADERS if k not in PAPER_DEPTH_KEYS}})
+        scores = pd.concat([scores, before], ignore_index=True)
+    return scores.reset_index(drop=True)
 
 
 def _means(scores: pd.DataFrame) -> dict[str, dict]:
@@ -132,7 +134,7 @@ def _means(scores: pd.DataFrame) -> dict[str, dict]:
         vals = {k: float(g[k].replace([np.inf, -np.inf], np.nan).mean()) for k in HEADERS}
         vals["label"] = str(g["label"].dropna().iloc[0]) if g["label"].notna().any() else method
         vals["scenes"] = len(g)
-        sources = set(g["depth_source"].dropna())
+        sources = set(g["depth_from"].dropna())
         vals["depth_from"] = {"method": "own depth", "mesh": "mesh"}.get(sources.pop(), "?") if len(sources) == 1 else "mixed"
         out[method] = vals
     return out
@@ -197,7 +199,7 @@ def ablation_table(ab: Ablation, means: dict[str, dict]) -> str:
 def before_after_table(means: dict[str, dict]) -> str:
     rows = [("VolumeFusion stage 1, Z~ (before fusion)", "volumefusion@before"),
             ("VolumeFusion, mesh-rendered (after fusion)", "volumefusion")]
-    keys = list(DEPTH_KEYS)
+    keys = list(PAPER_DEPTH_KEYS)
     present = [m for _, m in rows if m in means]
     if len(present) < 2:
         return "Not available: needs `volumefusion` with its stage-1 depths in the rows."

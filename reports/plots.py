@@ -18,8 +18,9 @@ import numpy as np  # noqa: E402
 import pandas as pd  # noqa: E402
 
 from reports.io import atomic_write, read_depth_png  # noqa: E402
+from reports.leaderboard import column  # noqa: E402
+from reports.layout import GT_MESH_FILE, MESH_FILE, depth_png, gt_depth_png, preview_folders, read_preview_cameras  # noqa: E402
 
-PREVIEWS = "previews"
 
 
 def _save(fig, path: Path) -> Path:
@@ -43,7 +44,8 @@ def spread_plot(df: pd.DataFrame, plots: Path) -> Path | None:
     fig, axes = plt.subplots(1, 2, figsize=(max(6, 1.6 * len(methods) + 3), 3.6))
     rng = np.random.default_rng(0)
     for ax, (key, title) in zip(axes, [("fscore", "F-score (higher is better)"), ("abs_rel", "AbsRel (lower is better)")]):
-        data = [ok.loc[ok["method"] == m, key].replace([np.inf, -np.inf], np.nan).dropna().to_numpy() for m in methods]
+        vals = column(ok, key)  # AbsRel of the depth each row's depth_from names, as the leaderboard
+        data = [vals[ok["method"] == m].replace([np.inf, -np.inf], np.nan).dropna().to_numpy() for m in methods]
         if any(len(d) for d in data):
             ax.boxplot([d if len(d) else [np.nan] for d in data], showfliers=False)
         for i, d in enumerate(data, start=1):
@@ -99,16 +101,9 @@ def preview_scenes(*outs: Path) -> list[tuple[str, str, Path]]:
     folder that has one wins)."""
     found = {}
     for out in outs:
-        for cams in sorted((Path(out) / PREVIEWS).glob("*/*/cameras.json")):
-            found.setdefault((cams.parent.parent.name, cams.parent.name), cams.parent)
+        for folder in preview_folders(out):
+            found.setdefault((folder.parent.name, folder.name), folder)
     return [(d, s, f) for (d, s), f in found.items()]
-
-
-def load_preview_cameras(folder: Path) -> list[dict]:
-    try:
-        return json.loads((folder / "cameras.json").read_text())["frames"]
-    except (OSError, KeyError, json.JSONDecodeError) as e:
-        raise ValueError(f"{folder / 'cameras.json'}: unreadable preview cameras ({e})") from e
 
 
 DEPTH_CMAP = "viridis"  # depth in metres; the error maps use the meshes' ERROR_CMAP
@@ -124,11 +119,12 @@ def depth_error_plot(df: pd.DataFrame, out: Path, plots: Path, dataset: str, sce
     from reports.pictures import ERROR_CMAP
 
     rows = df[(df["dataset"] == dataset) & (df["scene"] == scene) & (df["status"] == "ok")]
-    cams = load_preview_cameras(folder)
-    methods = [(r["method"], Path(r["result_dir"]), r.get("abs_rel")) for _, r in rows.iterrows() if "result_dir" in r]
+    cams = read_preview_cameras(folder)
+    abs_rel = column(rows, "abs_rel") if len(rows) else pd.Series(dtype=float)
+    methods = [(r["method"], Path(r["result_dir"]), abs_rel[i]) for i, r in rows.iterrows() if "result_dir" in r]
     if not cams or not methods:
         return None
-    gts = [read_depth_png(folder / "gt_depth" / f"{c['frame_id']}.png") for c in cams]
+    gts = [read_depth_png(gt_depth_png(folder, c["frame_id"])) for c in cams]
     valid = np.concatenate([g[g > 0] for g in gts])
     vmax = float(np.percentile(valid, 99)) if len(valid) else 1.0
     h, w = gts[0].shape
@@ -147,7 +143,7 @@ def depth_error_plot(df: pd.DataFrame, out: Path, plots: Path, dataset: str, sce
         axes[0, 2 * j + 1].axis("off")
         for i, (m, rdir, abs_rel) in enumerate(methods, start=1):
             ax_d, ax_e = axes[i, 2 * j], axes[i, 2 * j + 1]
-            p = rdir / "depth" / f"{cam['frame_id']}.png"
+            p = depth_png(rdir, cam["frame_id"])
             if p.exists():
                 pred = read_depth_png(p)
                 ax_d.imshow(np.ma.masked_equal(pred, 0), cmap=depth_cmap, vmin=0, vmax=vmax)
@@ -186,10 +182,10 @@ def mesh_pictures(df: pd.DataFrame, plots: Path, dataset: str, scene: str, folde
     from reports.pictures import scene_pictures
 
     rows = df[(df["dataset"] == dataset) & (df["scene"] == scene) & (df["status"] == "ok")]
-    cams = load_preview_cameras(folder)
-    if not (folder / "gt_mesh.ply").exists() or not cams or rows.empty:
+    cams = read_preview_cameras(folder)
+    if not (folder / GT_MESH_FILE).exists() or not cams or rows.empty:
         return None
-    return scene_pictures([r.to_dict() for _, r in rows.iterrows()], folder / "gt_mesh.ply", folder, plots,
+    return scene_pictures([r.to_dict() for _, r in rows.iterrows()], folder / GT_MESH_FILE, folder, plots,
                           dataset, scene, cams, renderer)
 
 
@@ -291,7 +287,7 @@ def _cached_pictures(scene_plots: Path, key: str, rows: pd.DataFrame) -> dict | 
         return None
     figures = [(t, scene_plots / name) for t, name in stamp["figures"]]
     dirs = {str(r["method"]): Path(r["result_dir"]) for _, r in rows.iterrows()}
-    meshes = {m: {"mesh": dirs[m] / "mesh.ply", **{k: scene_plots / n for k, n in d.items()}}
+    meshes = {m: {"mesh": dirs[m] / MESH_FILE, **{k: scene_plots / n for k, n in d.items()}}
               for m, d in stamp["meshes"].items() if m in dirs}
     files = [p for _, p in figures] + [p for d in meshes.values() for p in d.values()]
     return {"figures": figures, "meshes": meshes} if all(p.exists() for p in files) else None

@@ -64,7 +64,7 @@ def test_atlas_method_reconstructs_a_scene_from_a_checkpoint(tmp_path):
     path = save_checkpoint(tmp_path / "atlas.pt", task="atlas", config=asdict(cfg), model=AtlasNet(cfg).state_dict())
     scene = make_scene(seed=3, n_frames=4, hw=(48, 64))
     rec = load_method("atlas", checkpoint=str(path)).reconstruct(scene)
-    assert rec.tsdf is not None and not rec.depths and rec.depth_source == "mesh"
+    assert rec.tsdf is not None and not rec.depths and rec.depth_from == "mesh"
     assert np.all(np.abs(rec.tsdf.tsdf) <= 1)
     with pytest.raises(ValueError, match="variants"):
         load_method("atlas:big", checkpoint=str(path))

@@ -91,7 +91,7 @@ def test_garbage_from_a_method_is_a_failed_row_that_says_why(kind, tmp_path):
     assert row["status"] == "failed"
     assert row["error"].startswith("method returned")
     assert __import__("re").search(GARBAGE[kind][1], row["error"]), row["error"]
-    for col in ("fscore", "rmse", "abs_rel", "mesh_rmse", "acc"):
+    for col in ("fscore", "depth_rmse", "depth_abs_rel", "mesh_rmse", "acc"):
         assert col not in row  # nothing was scored
 
 
@@ -103,7 +103,7 @@ def test_good_output_passes_the_checks():
     holes = _depths()
     holes["0"].depth_m[:10] = 0.0  # 0 = no depth, the convention
     assert check_reconstruction(Reconstruction(depths=holes), scene) is None
-    assert check_reconstruction(Reconstruction(mesh=PLANE, depths=_depths(0.0), depth_source="mesh"), scene) is None
+    assert check_reconstruction(Reconstruction(mesh=PLANE, depths=_depths(0.0), depth_from="mesh"), scene) is None
     assert check_reconstruction(None, scene) == "method returned NoneType, not a Reconstruction"
 
 

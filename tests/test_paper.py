@@ -21,11 +21,11 @@ def _rows():
     for method, per_scene in SCORES.items():
         for scene, (ar, rmse, l1, f) in zip(("a", "b"), per_scene):
             r = {"dataset": "synthetic", "scene": scene, "method": method, "label": method, "status": "ok",
-                 "protocol": "atlas", "convention": "supplement", "depth_source": "mesh",
+                 "protocol": "atlas", "convention": "supplement", "depth_from": "mesh",
                  "mesh_abs_rel": ar, "mesh_abs_diff": ar * 2, "mesh_sq_rel": ar / 2, "mesh_rmse": rmse,
                  "l1": l1, "fscore": f, "acc": 0.05, "comp": 0.1}
             if method == "volumefusion":  # stage-1 depth before fusion: worse than after
-                r.update(abs_rel=ar * 2, abs_diff=ar * 4, sq_rel=ar, rmse=rmse * 2)
+                r.update(depth_abs_rel=ar * 2, depth_abs_diff=ar * 4, depth_sq_rel=ar, depth_rmse=rmse * 2)
             rows.append(r)
     return rows
 
@@ -58,7 +58,7 @@ def test_tables_put_ours_beside_the_papers_figures_in_grey():
     posed = md.split("## PosedConv ablation")[1].split("##")[0]
     assert "| PosedConv (Disc K Rot) | `volumefusion` | **.055** | **.210** | **.110** | **.575** |" in posed
     assert "`volumefusion:no-depth` (not run)" in md
-    # before vs after fusion: the stage-1 row carries the own_* columns
+    # before vs after fusion: the stage-1 row carries the depth_* columns
     before = md.split("## Depth before and after fusion")[1].split("##")[0]
     assert "| VolumeFusion stage 1, Z~ (before fusion) | .110 |" in before
     html = markdown_page(md, "t")

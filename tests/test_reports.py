@@ -24,16 +24,16 @@ def store(out, rows):
 
 
 ROWS = [
-    # a method with its own depth maps: the leaderboard reads abs_rel, not mesh_abs_rel
-    row("own", "s0", abs_rel=0.10, abs_diff=0.2, sq_rel=0.01, rmse=0.3, mesh_abs_rel=0.5, mesh_abs_diff=0.9,
-        mesh_sq_rel=0.9, mesh_rmse=0.9, depth_source="method", fscore=0.5, prec=0.6, recall=0.4, acc=0.1, comp=0.2, l1=0.3),
-    row("own", "s1", abs_rel=0.20, abs_diff=0.2, sq_rel=0.01, rmse=0.3, mesh_abs_rel=0.5, mesh_abs_diff=0.9,
-        mesh_sq_rel=0.9, mesh_rmse=0.9, depth_source="method", fscore=0.7, prec=0.8, recall=0.6, acc=0.1, comp=0.2, l1=0.3,
+    # a method with its own depth maps: the leaderboard reads depth_abs_rel, not mesh_abs_rel
+    row("own", "s0", depth_abs_rel=0.10, depth_abs_diff=0.2, depth_sq_rel=0.01, depth_rmse=0.3, mesh_abs_rel=0.5,
+        mesh_abs_diff=0.9, mesh_sq_rel=0.9, mesh_rmse=0.9, depth_from="method", fscore=0.5, prec=0.6, recall=0.4, acc=0.1, comp=0.2, l1=0.3),
+    row("own", "s1", depth_abs_rel=0.20, depth_abs_diff=0.2, depth_sq_rel=0.01, depth_rmse=0.3, mesh_abs_rel=0.5,
+        mesh_abs_diff=0.9, mesh_sq_rel=0.9, mesh_rmse=0.9, depth_from="method", fscore=0.7, prec=0.8, recall=0.6, acc=0.1, comp=0.2, l1=0.3,
         seconds=4.0, peak_mb=300.0),
     # a mesh-only method: its 2D columns come from the mesh-rendered depth
-    row("meshy", "s0", mesh_abs_rel=0.04, mesh_abs_diff=0.1, mesh_sq_rel=0.005, mesh_rmse=0.2, depth_source="mesh",
+    row("meshy", "s0", mesh_abs_rel=0.04, mesh_abs_diff=0.1, mesh_sq_rel=0.005, mesh_rmse=0.2, depth_from="mesh",
         fscore=0.9, prec=0.9, recall=0.9, acc=0.05, comp=0.05, l1=0.1),
-    row("meshy", "s1", status="failed", error="RuntimeError: boom", depth_source="none"),
+    row("meshy", "s1", status="failed", error="RuntimeError: boom", depth_from="none"),
 ]
 
 
@@ -79,7 +79,7 @@ def test_report_rebuilds_everything_from_stored_rows(tmp_path):
     # the report reads rows, it never recomputes: an edited row changes the table
     f = tmp_path / "own" / "s0" / "metrics.json"
     data = json.loads(f.read_text())
-    data["row"]["abs_rel"] = 0.30
+    data["row"]["depth_abs_rel"] = 0.30
     f.write_text(json.dumps(data))
     assert main(["report", str(tmp_path)]) == 0
     assert "| own | **0.250** |" in (tmp_path / "leaderboard.md").read_text()
@@ -133,10 +133,10 @@ def _table_lines(md):
 def test_only_methods_that_ran_every_scene_are_ranked_and_the_others_are_marked():
     from reports.leaderboard import PARTIAL_MARK, markdown_tables
 
-    rows = [row("oracle", s, acc=0.02, prec=0.95, fscore=0.95, depth_source="mesh") for s in ("s0", "s1")]
+    rows = [row("oracle", s, acc=0.02, prec=0.95, fscore=0.95, depth_from="mesh") for s in ("s0", "s1")]
     # ran one of the two scenes (the other failed), and that one was easy: better Acc and Prec
-    rows += [row("half", "s0", acc=0.01, prec=0.99, fscore=0.9, depth_source="mesh"),
-             row("half", "s1", status="failed", error="boom", depth_source="none")]
+    rows += [row("half", "s0", acc=0.01, prec=0.99, fscore=0.9, depth_from="mesh"),
+             row("half", "s1", status="failed", error="boom", depth_from="none")]
     board = leaderboard_frame(scene_frame(rows))
     assert dict(zip(board["method"], board["complete"])) == {"half": False, "oracle": True}
     md = markdown_tables(board)
@@ -158,12 +158,12 @@ def test_a_shards_tables_say_they_are_a_shard(tiny_rows_shard):
 
 @pytest.fixture
 def tiny_rows_shard():
-    return [row("m", s, fscore=0.9, split_scenes=4, shard="1/2", depth_source="mesh") for s in ("s0", "s2")]
+    return [row("m", s, fscore=0.9, split_scenes=4, shard="1/2", depth_from="mesh") for s in ("s0", "s2")]
 
 
 def test_a_label_with_a_line_break_and_a_bar_keeps_the_table_whole(tmp_path):
-    rows = [row("evil", "s0", label="evil\n| injected | row", fscore=0.5, depth_source="mesh"),
-            row("good", "s0", fscore=0.6, depth_source="mesh")]
+    rows = [row("evil", "s0", label="evil\n| injected | row", fscore=0.5, depth_from="mesh"),
+            row("good", "s0", fscore=0.6, depth_from="mesh")]
     store(tmp_path, rows)
     assert main(["report", str(tmp_path)]) == 0
     lines = _table_lines((tmp_path / "leaderboard.md").read_text())

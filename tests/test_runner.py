@@ -46,7 +46,7 @@ def test_oracle_run_writes_every_artefact(oracle_run):
         pngs = sorted((d / "depth").glob("*.png"))
         assert len(pngs) == 20  # every evaluated frame, mesh-rendered for an oracle
         row = json.loads((d / "metrics.json").read_text())["row"]
-        assert row["status"] == "ok" and row["depth_source"] == "mesh" and row["l1_source"] == "tsdf"
+        assert row["status"] == "ok" and row["depth_from"] == "mesh" and row["l1_source"] == "tsdf"
         assert row["seconds"] > 0 and np.isfinite(row["peak_mb"])
     for f in ("leaderboard.md", "leaderboard.csv", "scenes.csv", "report.md", "report.html"):
         assert (out / f).is_file(), f
@@ -58,6 +58,39 @@ def test_oracle_run_writes_every_artefact(oracle_run):
         for f in ("top.png", "camera.png", "depth.png", "gt-tsdf.accuracy.ply", "gt-tsdf.completeness.ply"):
             assert (out / "plots" / s / f).is_file(), f
             assert f"plots/{s}/{f})" in report
+
+
+def test_scenes_csv_holds_each_number_of_metrics_json_under_the_same_name(oracle_run):
+    _, out = oracle_run
+    scenes = pd.read_csv(out / "scenes.csv").set_index("scene")
+    for d in sorted((out / "gt-tsdf").iterdir()):
+        row = json.loads((d / "metrics.json").read_text())["row"]
+        assert {"depth_from", "mesh_abs_rel", "mesh_completeness"} <= set(row) and "abs_rel" not in row
+        extra = [c for c in scenes.columns if c not in row]
+        assert scenes.loc[d.name, extra].isna().all(), extra  # columns other methods have stay empty here
+        for key, v in row.items():
+            if isinstance(v, (int, float)) and not isinstance(v, bool) and np.isfinite(v):
+                assert scenes.loc[d.name, key] == pytest.approx(v, rel=1e-12), key
+
+
+def test_every_result_file_has_the_mode_of_a_plain_file(oracle_run):
+    """Rows, meshes, TSDFs, depth PNGs, previews, the GT cache, plots and reports: all
+    written by geometry.files.atomic_write, all 0o666 less the umask (0644 under 022)."""
+    import os
+    import stat
+
+    from geometry.files import FILE_MODE
+
+    _, out = oracle_run
+    mask = os.umask(0)
+    os.umask(mask)
+    assert FILE_MODE == 0o666 & ~mask
+    files = [p for p in out.rglob("*") if p.is_file()]
+    kinds = {p.suffix for p in files}
+    assert {".json", ".ply", ".npz", ".png", ".csv", ".md", ".html"} <= kinds, kinds
+    assert any("gt" == p.relative_to(out).parts[0] for p in files)  # the GT cache is there too
+    modes = {str(p.relative_to(out)): oct(stat.S_IMODE(p.stat().st_mode)) for p in files}
+    assert set(modes.values()) == {oct(FILE_MODE)}, {k: v for k, v in modes.items() if v != oct(FILE_MODE)}
 
 
 def test_oracle_scores_near_perfect_on_the_tiny_split(oracle_run):
@@ -169,7 +202,7 @@ def test_rerun_skips_finished_scenes_and_a_changed_config_runs_again(tiny, tmp_p
 def test_a_perfect_mesh_scores_perfectly(tiny, tmp_path):
     rows = run_benchmark(tiny, [GTMesh()], tmp_path, EvalConfig(frame_stride=4), progress=False).rows
     for r in rows:
-        assert r["status"] == "ok" and r["depth_source"] == "mesh" and r["frames_evaluated"] == 2
+        assert r["status"] == "ok" and r["depth_from"] == "mesh" and r["frames_evaluated"] == 2
         # the same mesh rendered at the same cameras: only silhouette pixels can differ
         assert r["mesh_abs_rel"] < 1e-4 and r["mesh_abs_diff"] < 1e-3
         # every predicted point lies on the GT (recall is partial: make_scene's GT mesh holds
@@ -296,22 +329,22 @@ class ShiftedDepth(GTMesh):
 
 def test_own_depth_is_resampled_to_the_gt_camera_and_scored_there(tmp_path):
     r = run_benchmark(PlaneDataset(), [ShiftedDepth()], tmp_path, progress=False).rows[0]
-    assert r["status"] == "ok" and r["depth_source"] == "method"
-    assert r["abs_diff"] == pytest.approx(0.03, abs=1e-5)
-    assert r["abs_rel"] == pytest.approx(0.03 / 2.03, rel=1e-4)  # supplement: over the prediction
-    assert r["completeness"] == pytest.approx(4 / 5)  # the frame without a prediction scores as empty
+    assert r["status"] == "ok" and r["depth_from"] == "method"
+    assert r["depth_abs_diff"] == pytest.approx(0.03, abs=1e-5)
+    assert r["depth_abs_rel"] == pytest.approx(0.03 / 2.03, rel=1e-4)  # supplement: over the prediction
+    assert r["depth_completeness"] == pytest.approx(4 / 5)  # the frame without a prediction scores as empty
     assert "predicted depth for 4 of 5" in r["notes"]
     assert np.isnan(r.get("fscore", np.nan))  # no mesh: no 3D metrics
     stored = read_depth_png(tmp_path / "shifted-depth" / "plane" / "depth" / "0.png")
     assert stored.shape == (60, 80) and np.allclose(stored, 2.03)
     atlas = run_benchmark(PlaneDataset(), [ShiftedDepth()], tmp_path / "a", EvalConfig(convention="atlas"),
                           progress=False).rows[0]
-    assert atlas["abs_rel"] == pytest.approx(0.03 / 2.0, rel=1e-4)  # Atlas: over the GT
+    assert atlas["depth_abs_rel"] == pytest.approx(0.03 / 2.0, rel=1e-4)  # Atlas: over the GT
 
 
 class MeshAndDepthBefore(GTMesh):
     """The GT plane as its mesh (after fusion) and depth 3 cm behind it (before fusion),
-    with depth_source 'mesh', as VolumeFusion returns them."""
+    with depth_from 'mesh', as VolumeFusion returns them."""
 
     name = "mesh-and-before"
 
@@ -319,18 +352,20 @@ class MeshAndDepthBefore(GTMesh):
         from methods.base import DepthPrediction
 
         depths = {fid: DepthPrediction(np.full(scene.depth_hw, 2.03, np.float32), scene.K_depth) for fid in scene.frame_ids}
-        return Reconstruction(mesh=scene.mesh(), depths=depths, depth_source="mesh")
+        return Reconstruction(mesh=scene.mesh(), depths=depths, depth_from="mesh")
 
 
-def test_depth_source_mesh_scores_the_mesh_and_keeps_the_depth_before_fusion(tmp_path):
-    from reports.leaderboard import scene_frame
+def test_depth_from_mesh_scores_the_mesh_and_keeps_the_depth_before_fusion(tmp_path):
+    from reports.leaderboard import leaderboard_frame, scene_frame
 
     r = run_benchmark(PlaneDataset(), [MeshAndDepthBefore()], tmp_path, progress=False).rows[0]
-    assert r["status"] == "ok" and r["depth_source"] == "mesh"
-    assert r["abs_diff"] == pytest.approx(0.03, abs=1e-5)  # the depth before fusion, kept in the row
+    assert r["status"] == "ok" and r["depth_from"] == "mesh"
+    assert r["depth_abs_diff"] == pytest.approx(0.03, abs=1e-5)  # the depth before fusion, kept in the row
     assert r["mesh_abs_diff"] < 1e-3  # the mesh is the plane
-    df = scene_frame([r])
-    assert df["abs_diff"].iloc[0] < 1e-3 and df["own_abs_diff"].iloc[0] == pytest.approx(0.03, abs=1e-5)
+    df = scene_frame([r])  # scenes.csv: the row's columns under the row's names
+    assert df["depth_abs_diff"].iloc[0] == r["depth_abs_diff"] and df["mesh_abs_diff"].iloc[0] == r["mesh_abs_diff"]
+    assert "abs_diff" not in df
+    assert leaderboard_frame(df)["abs_diff"].iloc[0] == pytest.approx(r["mesh_abs_diff"])  # the board shows the mesh's
     stored = read_depth_png(tmp_path / "mesh-and-before" / "plane" / "depth" / "0.png")
     assert np.allclose(stored[stored > 0], 2.0, atol=1e-3)  # the stored depth is the scored one: the mesh's
 

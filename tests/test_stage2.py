@@ -111,7 +111,7 @@ def test_method_reconstructs_a_scene_from_a_checkpoint_and_refuses_a_mismatched_
     assert rec.tsdf is not None and rec.tsdf.voxel_size == pytest.approx(0.16)
     assert tuple(rec.tsdf.shape) == tuple(rec.info["grid"]) and all(s <= c for s, c in zip(rec.tsdf.shape, (40, 20, 40)))
     # stage 1's depth before fusion, at the feature resolution; the 2D columns score the mesh
-    assert set(rec.depths) == set(scene.frame_ids) and rec.depth_source == "mesh"
+    assert set(rec.depths) == set(scene.frame_ids) and rec.depth_from == "mesh"
     assert all(d.depth_m.shape == (12, 16) and np.all(d.depth_m >= cfg.stage1.z_min - 1e-4) for d in rec.depths.values())
     # the grid holds every camera (it follows the scene, never the GT)
     lo = rec.tsdf.origin - 1e-6

@@ -67,4 +67,4 @@ def test_volumefusion_and_every_variant_run_on_a_scannet_export_with_percent_f_p
     assert sorted(rows) == sorted(VARIANTS)
     for name, row in rows.items():
         assert row["status"] == "ok", f"{name}: {row.get('error')}"
-        assert np.isfinite(row["fscore"]) and row["depth_source"] == "mesh"
+        assert np.isfinite(row["fscore"]) and row["depth_from"] == "mesh"

@@ -11,7 +11,7 @@ reference frame (every `frames_stride`-th frame with its neighbours), the grid f
 cameras and the predicted depth (volume.scene_grid, capped at test_volume), stage 2 in
 overlapping chunks, marching cubes at level 0. The 2D columns score depth rendered from
 the mesh ("the inferred depth map of our method is the final fused depth"); stage 1's
-depth Z~ is scored beside it (own_* columns: "before fusion").
+depth Z~ is scored beside it (depth_* columns: "before fusion").
 """
 from __future__ import annotations
 
@@ -176,7 +176,7 @@ def finish(grid: VoxelGrid, out: dict, info: dict, depths: dict | None = None) -
     "after fusion"); `depths` (VolumeFusion's stage-1 Z~, "before fusion") are scored beside."""
     vol = TSDFVolume(np.asarray(grid.origin), grid.voxel_size, out["tsdf"].numpy(), out["count"].numpy())
     info = {**info, "grid": list(grid.shape), "voxel_size": grid.voxel_size}
-    return Reconstruction(mesh=tsdf_to_mesh(vol), depths=depths or {}, tsdf=vol, info=info, depth_source="mesh")
+    return Reconstruction(mesh=tsdf_to_mesh(vol), depths=depths or {}, tsdf=vol, info=info, depth_from="mesh")
 
 
 EMBEDDED_DEPTHS = ("stage1", "gt", "zeros")
