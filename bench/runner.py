@@ -2,31 +2,28 @@
 artefacts and one row per scene under OUT/<method>/<scene>/.
 
 A scene whose metrics.json holds an ok row made with the same cache key is skipped, so a
-rerun resumes after a crash. The key covers everything that changes a row (`cache_key`):
-the method (name, config, checkpoint digest, a hash of its code), the dataset root and a
-fingerprint of the frames used, the evaluation settings and the evaluation code.
+rerun resumes after a crash. The key covers everything that changes a row
+(bench.cache_key: the method's config and code, the frames, the evaluation settings).
 A method raising on a scene (or calling sys.exit), returning something that is not a
 Reconstruction or an empty mesh, and a scene or GT mesh that cannot be read, each become
 that scene's failed row with its message; the run goes on.
 """
 from __future__ import annotations
 
-import hashlib
-import json
 import os
 import sys
 import threading
 import time
 import traceback
-from dataclasses import asdict, dataclass, field
+from dataclasses import dataclass, field
 from pathlib import Path
 
-import numpy as np
 from tqdm.auto import tqdm
 
+from bench.cache_key import cache_key, method_key, scene_fingerprint
 from bench.evaluate import EvalConfig, eval_frame_indices, evaluate
 from bench.datasets.base import safe_scene_name
-from bench.results import SceneResult, preview_is_current, read_json, save_preview
+from bench.results import SceneResult, gt_cache_dir, preview_is_current, read_json, save_preview
 
 PREVIEW_FRAMES = 3  # frames of each scene kept for the reports' pictures
 
@@ -107,150 +104,6 @@ def shard_scenes(names: list[str], shard: tuple[int, int]) -> list[str]:
     return list(names)[k - 1 :: n]
 
 
-# the code every row passes through besides the method's own: readers' output is
-# fingerprinted per scene, this is the evaluation and the geometry it meshes and renders with
-_PIPELINE_CODE = ("bench/evaluate.py", "bench/gt.py", "metrics", "geometry")
-_ROOT = Path(__file__).resolve().parents[1]
-_file_digests: dict[tuple, str] = {}
-
-
-def _file_digest(path: Path) -> str:
-    st = path.stat()
-    k = (str(path), st.st_mtime_ns, st.st_size)
-    if k not in _file_digests:
-        _file_digests[k] = hashlib.sha1(path.read_bytes()).hexdigest()
-    return _file_digests[k]
-
-
-def _sources_digest(paths) -> str:
-    """sha1 over the .py files at `paths` (files, or folders searched recursively)."""
-    files = set()
-    for p in paths:
-        p = Path(p)
-        if p.is_dir():
-            files.update(q for q in p.rglob("*.py") if "__pycache__" not in q.parts)
-        elif p.is_file():
-            files.add(p)
-    h = hashlib.sha1()
-    for f in sorted(files):
-        h.update(f.name.encode())
-        h.update(_file_digest(f).encode())
-    return h.hexdigest()[:16]
-
-
-_imports_cache: dict[tuple, list[str]] = {}
-
-
-def _imported_modules(path: Path) -> list[str]:
-    """Names of the modules a source file imports, at top level or inside functions
-    (absolute imports, and relative ones resolved against the file's package is left out:
-    they are absolute in this project)."""
-    import ast
-
-    st = path.stat()
-    k = (str(path), st.st_mtime_ns, st.st_size)
-    if k not in _imports_cache:
-        names = []
-        try:
-            tree = ast.parse(path.read_text(), str(path))
-        except (SyntaxError, UnicodeDecodeError, OSError):
-            tree = None
-        for node in ast.walk(tree) if tree is not None else ():
-            if isinstance(node, ast.Import):
-                names += [a.name for a in node.names]
-            elif isinstance(node, ast.ImportFrom) and node.module and not node.level:
-                names.append(node.module)
-                names += [f"{node.module}.{a.name}" for a in node.names]
-        _imports_cache[k] = names
-    return _imports_cache[k]
-
-
-def _module_file(name: str) -> Path | None:
-    import importlib.util
-
-    mod = sys.modules.get(name)
-    f = getattr(mod, "__file__", None) if mod is not None else None
-    if f is None:
-        try:
-            spec = importlib.util.find_spec(name)
-        except (ImportError, ValueError, AttributeError):
-            return None
-        f = spec.origin if spec is not None and spec.has_location else None
-    return Path(f) if f and f.endswith(".py") else None
-
-
-def method_code_version(method) -> str:
-    """A version of a method's code: the hash of the source of every module its class and
-    its bases (down to methods.base.Method) are defined in, and of every module of this
-    project or of the method's own folder that those import, transitively (methods/stereo
-    for planesweep-tsdf, a plug-in's helper modules); a module inside a subpackage
-    (methods/volumefusion/...) stands for the whole subpackage."""
-    from methods.base import Method
-
-    roots, files = [], []
-    for cls in type(method).__mro__:
-        if not (isinstance(cls, type) and issubclass(cls, Method)):
-            continue
-        f = _module_file(cls.__module__)
-        if f is None:
-            continue
-        mod = sys.modules.get(cls.__module__)
-        pkg = getattr(mod, "__package__", "") or ""
-        roots.append(f.parent if "." in pkg else f)
-        files.append(f)
-    if not roots:
-        return "unknown"
-    homes = [_ROOT] + [f.parent for f in files]
-    seen, todo = set(), [f for r in roots for f in ([r] if r.is_file() else sorted(r.rglob("*.py")))]
-    while todo:
-        f = todo.pop()
-        if f in seen:
-            continue
-        seen.add(f)
-        for name in _imported_modules(f):
-            g = _module_file(name)
-            if g is not None and g not in seen and any(h in g.parents for h in homes) and "site-packages" not in g.parts:
-                todo.append(g)
-    return _sources_digest(sorted(seen))
-
-
-def pipeline_code_version() -> str:
-    return _sources_digest(_ROOT / p for p in _PIPELINE_CODE)
-
-
-def scene_fingerprint(dataset, scene) -> dict:
-    """What identifies the frames a row was made from: the dataset root, the scene, the
-    frame selection (stride, max-frames) and the frames themselves (ids, poses, cameras).
-    The GT depth content is hashed by bench.gt's own cache."""
-    root = getattr(dataset, "root", None)
-    poses = np.ascontiguousarray(np.round(np.asarray(scene.poses, dtype=np.float64), 6)) + 0.0  # no -0.0
-    cams = np.concatenate([np.asarray(scene.K_depth, np.float64).ravel(), np.asarray(scene.K_color, np.float64).ravel(),
-                           np.asarray([*scene.depth_hw, *scene.color_hw], np.float64)])
-    return {
-        "root": str(Path(root).resolve()) if root is not None else None,
-        "scene": scene.meta.get("scene_id", scene.name),
-        "stride": getattr(dataset, "stride", None),
-        "max_frames": getattr(dataset, "max_frames", None),
-        "frames": len(scene),
-        "frame_ids_sha1": hashlib.sha1("\n".join(scene.frame_ids).encode()).hexdigest(),
-        "poses_sha1": hashlib.sha1(poses.tobytes()).hexdigest(),
-        "cameras_sha1": hashlib.sha1(np.round(cams, 6).tobytes()).hexdigest(),
-    }
-
-
-def method_key(method) -> dict:
-    """The method's part of the cache key (its checkpoint is hashed once per run)."""
-    return {"method": method.display_name, "config_hash": method.config_hash(), "code": method_code_version(method)}
-
-
-def cache_key(method, dataset_name: str, eval_cfg: EvalConfig, scene_print: dict | None = None,
-              gt_voxel_size: float = 0.04, mkey: dict | None = None) -> dict:
-    """Everything that changes a row; a stored row with another key is recomputed."""
-    key = {**(mkey or method_key(method)), "dataset": dataset_name, "scene": scene_print, "eval": asdict(eval_cfg),
-           "gt_voxel_size": gt_voxel_size, "pipeline_code": pipeline_code_version()}
-    return json.loads(json.dumps(key, sort_keys=True, default=str))  # as read back from metrics.json
-
-
 def _first_line(e: BaseException) -> str:
     msg = str(e).strip().splitlines()
     return f"{type(e).__name__}: {msg[0] if msg else ''}".rstrip(": ")
@@ -260,9 +113,10 @@ def _failed_row(base: dict, message: str) -> dict:
     return dict(base, status="failed", error=message)
 
 
-def _prepare_gt(scene, out: Path, dataset_name: str, voxel_size: float, notes: list[str]):
+def _prepare_gt(scene, out: Path, dataset_name: str, voxel_size: float, notes: list[str], device: str = "cpu"):
     """Attach the GT TSDF (and a GT mesh where the dataset has none) through bench.gt,
-    cached under OUT/gt/<dataset>/. Without bench.gt the L1 column stays empty."""
+    fused on `device` and cached under OUT/gt/<dataset>/. Without bench.gt the L1 column
+    stays empty."""
     if scene.gt_tsdf is not None and scene.mesh() is not None:
         return scene
     try:
@@ -270,7 +124,7 @@ def _prepare_gt(scene, out: Path, dataset_name: str, voxel_size: float, notes: l
     except ImportError as e:
         notes.append(f"GT preparation unavailable ({e}): no L1")
         return scene
-    return attach_gt(scene, out / "gt" / dataset_name, voxel_size=voxel_size)
+    return attach_gt(scene, gt_cache_dir(out, dataset_name), voxel_size=voxel_size, device=device)
 
 
 def _preview_frames(scene, eval_cfg: EvalConfig) -> list[int]:
@@ -288,10 +142,12 @@ def _reconstruction_type():
 
 
 def run_scene(method, scene, dataset_name: str, out: Path, eval_cfg: EvalConfig, progress: bool = False,
-              notes: tuple[str, ...] = (), key: dict | None = None, row_extra: dict | None = None) -> dict:
+              notes: tuple[str, ...] = (), key: dict | None = None, row_extra: dict | None = None,
+              device: str | None = None) -> dict:
     """Reconstruct and evaluate one scene with one method; write its artefacts and its
-    row (metrics.json last). Never raises for a method's own failure (an exception,
-    sys.exit, something that is not a Reconstruction): returns the row."""
+    row (metrics.json last). The evaluation's re-fusions run on `device` (None: the
+    method's). Never raises for a method's own failure (an exception, sys.exit,
+    something that is not a Reconstruction): returns the row."""
     res = SceneResult(out, method.display_name, scene.name)
     res.clear()
     base = {"dataset": dataset_name, "scene": scene.name, "method": method.display_name, "label": method.display_name,
@@ -317,7 +173,8 @@ def run_scene(method, scene, dataset_name: str, out: Path, eval_cfg: EvalConfig,
     if recon.label:
         base["label"] = str(recon.label)
     try:
-        ev = evaluate(recon, scene, eval_cfg, device=method.device, progress=progress, save_depth=res.save_depth)
+        ev = evaluate(recon, scene, eval_cfg, device=device or method.device, progress=progress,
+                      save_depth=res.save_depth)
         res.save_reconstruction(recon)
         res.save_frames(ev.frames)
     except Exception as e:  # noqa: BLE001 - e.g. a malformed Reconstruction
@@ -345,11 +202,13 @@ def _save_preview(out: Path, dataset_name: str, name: str, scene, eval_cfg: Eval
 
 
 def run_benchmark(dataset, methods: list, out: str | os.PathLike, eval_cfg: EvalConfig = EvalConfig(),
-                  shard: tuple[int, int] = (1, 1), gt_voxel_size: float = 0.04, progress: bool = True) -> RunSummary:
+                  shard: tuple[int, int] = (1, 1), gt_voxel_size: float = 0.04, progress: bool = True,
+                  device: str = "cpu") -> RunSummary:
     """Run every method on the shard's scenes of `dataset` (anything with `.name`,
     `.scene_names` and `.load_scene(name) -> Scene`; `.root`, `.stride`, `.max_frames`
     where it has them). Rows of every scene, run or cached, come back in the summary;
-    each row says the split's size and the shard it was made in."""
+    each row says the split's size and the shard it was made in. `device` (cpu, cuda,
+    cuda:N) is where the GT preparation and the evaluation's re-fusions run."""
     out = Path(out)
     out.mkdir(parents=True, exist_ok=True)
     names = list(dataset.scene_names)
@@ -381,7 +240,7 @@ def run_benchmark(dataset, methods: list, out: str | os.PathLike, eval_cfg: Eval
         if not todo and not need_preview:
             continue
         try:
-            scene = _prepare_gt(scene, out, dataset.name, gt_voxel_size, notes)
+            scene = _prepare_gt(scene, out, dataset.name, gt_voxel_size, notes, device)
             scene.mesh()  # a corrupt GT mesh fails the scene here, once
         except Exception as e:  # noqa: BLE001 - GT that cannot be read or prepared fails this scene's rows only
             _fail_all(summary, todo, dataset.name, name, out, eval_cfg, row_extra,
@@ -391,7 +250,7 @@ def run_benchmark(dataset, methods: list, out: str | os.PathLike, eval_cfg: Eval
             _save_preview(out, dataset.name, name, scene, eval_cfg, fingerprint, notes)
         for m in todo:
             row = run_scene(m, scene, dataset.name, out, eval_cfg, progress=progress, notes=tuple(notes),
-                            key=keys[id(m)], row_extra=row_extra)
+                            key=keys[id(m)], row_extra=row_extra, device=device)
             summary.rows.append(row)
             summary.ran += 1
             summary.failed += row["status"] != "ok"

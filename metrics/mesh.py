@@ -77,7 +77,6 @@ class AtlasProtocol:
     down_sample: float = 0.02  # voxel down-sampling of both vertex sets (eval_mesh down_sample=.02)
     threshold: float = 0.05  # precision / recall distance (eval_mesh threshold=.05; supplement B)
     trim: bool = True  # False skips the re-fusion (raw predicted vertices)
-    device: str = "cpu"  # device of the re-fusion (cpu, cuda)
 
 
 @dataclass(frozen=True)
@@ -115,16 +114,17 @@ def _is_empty(mesh) -> bool:
     return mesh is None or len(getattr(mesh, "vertices", ())) == 0
 
 
-def atlas_points(pred_mesh, gt_mesh, cameras, protocol: AtlasProtocol) -> tuple[np.ndarray, np.ndarray]:
+def atlas_points(pred_mesh, gt_mesh, cameras, protocol: AtlasProtocol, device: str = "cpu") -> tuple[np.ndarray, np.ndarray]:
     """The two point sets the atlas protocol compares: vertices of the trimmed
-    prediction and of the GT mesh, both voxel down-sampled (N x 3, M x 3)."""
+    prediction (re-fused on `device`: cpu, cuda, cuda:N) and of the GT mesh, both voxel
+    down-sampled (N x 3, M x 3)."""
     gt = voxel_down_sample(np.asarray(gt_mesh.vertices, dtype=np.float64), protocol.down_sample)
     if _is_empty(pred_mesh):
         return np.zeros((0, 3)), gt
     if protocol.trim:
         pred_mesh = trim_by_refusion(
             pred_mesh, cameras, protocol.refuse_voxel, protocol.trunc_voxels,
-            protocol.depth_max, protocol.bounds_margin, protocol.device,
+            protocol.depth_max, protocol.bounds_margin, device,
         )
     pred = voxel_down_sample(np.asarray(pred_mesh.vertices, dtype=np.float64), protocol.down_sample)
     return pred, gt
@@ -149,6 +149,7 @@ def mesh_metrics(
     cameras: Sequence[tuple] | None = None,
     threshold: float | None = None,
     seed: int = 0,
+    device: str = "cpu",
     **options,
 ) -> dict:
     """Acc, Comp, Prec, Recall, F-score, Chamfer of a predicted mesh under a protocol.
@@ -157,7 +158,8 @@ def mesh_metrics(
     override its fields (e.g. down_sample=0.01). cameras: the evaluated cameras, a
     sequence of (K 3x3, cam_to_world 4x4, (H, W)); both protocols need them (the
     atlas one without trimming, trim=False, does not). threshold: None keeps the
-    protocol's 5 cm. seed: the surface sampling of the culled protocol.
+    protocol's 5 cm. seed: the surface sampling of the culled protocol. device: where
+    the atlas protocol's re-fusion runs (cpu, cuda, cuda:N; the culled one needs none).
     Returns the MESH_KEYS plus n_pred, n_gt (points compared) and protocol.
     """
     proto = make_protocol(protocol, **options)
@@ -169,7 +171,7 @@ def mesh_metrics(
     if isinstance(proto, AtlasProtocol):
         if proto.trim and not _is_empty(pred_mesh):
             check_cameras(cameras, "mesh_metrics(protocol='atlas')")
-        pred, gt = atlas_points(pred_mesh, gt_mesh, cameras, proto)
+        pred, gt = atlas_points(pred_mesh, gt_mesh, cameras, proto, device)
         out = point_metrics(pred, gt, proto.threshold)
     else:
         pred, gt, dropped = culled_points(pred_mesh, gt_mesh, cameras, proto, seed)

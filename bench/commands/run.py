@@ -162,7 +162,7 @@ def _run(args, names, shard, checkpoints, out: Path) -> tuple[int, Path, dict]:
             warnings.showwarning(w.message, w.category, w.filename, w.lineno)
     print(f"{dataset.name}: {len(dataset.scene_names)} scenes; methods: {', '.join(m.display_name for m in methods)}"
           + (f"; shard {shard[0]}/{shard[1]}" if shard != (1, 1) else ""), file=sys.stderr)
-    summary = run_benchmark(dataset, methods, out, eval_cfg, shard=shard, progress=not args.no_progress)
+    summary = run_benchmark(dataset, methods, out, eval_cfg, shard=shard, progress=not args.no_progress, device=args.device)
     report = write_report(out, renderer=args.renderer, skipped=skipped, pictures=not args.no_pictures)
     report["dataset"] = dataset.name
     print(f"ran {summary.ran}, cached {summary.skipped}, failed {summary.failed}; results in {out}/ "
