@@ -168,30 +168,22 @@ def _patch(path: Path, offset: int, fmt: str, value) -> None:
     path.write_bytes(bytes(data))
 
 
-def test_a_header_claiming_two_to_the_forty_frames_is_one_clear_error(tmp_path):
+@pytest.mark.parametrize("offset, fmt, value, match", [
+    # a header claiming 2**40 frames is one clear error
+    (_NFRAMES_AT, "<Q", 2**40, r"scene0008_00/scene0008_00.sens has a header claiming 1099511627776 "
+                               r"frames, but its \d+ bytes hold at most \d+"),
+    # a header with depth height 0 names the file
+    (_SIZES_AT + 12, "<I", 0, r"scene0008_00.sens \(header\) gives depth images of 0x16 \(HxW\)"),
+    # depth intrinsics with cx = -5000 (intrinsic_depth[0, 2], the third matrix, row-major) name the file
+    (_SIZES_AT - 8 - 2 * 64 + 4 * 2, "<f", -5000.0,
+     r"scene0008_00.sens \(depth intrinsics\) puts the principal point at \(cx, cy\) = \(-5000, 5.5\)"),
+], ids=["frames-2**40", "depth-height-0", "depth-cx-minus-5000"])
+def test_a_corrupt_header_field_is_one_clear_error_that_names_the_file(tmp_path, offset, fmt, value, match):
     p = tmp_path / "scans" / "scene0008_00" / "scene0008_00.sens"
     write_sens(p, n=2, bad=None)
-    _patch(p, _NFRAMES_AT, "<Q", 2**40)
-    with pytest.raises(DatasetError, match=r"scene0008_00/scene0008_00.sens has a header claiming 1099511627776 "
-                                           r"frames, but its \d+ bytes hold at most \d+"):
+    _patch(p, offset, fmt, value)
+    with pytest.raises(DatasetError, match=match):
         open_dataset("scannet-sens", tmp_path).load_scene("scene0008_00")
-
-
-def test_a_header_with_depth_height_zero_names_the_file(tmp_path):
-    p = tmp_path / "scans" / "scene0009_00" / "scene0009_00.sens"
-    write_sens(p, n=2, bad=None)
-    _patch(p, _SIZES_AT + 12, "<I", 0)  # depth height
-    with pytest.raises(DatasetError, match=r"scene0009_00.sens \(header\) gives depth images of 0x16 \(HxW\)"):
-        open_dataset("scannet-sens", tmp_path).load_scene("scene0009_00")
-
-
-def test_depth_intrinsics_with_cx_minus_5000_name_the_file(tmp_path):
-    p = tmp_path / "scans" / "scene0010_00" / "scene0010_00.sens"
-    write_sens(p, n=2, bad=None)
-    _patch(p, _SIZES_AT - 8 - 2 * 64 + 4 * 2, "<f", -5000.0)  # intrinsic_depth[0, 2], the third matrix, row-major
-    with pytest.raises(DatasetError, match=r"scene0010_00.sens \(depth intrinsics\) puts the principal point at "
-                                           r"\(cx, cy\) = \(-5000, 5.5\)"):
-        open_dataset("scannet-sens", tmp_path).load_scene("scene0010_00")
 
 
 def test_a_non_rigid_pose_names_the_file_and_the_frame(tmp_path):

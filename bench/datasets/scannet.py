@@ -21,7 +21,7 @@ from tqdm import tqdm
 
 from bench.datasets.base import Dataset, SceneFiles, check_frame_hw
 from bench.datasets.files import (
-    DatasetError, check_image_size, check_intrinsics_fit, image_hw, intrinsics_3x3, read_color, read_depth_png,
+    DatasetError, check_image_size, check_intrinsics_fit, image_hw, intrinsics_3x3, read_color, read_raw_depth_png,
     read_matrix, rigid_poses,
 )
 from bench.datasets.splits import resolve_split, select_scenes
@@ -186,6 +186,6 @@ def _load_frame(fid: str, *, who, scene_id, d, files, index, poses, color_hw, de
     crel, drel = f"{scene_id}/color/{files['color'][fid]}", f"{scene_id}/depth/{files['depth'][fid]}"
     color = read_color(d / "color" / files["color"][fid], who, crel)
     check_frame_hw(color, color_hw, who, crel, "colour")
-    depth = read_depth_png(d / "depth" / files["depth"][fid], who, drel, DEPTH_SHIFT_MM)
+    depth = read_raw_depth_png(d / "depth" / files["depth"][fid], who, drel, DEPTH_SHIFT_MM)
     check_frame_hw(depth, depth_hw, who, drel, "depth")
     return Frame(fid, color, depth, K_color, K_depth, poses[index[fid]].copy())

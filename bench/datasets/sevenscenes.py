@@ -22,7 +22,7 @@ from typing import Sequence
 import numpy as np
 
 from bench.datasets.base import Dataset, SceneFiles, check_frame_hw, safe_scene_name
-from bench.datasets.files import DatasetError, image_hw, read_color, read_depth_png, read_matrix, rigid_poses
+from bench.datasets.files import DatasetError, image_hw, read_color, read_raw_depth_png, read_matrix, rigid_poses
 from bench.datasets.splits import resolve_split, select_scenes
 from geometry.types import Frame
 
@@ -125,6 +125,6 @@ def _load_frame(fid: str, *, who, scene_id, d, color_name, index, poses, color_h
     crel, drel = f"{scene_id}/{color_name[fid]}", f"{scene_id}/frame-{fid}.depth.png"
     color = read_color(d / color_name[fid], who, crel)
     check_frame_hw(color, color_hw, who, crel, "colour")
-    depth = read_depth_png(d / f"frame-{fid}.depth.png", who, drel, cam.depth_shift, cam.depth_invalid)
+    depth = read_raw_depth_png(d / f"frame-{fid}.depth.png", who, drel, cam.depth_shift, cam.depth_invalid)
     check_frame_hw(depth, depth_hw, who, drel, "depth")
     return Frame(fid, color, depth, K_color.copy(), K.copy(), poses[index[fid]].copy())
