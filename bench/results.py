@@ -20,8 +20,8 @@ from reports.io import (  # noqa: F401 - re-exported: the store reads what it wr
 )
 from reports.layout import (  # noqa: F401 - re-exported
     ARTEFACTS, CAMERAS_FILE, DEPTH_DIR, FRAMES_FILE, GT_DEPTH_DIR, GT_MESH_FILE, MESH_FILE, METRICS_FILE, PREVIEWS,
-    RESERVED, TSDF_FILE, camera_record, cameras_document, depth_png, gt_cache_dir, gt_depth_png, iter_metrics_files, method_dir_name,
-    preview_dir, scene_dir,
+    RESERVED, TSDF_FILE, camera_record, cameras_document, depth_png, gt_cache_dir, gt_depth_png, iter_metrics_files,
+    method_dir_name, preview_dir, scene_dir,
 )
 
 
