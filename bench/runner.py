@@ -238,6 +238,7 @@ def run_benchmark(dataset, methods: list, out: str | os.PathLike, eval_cfg: Eval
                 todo.append(m)
         need_preview = not preview_is_current(out, dataset.name, name, fingerprint)
         if not todo and not need_preview:
+            _update_shared_depth(out, dataset.name, scene, eval_cfg)
             continue
         try:
             scene = _prepare_gt(scene, out, dataset.name, gt_voxel_size, notes, device)
@@ -254,7 +255,19 @@ def run_benchmark(dataset, methods: list, out: str | os.PathLike, eval_cfg: Eval
             summary.rows.append(row)
             summary.ran += 1
             summary.failed += row["status"] != "ok"
+        _update_shared_depth(out, dataset.name, scene, eval_cfg)
     return summary
+
+
+def _update_shared_depth(out: Path, dataset_name: str, scene, eval_cfg: EvalConfig) -> None:
+    """The scene's AbsRel on the pixels every own-depth method covers (bench.shared_depth),
+    once all methods have run on it; a failure costs that file (a warning), not the run."""
+    from bench.shared_depth import update_shared_depth
+
+    try:
+        update_shared_depth(out, dataset_name, scene, eval_cfg)
+    except Exception as e:  # noqa: BLE001 - e.g. an unreadable stored depth PNG
+        print(f"warning: {dataset_name}/{scene.name}: no shared-pixel depth scores ({_first_line(e)})", file=sys.stderr)
 
 
 def _fail_all(summary: RunSummary, methods, dataset_name: str, name: str, out: Path, eval_cfg: EvalConfig,

@@ -10,7 +10,7 @@ import numpy as np
 from PIL import Image
 
 from geometry.files import atomic_write, atomic_write_text  # noqa: F401 - the one atomic write, re-exported
-from reports.layout import iter_metrics_files
+from reports.layout import iter_metrics_files, shared_depth_path
 
 
 def write_text(path: str | os.PathLike, text: str) -> None:
@@ -52,25 +52,62 @@ def _from_json(value):
     return value
 
 
-def read_json(path: str | os.PathLike) -> dict:
+def read_json(path: str | os.PathLike, data: bytes | None = None) -> dict:
+    """A result file (or `data`, its bytes as already read) with inf/nan restored."""
     import json
 
     try:
-        return _from_json(json.loads(Path(path).read_text()))
+        return _from_json(json.loads(Path(path).read_bytes() if data is None else data))
     except (OSError, ValueError) as e:
         raise ValueError(f"{path}: cannot read result file ({e})") from e
+
+
+SHARED_COLUMNS = ("shared_abs_rel", "shared_pixels", "shared_methods")
+
+
+def _attach_shared(out, rows: list[tuple[dict, str]]) -> None:
+    """Give the rows of one results folder (row, sha1 of its metrics.json) their
+    shared-pixel depth columns from OUT/shared/<dataset>/<scene>/ (bench.shared_depth),
+    where that file is current: made from exactly the ok own-depth rows (depth_from
+    'method', its convention) the folder holds for that scene, as they are now."""
+    by_scene: dict[tuple, list[tuple[dict, str]]] = {}
+    for row, digest in rows:
+        by_scene.setdefault((row.get("dataset"), row["scene"]), []).append((row, digest))
+    for (dataset, scene), group in by_scene.items():
+        path = shared_depth_path(out, str(dataset), scene)
+        if not path.exists():
+            continue
+        try:
+            doc = read_json(path)
+        except ValueError:
+            continue
+        convention = doc.get("eval", {}).get("convention")
+        own = {r["method"]: (r, d) for r, d in group if r.get("status") == "ok" and r.get("depth_from") == "method"
+               and r.get("convention") == convention}
+        inputs = doc.get("inputs", {})
+        if set(own) != set(inputs) or any(own[m][1] != inputs[m] for m in own):
+            continue  # stale: a method ran again or joined since; the next run remakes it
+        for m, (r, _) in own.items():
+            r.update({k: v for k, v in doc.get("methods", {}).get(m, {}).items() if k in SHARED_COLUMNS})
 
 
 def load_rows(*outs: str | os.PathLike) -> list[dict]:
     """Every stored scene row under one or more results folders (shards of one run may
     write to one folder or to several). A (dataset, method, scene) seen twice keeps the
-    later folder's row. Each row gains `result_dir`, the folder of its artefacts."""
+    later folder's row. Each row gains `result_dir`, the folder of its artefacts, and
+    the shared-pixel depth columns (SHARED_COLUMNS) where a current file holds them."""
+    import hashlib
+
     rows: dict[tuple, dict] = {}
     for out in outs:
+        found = []
         for f in iter_metrics_files(out):
-            row = read_json(f).get("row")
+            data = f.read_bytes()
+            row = read_json(f, data).get("row")
             if not isinstance(row, dict) or "method" not in row or "scene" not in row:
                 raise ValueError(f"{f}: no result row (expected 'row' with 'method' and 'scene')")
-            row = dict(row, result_dir=str(f.parent))
+            found.append((dict(row, result_dir=str(f.parent)), hashlib.sha1(data).hexdigest()))
+        _attach_shared(out, found)
+        for row, _ in found:
             rows[(row.get("dataset"), row["method"], row["scene"])] = row
     return list(rows.values())

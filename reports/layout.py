@@ -11,6 +11,8 @@ their paths from here, so the two can never disagree.
         gt_depth/<frame>.png, gt_mesh.ply,   so that reports draw pictures without a dataset
         cameras.json
     OUT/gt/                                  the GT cache (bench.gt)
+    OUT/shared/<dataset>/<scene>/shared_depth.json   AbsRel of every own-depth method on the
+                                             pixels they all cover (bench.shared_depth)
     OUT/plots/                               figures of the reports
 
 A method name may hold a colon (`volumefusion:conv3d`), which some filesystems refuse:
@@ -36,8 +38,10 @@ ARTEFACTS = (MESH_FILE, TSDF_FILE, FRAMES_FILE)  # files of a scene besides metr
 PREVIEWS = "previews"
 PLOTS = "plots"
 GT_CACHE = "gt"
+SHARED = "shared"
+SHARED_DEPTH_FILE = "shared_depth.json"
 # folders under OUT that hold no method's results
-RESERVED = {PREVIEWS, PLOTS, GT_CACHE}
+RESERVED = {PREVIEWS, PLOTS, GT_CACHE, SHARED}
 
 # a row's 2D columns: `depth_from` ("method", "mesh" or "none") names the depth the
 # leaderboard shows; the columns of each depth carry its prefix (depth_abs_rel: the
@@ -64,6 +68,13 @@ def scene_dir(out: str | os.PathLike, method: str, scene: str) -> Path:
 def gt_cache_dir(out: str | os.PathLike, dataset: str) -> Path:
     """OUT/gt/<dataset>/: bench.gt's cache of GT TSDFs and meshes."""
     return Path(out) / GT_CACHE / dataset
+
+
+def shared_depth_path(out: str | os.PathLike, dataset: str, scene: str) -> Path:
+    """OUT/shared/<dataset>/<scene>/shared_depth.json: {schema, dataset, scene, eval,
+    inputs: {method: sha1 of its metrics.json}, methods: {method: {shared_abs_rel,
+    shared_pixels, shared_methods}}} (bench.shared_depth)."""
+    return Path(out) / SHARED / dataset / scene / SHARED_DEPTH_FILE
 
 
 def depth_png(result_dir: str | os.PathLike, frame_id: str) -> Path:

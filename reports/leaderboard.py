@@ -31,6 +31,8 @@ COLUMNS = [
 ]
 # the leaderboard's 2D columns: each row's figure of the depth its `depth_from` names
 BOARD_DEPTH_KEYS = ("abs_rel", "completeness", "abs_diff", "sq_rel", "rmse")
+# per scene: AbsRel on the pixels that every method scoring its own depth covers, their count
+SHARED_KEYS = ("shared_abs_rel", "shared_pixels", "shared_methods")
 CI_KEYS = ("fscore", "abs_rel")  # the bootstrap interval goes with these
 BOOTSTRAP_SAMPLES = 2000
 CI_LEVEL = 0.95
@@ -54,7 +56,8 @@ def scene_frame(rows: list[dict]) -> pd.DataFrame:
             df[col] = "" if col != "depth_from" else "none"
     df[["dataset", "protocol", "convention"]] = df[["dataset", "protocol", "convention"]].fillna("")
     depth_cols = [f"{p}{k}" for p in DEPTH_COLUMN_PREFIX.values() for k in BOARD_DEPTH_KEYS]
-    keys = [c[1] for c in COLUMNS if c[1] not in BOARD_DEPTH_KEYS] + depth_cols + ["seconds", "peak_mb", "split_scenes"]
+    keys = [c[1] for c in COLUMNS if c[1] not in BOARD_DEPTH_KEYS] + depth_cols + list(SHARED_KEYS) + \
+        ["seconds", "peak_mb", "split_scenes"]
     for key in keys:
         if key not in df:
             df[key] = np.nan
@@ -97,7 +100,9 @@ def leaderboard_frame(df: pd.DataFrame) -> pd.DataFrame:
     """One row per (dataset, protocol, convention, method): scene means of the paper's
     columns over ok scenes, seconds per scene (mean), peak memory (max), bootstrap CIs;
     `complete`: an ok row on every scene of the table (only those are ranked);
-    `table_scenes` / `split_scenes`: scenes in the table / in the split the rows were run on."""
+    `table_scenes` / `split_scenes`: scenes in the table / in the split the rows were run on;
+    `shared_abs_rel` (scene mean) and `shared_pixels` (sum over those scenes): AbsRel on the
+    pixels every own-depth method of a scene covers, where the rows have it."""
     out = []
     table_scenes = df.groupby(GROUP, sort=True)["scene"].nunique()
     split = df.groupby(GROUP, sort=True)["split_scenes"].max()
@@ -120,6 +125,10 @@ def leaderboard_frame(df: pd.DataFrame) -> pd.DataFrame:
         for key in CI_KEYS:
             r[f"{key}_ci_low"], r[f"{key}_ci_high"] = bootstrap_ci(column(ok, key).to_numpy())
         r["depth_from"] = _depth_from(ok["depth_from"]) if len(ok) else "none"
+        # AbsRel on the pixels every own-depth method of a scene covers (bench.shared_depth)
+        shared = ok["shared_abs_rel"].replace([np.inf, -np.inf], np.nan)
+        r["shared_abs_rel"] = float(shared.mean()) if shared.notna().any() else float("nan")
+        r["shared_pixels"] = int(ok.loc[shared.notna(), "shared_pixels"].sum()) if shared.notna().any() else 0
         r["seconds_per_scene"] = float(ok["seconds"].mean()) if ok["seconds"].notna().any() else float("nan")
         r["peak_mb"] = float(ok["peak_mb"].max()) if ok["peak_mb"].notna().any() else float("nan")
         out.append(r)

@@ -1,0 +1,125 @@
+"""AbsRel on the pixels every depth method covers: a post-pass over one scene's stored results.
+
+A method's own AbsRel is averaged over the pixels it predicts: a filtered plane sweep is
+scored on a third of the GT pixels, a dense network on most of them, so their AbsRel
+columns are not over the same pixels. After every method has run on a scene, this pass
+takes the methods whose 2D columns score their own depth maps (`depth_from` = method)
+and whose row on the scene is ok, and scores each of them again on the shared pixels:
+those where the GT is valid (0 < gt < max_depth) and every one of those methods has a
+depth. The depths are the stored ones (OUT/<method>/<scene>/depth/<frame>.png: the own
+depth resampled to the GT depth camera by the per-method evaluation, in millimetres), so
+a method scored alone gets its own AbsRel back to within the millimetre rounding.
+
+Per method: `shared_abs_rel` (the mean over evaluated frames of each frame's AbsRel on
+its shared pixels, aggregated as the per-method AbsRel column is; frames with no shared
+pixel skipped), `shared_pixels` (shared pixels over the scene's evaluated frames, the
+same for every method of the scene) and `shared_methods` (how many methods share them).
+They go to OUT/shared/<dataset>/<scene>/shared_depth.json (reports.layout), written
+atomically with the digest of every metrics.json they were made from: a method that
+runs again makes the file stale, the next run remakes it, and a report drops a stale one
+(reports.io.load_rows), so no method's metrics.json is ever rewritten.
+"""
+from __future__ import annotations
+
+import hashlib
+from pathlib import Path
+
+import numpy as np
+
+from bench.evaluate import EvalConfig, eval_frame_indices
+from bench.results import depth_png, read_depth_png, read_json, write_json
+from reports.layout import METRICS_FILE, RESERVED, shared_depth_path
+
+SCHEMA = 1
+
+
+def metrics_digest(path: str | Path) -> str:
+    """sha1 of a metrics.json's bytes: what a shared-depth file was made from."""
+    return hashlib.sha1(Path(path).read_bytes()).hexdigest()
+
+
+def participants(out: str | Path, dataset_name: str, scene_name: str, convention: str) -> dict[str, Path]:
+    """method -> its result folder, for the ok rows of `scene_name` in `dataset_name` with
+    `convention` whose 2D columns score the method's own depth (depth_from 'method')."""
+    found = {}
+    for method_dir in sorted(p for p in Path(out).iterdir() if p.is_dir() and p.name not in RESERVED):
+        f = method_dir / scene_name / METRICS_FILE
+        if not f.exists():
+            continue
+        try:
+            row = read_json(f).get("row", {})
+        except ValueError:
+            continue
+        if (row.get("status") == "ok" and row.get("depth_from") == "method" and row.get("dataset") == dataset_name
+                and row.get("convention") == convention and "method" in row):
+            found[row["method"]] = f.parent
+    return found
+
+
+def shared_depth_scores(gt_by_frame: dict[str, np.ndarray], preds: dict[str, dict[str, np.ndarray]],
+                        convention: str = "supplement", max_depth: float = 10.0) -> dict[str, dict]:
+    """The shared-pixel scores of several methods on one scene.
+
+    gt_by_frame: frame id -> H x W GT depth (m); preds: method -> {frame id -> H x W depth
+    (m, 0 = none) at the GT camera}; a frame a method lacks has no shared pixel. Returns
+    method -> {shared_abs_rel, shared_pixels, shared_methods}.
+    """
+    from metrics.aggregate import scene_mean
+    from metrics.depth import depth_metrics
+
+    rows: dict[str, list[dict]] = {m: [] for m in preds}
+    for fid, gt in gt_by_frame.items():
+        maps = {}
+        for m, by_frame in preds.items():
+            d = by_frame.get(fid)
+            if d is None:
+                d = np.zeros(gt.shape, np.float32)
+            if d.shape != gt.shape:
+                raise ValueError(f"shared depth: {m}'s depth of frame {fid} is {d.shape}, the GT's {gt.shape}")
+            maps[m] = d
+        shared = np.logical_and.reduce([np.isfinite(d) & (d > 0) for d in maps.values()])
+        for m, d in maps.items():
+            # depth_metrics scores the pixels with a valid GT and a prediction: the shared ones
+            rows[m].append(depth_metrics(np.where(shared, d, 0.0), gt, convention, max_depth))
+    out = {}
+    for m, r in rows.items():
+        scene = scene_mean(r)
+        out[m] = {"shared_abs_rel": scene["abs_rel"], "shared_pixels": int(scene["n_valid"]),
+                  "shared_methods": len(preds)}
+    return out
+
+
+def _eval_settings(cfg: EvalConfig) -> dict:
+    return {"convention": cfg.convention, "max_depth": cfg.max_depth, "frame_stride": cfg.frame_stride}
+
+
+def update_shared_depth(out: str | Path, dataset_name: str, scene, eval_cfg: EvalConfig) -> dict | None:
+    """(Re)make OUT/shared/<dataset>/<scene>/shared_depth.json when its inputs changed;
+    returns its content (None: no method with own depth on the scene, the file removed).
+    `scene` supplies the GT depth of the evaluated frames."""
+    path = shared_depth_path(out, dataset_name, scene.name)
+    found = participants(out, dataset_name, scene.name, eval_cfg.convention)
+    if not found:
+        path.unlink(missing_ok=True)
+        return None
+    inputs = {m: metrics_digest(d / METRICS_FILE) for m, d in found.items()}
+    settings = _eval_settings(eval_cfg)
+    if path.exists():
+        try:
+            stored = read_json(path)
+        except ValueError:
+            stored = {}
+        if stored.get("schema") == SCHEMA and stored.get("inputs") == inputs and stored.get("eval") == settings:
+            return stored
+    gt, preds = {}, {m: {} for m in found}
+    for i in eval_frame_indices(scene, eval_cfg):
+        frame = scene.frame(i)
+        gt[frame.frame_id] = frame.depth
+        for m, d in found.items():
+            p = depth_png(d, frame.frame_id)
+            if p.exists():
+                preds[m][frame.frame_id] = read_depth_png(p)
+    doc = {"schema": SCHEMA, "dataset": dataset_name, "scene": scene.name, "eval": settings, "inputs": inputs,
+           "methods": shared_depth_scores(gt, preds, eval_cfg.convention, eval_cfg.max_depth)}
+    write_json(path, doc)
+    return doc
