@@ -14,6 +14,7 @@ their paths from here, so the two can never disagree.
     OUT/shared/<dataset>/<scene>/shared_depth.json   AbsRel of every own-depth method on the
                                              pixels they all cover (bench.shared_depth)
     OUT/plots/                               figures of the reports
+    OUT/leaderboard.md, leaderboard.csv, scenes.csv, report.md, report.html
 
 A method name may hold a colon (`volumefusion:conv3d`), which some filesystems refuse:
 its folder replaces ':' by '+' (`volumefusion+conv3d`); `metrics.json` keeps the real name.
@@ -34,6 +35,13 @@ TSDF_FILE = "tsdf.npz"
 FRAMES_FILE = "frames.csv"
 DEPTH_DIR = "depth"
 ARTEFACTS = (MESH_FILE, TSDF_FILE, FRAMES_FILE)  # files of a scene besides metrics.json and depth/
+
+# the reports, at the top of OUT
+LEADERBOARD_MD = "leaderboard.md"
+LEADERBOARD_CSV = "leaderboard.csv"
+SCENES_CSV = "scenes.csv"
+REPORT_MD = "report.md"
+REPORT_HTML = "report.html"
 
 PREVIEWS = "previews"
 PLOTS = "plots"

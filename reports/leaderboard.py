@@ -13,7 +13,7 @@ from __future__ import annotations
 import numpy as np
 import pandas as pd
 
-from reports.layout import DEPTH_COLUMN_PREFIX
+from reports.layout import DEPTH_COLUMN_PREFIX, LEADERBOARD_CSV, LEADERBOARD_MD, SCENES_CSV
 
 # (header, row key, higher is better) in the paper's order (Table 1)
 COLUMNS = [
@@ -206,11 +206,11 @@ def write_leaderboard(rows: list[dict], out) -> tuple[pd.DataFrame, pd.DataFrame
     df = scene_frame(rows)
     if df.empty:
         md = "No results yet.\n"
-        write_text(out / "leaderboard.md", md)
+        write_text(out / LEADERBOARD_MD, md)
         return df, pd.DataFrame(), md
     board = leaderboard_frame(df)
     md = markdown_tables(board)
-    write_text(out / "leaderboard.md", "# Leaderboard\n\n" + md)
-    write_text(out / "leaderboard.csv", board.to_csv(index=False))
-    write_text(out / "scenes.csv", df.drop(columns=["result_dir"], errors="ignore").to_csv(index=False))
+    write_text(out / LEADERBOARD_MD, "# Leaderboard\n\n" + md)
+    write_text(out / LEADERBOARD_CSV, board.to_csv(index=False))
+    write_text(out / SCENES_CSV, df.drop(columns=["result_dir"], errors="ignore").to_csv(index=False))
     return df, board, md

@@ -11,6 +11,7 @@ import pandas as pd
 
 from reports.html import markdown_page
 from reports.io import load_rows, write_text
+from reports.layout import REPORT_HTML, REPORT_MD
 from reports.leaderboard import CI_LEVEL, md_cell, write_leaderboard
 from reports.plots import make_plots
 
@@ -102,6 +103,6 @@ def write_report(out: str | os.PathLike, *more: str | os.PathLike, renderer: str
         parts.append(pictures_md)
     parts.append("Per scene: scenes.csv. Per method and scene: `<method>/<scene>/metrics.json` (with frames.csv).\n")
     text = "\n".join(parts)
-    write_text(out / "report.md", text)
-    write_text(out / "report.html", markdown_page(text, "reconbench report"))
+    write_text(out / REPORT_MD, text)
+    write_text(out / REPORT_HTML, markdown_page(text, "reconbench report"))
     return {"leaderboard_md": md, "figures": plots["figures"], "scenes": plots["scenes"], "notes": notes, "rows": rows}

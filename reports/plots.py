@@ -19,7 +19,9 @@ import pandas as pd  # noqa: E402
 
 from reports.io import atomic_write, read_depth_png  # noqa: E402
 from reports.leaderboard import column  # noqa: E402
-from reports.layout import GT_MESH_FILE, MESH_FILE, depth_png, gt_depth_png, preview_folders, read_preview_cameras  # noqa: E402
+from reports.layout import (  # noqa: E402
+    GT_MESH_FILE, MESH_FILE, PLOTS, depth_png, gt_depth_png, preview_folders, read_preview_cameras,
+)
 
 
 
@@ -197,7 +199,7 @@ def make_plots(df: pd.DataFrame, out: Path, renderer: str = "raycast", more: lis
     import time
 
     out = Path(out)
-    plots = out / "plots"
+    plots = out / PLOTS
     figures, notes, scenes = [], [], {}
     if df.empty:
         return {"figures": figures, "notes": ["no rows: no plots"], "scenes": scenes}
