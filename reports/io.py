@@ -62,6 +62,22 @@ def read_json(path: str | os.PathLike, data: bytes | None = None) -> dict:
         raise ValueError(f"{path}: cannot read result file ({e})") from e
 
 
+def upgrade_row(row: dict) -> dict:
+    """A row as this version names its columns. Rows written before `depth_from` (they
+    have `depth_source`) held the own depth's figures unprefixed (abs_rel, ..., n_valid);
+    they become depth_abs_rel, ..., so that an old results folder reports the same
+    numbers as before, not the mesh's. n_gt stays: the mesh metrics overwrote it there."""
+    if "depth_source" not in row or "depth_from" in row:
+        return row
+    from metrics.depth import DEPTH_KEYS
+
+    own = [*DEPTH_KEYS, "completeness"]
+    renamed = set(own) | {f"{k}_pooled" for k in own} | {"n_valid", "n_frames"}
+    out = {(f"depth_{k}" if k in renamed else k): v for k, v in row.items() if k != "depth_source"}
+    out["depth_from"] = row["depth_source"]
+    return out
+
+
 SHARED_COLUMNS = ("shared_abs_rel", "shared_pixels", "shared_methods")
 
 
@@ -106,7 +122,7 @@ def load_rows(*outs: str | os.PathLike) -> list[dict]:
             row = read_json(f, data).get("row")
             if not isinstance(row, dict) or "method" not in row or "scene" not in row:
                 raise ValueError(f"{f}: no result row (expected 'row' with 'method' and 'scene')")
-            found.append((dict(row, result_dir=str(f.parent)), hashlib.sha1(data).hexdigest()))
+            found.append((dict(upgrade_row(row), result_dir=str(f.parent)), hashlib.sha1(data).hexdigest()))
         _attach_shared(out, found)
         for row, _ in found:
             rows[(row.get("dataset"), row["method"], row["scene"])] = row

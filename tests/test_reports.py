@@ -8,6 +8,7 @@ import trimesh
 
 from bench.cli import main
 from bench.results import SceneResult, write_mesh
+from reports.io import load_rows
 from reports.leaderboard import bootstrap_ci, leaderboard_frame, scene_frame
 from reports.page import write_report
 
@@ -171,3 +172,16 @@ def test_a_label_with_a_line_break_and_a_bar_keeps_the_table_whole(tmp_path):
     cells = {len(line.replace("\\|", "").split("|")) for line in lines}
     assert len(cells) == 1  # every line has as many cells as the header
     assert any(line.startswith("| evil \\| injected \\| row |") for line in lines)
+
+
+def test_rows_written_before_depth_from_report_their_own_depth_as_before(tmp_path):
+    """An old metrics.json: depth_source, the own depth's figures unprefixed."""
+    old = row("old", "s0", abs_rel=0.10, completeness=0.3, abs_rel_pooled=0.11, n_valid=7, mesh_abs_rel=0.5,
+              depth_source="method", fscore=0.5)
+    store(tmp_path, [old])
+    (r,) = load_rows(tmp_path)
+    assert (r["depth_from"], r["depth_abs_rel"], r["depth_completeness"]) == ("method", 0.10, 0.3)
+    assert (r["depth_abs_rel_pooled"], r["depth_n_valid"], r["mesh_abs_rel"]) == (0.11, 7, 0.5)
+    assert "abs_rel" not in r and "depth_source" not in r
+    board = leaderboard_frame(scene_frame([r])).set_index("method")
+    assert board.loc["old", "abs_rel"] == pytest.approx(0.10) and board.loc["old", "depth_from"] == "method"
