@@ -20,7 +20,7 @@ import pandas as pd  # noqa: E402
 from reports.io import atomic_write, read_depth_png  # noqa: E402
 from reports.leaderboard import column  # noqa: E402
 from reports.layout import (  # noqa: E402
-    GT_MESH_FILE, MESH_FILE, PLOTS, depth_png, gt_depth_png, preview_folders, read_preview_cameras,
+    GT_MESH_FILE, MESH_FILE, METRICS_FILE, PLOTS, depth_png, gt_depth_png, preview_folders, read_preview_cameras,
 )
 
 
@@ -266,7 +266,7 @@ def _pictures_key(rows: pd.DataFrame, folder: Path, renderer: str) -> str:
             return None
 
     key = {"renderer": renderer,
-           "rows": sorted([str(r["method"]), stat(Path(r["result_dir"]) / "metrics.json")] for _, r in rows.iterrows()),
+           "rows": sorted([str(r["method"]), stat(Path(r["result_dir"]) / METRICS_FILE)] for _, r in rows.iterrows()),
            "preview": [[p.relative_to(folder).as_posix(), stat(p)] for p in sorted(folder.rglob("*")) if p.is_file()]}
     return json.dumps(key, sort_keys=True)
 
