@@ -1,0 +1,25 @@
+"""The one --device reaches the GT preparation and the atlas protocol's re-fusion
+(no CUDA needed: both are replaced by recorders)."""
+from bench.runner import run_benchmark
+from test_runner import GTMesh, PlaneDataset
+
+
+def test_the_run_device_reaches_gt_preparation_and_the_atlas_trim(tmp_path, monkeypatch):
+    import bench.gt
+    import metrics.mesh
+
+    seen = {}
+
+    def attach_gt(scene, cache_dir, voxel_size=0.04, device="cpu", **kw):
+        seen["gt"] = device
+        return scene
+
+    def trim(mesh, cameras, voxel, trunc, depth_max, margin, device="cpu"):
+        seen["trim"] = device
+        return mesh
+
+    monkeypatch.setattr(bench.gt, "attach_gt", attach_gt)
+    monkeypatch.setattr(metrics.mesh, "trim_by_refusion", trim)
+    row = run_benchmark(PlaneDataset(), [GTMesh()], tmp_path, progress=False, device="cuda:7").rows[0]
+    assert row["status"] == "ok", row["error"]
+    assert seen == {"gt": "cuda:7", "trim": "cuda:7"}
