@@ -1,36 +1,20 @@
-"""Small file helpers the reports and the result store share: atomic writes (temp file
-and rename, so a crash never leaves half a file) and reading stored depth PNGs and meshes."""
+"""Small file helpers the reports and the result store share: atomic writes (the one
+`geometry.files.atomic_write`: temp file and rename, so a crash never leaves half a file)
+and reading stored depth PNGs, meshes and result rows."""
 from __future__ import annotations
 
 import os
-import tempfile
 from pathlib import Path
 
 import numpy as np
 from PIL import Image
 
-
-_UMASK = os.umask(0)
-os.umask(_UMASK)
-
-
-def atomic_write(path: str | os.PathLike, write) -> None:
-    """write(binary file object) into a temp file beside `path`, then rename it over `path`."""
-    path = Path(path)
-    path.parent.mkdir(parents=True, exist_ok=True)
-    fd, tmp = tempfile.mkstemp(dir=path.parent, prefix=f".{path.name}.", suffix=".tmp")
-    try:
-        with os.fdopen(fd, "wb") as f:
-            write(f)
-        os.chmod(tmp, 0o666 & ~_UMASK)  # mkstemp makes 0600; results are for sharing
-        os.replace(tmp, path)
-    except BaseException:
-        Path(tmp).unlink(missing_ok=True)
-        raise
+from geometry.files import atomic_write, atomic_write_text  # noqa: F401 - the one atomic write, re-exported
+from reports.layout import iter_metrics_files, shared_depth_path
 
 
 def write_text(path: str | os.PathLike, text: str) -> None:
-    atomic_write(path, lambda f: f.write(text.encode("utf-8")))
+    atomic_write_text(path, text)
 
 
 def read_depth_png(path: str | os.PathLike) -> np.ndarray:
@@ -57,11 +41,6 @@ def read_mesh(path: str | os.PathLike):
 
 # ---------------------------------------------------------------- result rows
 
-METRICS_FILE = "metrics.json"
-# folders under OUT that hold no method's results
-RESERVED = {"previews", "plots", "gt"}
-
-
 def _from_json(value):
     """JSON has no inf/nan: the store writes them as the strings 'inf', '-inf', 'nan'."""
     if isinstance(value, dict):
@@ -73,37 +52,78 @@ def _from_json(value):
     return value
 
 
-def read_json(path: str | os.PathLike) -> dict:
+def read_json(path: str | os.PathLike, data: bytes | None = None) -> dict:
+    """A result file (or `data`, its bytes as already read) with inf/nan restored."""
     import json
 
     try:
-        return _from_json(json.loads(Path(path).read_text()))
+        return _from_json(json.loads(Path(path).read_bytes() if data is None else data))
     except (OSError, ValueError) as e:
         raise ValueError(f"{path}: cannot read result file ({e})") from e
 
 
-def iter_metrics_files(out: str | os.PathLike):
-    """OUT/<method>/<scene>/metrics.json, sorted."""
-    out = Path(out)
-    if not out.is_dir():
-        raise FileNotFoundError(f"{out}: no such results folder")
-    for method_dir in sorted(p for p in out.iterdir() if p.is_dir() and p.name not in RESERVED):
-        for scene in sorted(p for p in method_dir.iterdir() if p.is_dir()):
-            f = scene / METRICS_FILE
-            if f.exists():
-                yield f
+def upgrade_row(row: dict) -> dict:
+    """A row as this version names its columns. Rows written before `depth_from` (they
+    have `depth_source`) held the own depth's figures unprefixed (abs_rel, ..., n_valid);
+    they become depth_abs_rel, ..., so that an old results folder reports the same
+    numbers as before, not the mesh's. n_gt stays: the mesh metrics overwrote it there."""
+    if "depth_source" not in row or "depth_from" in row:
+        return row
+    from metrics.depth import DEPTH_KEYS
+
+    own = [*DEPTH_KEYS, "completeness"]
+    renamed = set(own) | {f"{k}_pooled" for k in own} | {"n_valid", "n_frames"}
+    out = {(f"depth_{k}" if k in renamed else k): v for k, v in row.items() if k != "depth_source"}
+    out["depth_from"] = row["depth_source"]
+    return out
+
+
+SHARED_COLUMNS = ("shared_abs_rel", "shared_pixels", "shared_methods")
+
+
+def _attach_shared(out, rows: list[tuple[dict, str]]) -> None:
+    """Give the rows of one results folder (row, sha1 of its metrics.json) their
+    shared-pixel depth columns from OUT/shared/<dataset>/<scene>/ (bench.shared_depth),
+    where that file is current: made from exactly the ok own-depth rows (depth_from
+    'method', its convention) the folder holds for that scene, as they are now."""
+    by_scene: dict[tuple, list[tuple[dict, str]]] = {}
+    for row, digest in rows:
+        by_scene.setdefault((row.get("dataset"), row["scene"]), []).append((row, digest))
+    for (dataset, scene), group in by_scene.items():
+        path = shared_depth_path(out, str(dataset), scene)
+        if not path.exists():
+            continue
+        try:
+            doc = read_json(path)
+        except ValueError:
+            continue
+        convention = doc.get("eval", {}).get("convention")
+        own = {r["method"]: (r, d) for r, d in group if r.get("status") == "ok" and r.get("depth_from") == "method"
+               and r.get("convention") == convention}
+        inputs = doc.get("inputs", {})
+        if set(own) != set(inputs) or any(own[m][1] != inputs[m] for m in own):
+            continue  # stale: a method ran again or joined since; the next run remakes it
+        for m, (r, _) in own.items():
+            r.update({k: v for k, v in doc.get("methods", {}).get(m, {}).items() if k in SHARED_COLUMNS})
 
 
 def load_rows(*outs: str | os.PathLike) -> list[dict]:
     """Every stored scene row under one or more results folders (shards of one run may
     write to one folder or to several). A (dataset, method, scene) seen twice keeps the
-    later folder's row. Each row gains `result_dir`, the folder of its artefacts."""
+    later folder's row. Each row gains `result_dir`, the folder of its artefacts, and
+    the shared-pixel depth columns (SHARED_COLUMNS) where a current file holds them."""
+    import hashlib
+
     rows: dict[tuple, dict] = {}
     for out in outs:
+        found = []
         for f in iter_metrics_files(out):
-            row = read_json(f).get("row")
+            data = f.read_bytes()
+            row = read_json(f, data).get("row")
             if not isinstance(row, dict) or "method" not in row or "scene" not in row:
                 raise ValueError(f"{f}: no result row (expected 'row' with 'method' and 'scene')")
-            row = dict(row, result_dir=str(f.parent))
+            found.append((dict(upgrade_row(row), result_dir=str(f.parent)), hashlib.sha1(data).hexdigest()))
+        _attach_shared(out, found)
+        for row, _ in found:
             rows[(row.get("dataset"), row["method"], row["scene"])] = row
     return list(rows.values())
