@@ -4,32 +4,61 @@ Override order (later wins): the dataclass defaults < the YAML file (or a dict, 
 instance) < `key=value` pairs (`--set a.b=value` on the CLI). YAML is read with
 `yaml.safe_load`: a config from a stranger never runs code. It lives in methods/ because
 methods load their own configs and may not import bench/; the harness uses it too.
+
+The shipped YAML files are package data of `methods` (methods/configs/, read through
+importlib.resources, so an installed wheel has them as an editable install does). Each
+holds only what differs from its dataclass's defaults: a value has one home.
 """
 from __future__ import annotations
 
 import dataclasses
 import typing
+from importlib.resources import files
 from pathlib import Path
 
 import yaml
 
-REPO_ROOT = Path(__file__).resolve().parents[1]
-CONFIG_DIR = REPO_ROOT / "configs"
+if typing.TYPE_CHECKING:
+    from importlib.abc import Traversable
+
+CONFIG_PACKAGE = "methods"  # the shipped configs are its package data, under configs/
 
 
 class ConfigError(ValueError):
     pass
 
 
-def resolve_config_path(path: str | Path) -> Path:
-    """A config given by path, or by name relative to the shipped `configs/` folder."""
+def shipped_configs() -> Traversable:
+    """The folder of the shipped YAML configs (methods/configs/, in a wheel or a clone)."""
+    return files(CONFIG_PACKAGE) / "configs"
+
+
+def shipped_config_names() -> list[str]:
+    """Every shipped config by the name `--config` takes ('volumefusion/cpu.yaml', ...)."""
+    out = []
+
+    def walk(folder: Traversable, prefix: str) -> None:
+        for item in folder.iterdir():
+            if item.is_dir():
+                walk(item, f"{prefix}{item.name}/")
+            elif item.name.endswith(".yaml"):
+                out.append(prefix + item.name)
+
+    walk(shipped_configs(), "")
+    return sorted(out)
+
+
+def resolve_config_path(path: str | Path) -> Path | Traversable:
+    """A config given by path, or by name relative to the shipped configs
+    ('volumefusion/cpu.yaml')."""
     p = Path(path)
     if p.exists():
         return p
-    q = CONFIG_DIR / p
-    if q.exists():
+    q = shipped_configs().joinpath(*p.parts)
+    if q.is_file():
         return q
-    raise ConfigError(f"config file not found: {path} (looked here and under {CONFIG_DIR})")
+    raise ConfigError(f"config file not found: {path} (looked here and among the shipped configs: "
+                      f"{', '.join(shipped_config_names())})")
 
 
 def _coerce(tp, value, where: str):
@@ -99,8 +128,8 @@ def _merge(base: dict, extra: dict) -> dict:
 
 
 def load_config(cls, path=None, overrides: typing.Sequence[str] = ()):
-    """Defaults of `cls` < `path` (a YAML path or name under configs/, a dict, or an
-    instance of cls) < overrides like 'stage1.depth_planes=32'."""
+    """Defaults of `cls` < `path` (a YAML path or the name of a shipped config, a dict, or
+    an instance of cls) < overrides like 'stage1.depth_planes=32'."""
     data = dataclasses.asdict(cls())
     where = cls.__name__
     if isinstance(path, cls):

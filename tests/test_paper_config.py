@@ -1,13 +1,18 @@
-"""configs/volumefusion/paper.yaml is the contract with the paper: every value the paper
-gives is held here with the section that gives it (docs/paper-readings.md has the readings),
-every other field is labelled "ours", and the dataclass defaults are that file."""
+"""The shipped volumefusion/paper.yaml is the contract with the paper: every value the
+paper gives is held here with the section that gives it (docs/paper-readings.md has the
+readings), and each equals the dataclass default it restates (the defaults are the paper's
+settings: paper.yaml overrides nothing). Every other field of the stages is labelled "ours"
+where it is defined, in methods/volumefusion/config.py."""
+import inspect
 import re
-from dataclasses import asdict
+from dataclasses import asdict, fields
 
-from methods.config import CONFIG_DIR, load_config
-from methods.volumefusion.config import VolumeFusionConfig
+import yaml
 
-PAPER_YAML = CONFIG_DIR / "volumefusion" / "paper.yaml"
+from methods.config import load_config, shipped_configs
+from methods.volumefusion.config import Stage1Config, Stage2Config, VolumeFusionConfig
+
+PAPER_YAML = shipped_configs() / "volumefusion" / "paper.yaml"
 
 # field: (the paper's value, where the paper gives it); "supplement C" is its implementation
 # and training scheme, "supplement D" the discrete kernel rotation
@@ -52,22 +57,51 @@ def yaml_labels() -> dict[str, str]:
     return out
 
 
-def test_paper_yaml_sets_every_value_the_paper_gives_and_labels_the_rest_ours():
+def dataclass_labels(cls) -> dict[str, str]:
+    """{field: its comment} in the source of a config dataclass: the comment on the field's
+    line, else the comment lines just above it."""
+    out, above = {}, []
+    for line in inspect.getsource(cls).splitlines():
+        comment = re.match(r"^\s*#\s*(.*)$", line)
+        if comment:
+            above.append(comment.group(1))
+            continue
+        field = re.match(r"^    (\w+): [^=]+=[^#]*(?:#\s*(.*))?$", line)
+        if field:
+            out[field.group(1)] = field.group(2) or " ".join(above)
+        above = []
+    return out
+
+
+def test_paper_yaml_sets_every_value_the_paper_gives_and_nothing_else():
     cfg = load_config(VolumeFusionConfig, "volumefusion/paper.yaml")
     for key, (value, where) in PAPER.items():
         section, name = key.split(".")
         assert getattr(getattr(cfg, section), name) == value, f"{key}: paper {value} ({where})"
     labels = yaml_labels()
-    unlabelled = [k for k, c in labels.items() if not c.startswith(("paper: ", "ours: "))]
-    assert not unlabelled, f"paper.yaml fields without a 'paper: ' / 'ours: ' label: {unlabelled}"
-    # "paper" exactly where the paper gives the value, and with the section that gives it
-    assert {k for k, c in labels.items() if c.startswith("paper")} == set(PAPER)
+    # exactly the values the paper gives, each labelled "paper" with the section that gives it
+    assert set(labels) == set(PAPER)
     for key, (_, where) in PAPER.items():
-        assert where in labels[key], f"{key}: its label should cite {where}: {labels[key]!r}"
+        assert labels[key].startswith("paper: ") and where in labels[key], f"{key}: its label should cite {where}: {labels[key]!r}"
+
+
+def test_every_stage_field_is_labelled_paper_or_ours_where_it_is_defined():
+    for section, cls in (("stage1", Stage1Config), ("stage2", Stage2Config)):
+        labels = dataclass_labels(cls)
+        assert set(labels) == {f.name for f in fields(cls)}
+        unlabelled = [k for k, c in labels.items() if not c.startswith(("paper: ", "ours: "))]
+        assert not unlabelled, f"{cls.__name__} fields without a 'paper: ' / 'ours: ' label: {unlabelled}"
+        paper = {f"{section}.{k}" for k, c in labels.items() if c.startswith("paper")}
+        assert paper == {k for k in PAPER if k.startswith(section + ".")}
 
 
 def test_the_dataclass_defaults_are_paper_yaml():
     # one source of truth: a default that disagreed (y-up volume sizes on a z-up grid) fails here
     assert asdict(VolumeFusionConfig()) == asdict(load_config(VolumeFusionConfig, "volumefusion/paper.yaml"))
+    defaults = asdict(VolumeFusionConfig())
+    for section, values in yaml.safe_load(PAPER_YAML.read_text()).items():
+        for name, value in values.items():  # each value paper.yaml states is the default it restates
+            default = defaults[section][name]
+            assert (list(default) if isinstance(default, tuple) else default) == value, f"{section}.{name}"
     assert VolumeFusionConfig().stage2.train_volume == (160, 160, 48)
     assert VolumeFusionConfig().stage2.test_volume == (416, 416, 128)

@@ -100,7 +100,7 @@ def test_writing_into_a_folder_of_another_config_is_refused(tmp_path):
 
 def test_shipped_configs_load_and_quick_is_smaller():
     full, quick = load_synthetic_config(), load_synthetic_config(quick=True)
-    assert full == SyntheticConfig()  # the YAML repeats the dataclass defaults
+    assert full == SyntheticConfig()  # no YAML: the full benchmark is the dataclass defaults
     assert quick.test_scenes < full.test_scenes and quick.frames < full.frames
 
 

@@ -1,4 +1,6 @@
-"""Sizes and settings of the built-in synthetic benchmark (configs/synthetic/*.yaml)."""
+"""Sizes and settings of the built-in synthetic benchmark: SyntheticConfig's defaults are
+the full benchmark; the shipped synthetic/*.yaml configs (methods/configs/) say how the
+quick one and the ScanNet-sized one differ from them."""
 from __future__ import annotations
 
 from dataclasses import dataclass
@@ -86,7 +88,8 @@ def scene_name(split: str, index: int) -> str:
 
 
 def load_synthetic_config(quick: bool = False, path=None, overrides=()) -> SyntheticConfig:
-    """The shipped default (or quick) config, or one from `path`, with key=value overrides."""
-    if path is None:
-        path = "synthetic/quick.yaml" if quick else "synthetic/default.yaml"
+    """The defaults (or the shipped quick config), or the config of `path`, with key=value
+    overrides."""
+    if path is None and quick:
+        path = "synthetic/quick.yaml"
     return load_config(SyntheticConfig, path, overrides)

@@ -1,8 +1,9 @@
 """Typed configuration of VolumeFusion and the Atlas-style baseline.
 
-The defaults are configs/volumefusion/paper.yaml (tested equal): each comment says "paper"
-with the section that gives the value, or "ours" with the reason (readings of the paper:
-docs/paper-readings.md). configs/volumefusion/cpu.yaml shrinks them for two CPU cores.
+The defaults are the paper's settings, which the shipped volumefusion/paper.yaml names
+(methods/configs/; tested equal): each comment says "paper" with the section that gives the
+value, or "ours" with the reason (readings of the paper: docs/paper-readings.md). The
+shipped volumefusion/cpu.yaml shrinks them for two CPU cores.
 """
 from __future__ import annotations
 
@@ -37,8 +38,8 @@ class Stage2Config:
     # paper: Vx, Vy, Vz with z up (ScanNet's axes): the supplement's 160 x 160 x 48 (supplement C;
     # Sec. 4.1 prints 160 x 64 x 160, y up); the test volume is Sec. 4.1's 416 x 128 x 416 in
     # the same order (supplement C: 640 x 640 x 128), a cap: test grids follow the scene
-    train_volume: tuple[int, int, int] = (160, 160, 48)
-    test_volume: tuple[int, int, int] = (416, 416, 128)
+    train_volume: tuple[int, int, int] = (160, 160, 48)  # paper: supplement C (above)
+    test_volume: tuple[int, int, int] = (416, 416, 128)  # paper: Sec. 4.1 (above)
     views_per_volume: int = 15  # paper: references per training sample (15 refs + 30 neighbours), supplement C
     kernel_size: int = 3  # ours: w, odd (Sec. 3.3 gives no value); 3 as a plain 3D conv
     rotation: str = "discrete"  # paper: discrete (Sec. 3.3, supplement D) | interp | none (Rot interp / 3D Conv ablations)
