@@ -26,14 +26,15 @@ def make_norm(kind: str, channels: int, dims: int) -> nn.Module:
     raise ValueError(f"unknown norm {kind!r}: expected group, batch or none")
 
 
-def conv3d(cin: int, cout: int, norm: str, stride: int = 1, relu: bool = True) -> nn.Sequential:
+def conv_block(cin: int, cout: int, norm: str, stride: int = 1, relu: bool = True) -> nn.Sequential:
+    """3x3x3 convolution (padding 1), norm, ReLU (unless relu=False)."""
     layers = [Conv3d(cin, cout, 3, stride=stride, padding=1, bias=False), make_norm(norm, cout, 3)]
     if relu:
         layers.append(nn.ReLU(inplace=True))
     return nn.Sequential(*layers)
 
 
-def deconv3d(cin: int, cout: int, norm: str) -> nn.Sequential:
+def deconv_block(cin: int, cout: int, norm: str) -> nn.Sequential:
     """Doubles every spatial size exactly (kernel 4, stride 2, padding 1)."""
     return nn.Sequential(nn.ConvTranspose3d(cin, cout, 4, stride=2, padding=1, bias=False), make_norm(norm, cout, 3))
 
@@ -45,10 +46,10 @@ class Hourglass3D(nn.Module):
     def __init__(self, width: int, norm: str = "group"):
         super().__init__()
         w2 = 2 * width
-        self.down1 = nn.Sequential(conv3d(width, w2, norm, stride=2), conv3d(w2, w2, norm))
-        self.down2 = nn.Sequential(conv3d(w2, w2, norm, stride=2), conv3d(w2, w2, norm))
-        self.up1 = deconv3d(w2, w2, norm)
-        self.up2 = deconv3d(w2, width, norm)
+        self.down1 = nn.Sequential(conv_block(width, w2, norm, stride=2), conv_block(w2, w2, norm))
+        self.down2 = nn.Sequential(conv_block(w2, w2, norm, stride=2), conv_block(w2, w2, norm))
+        self.up1 = deconv_block(w2, w2, norm)
+        self.up2 = deconv_block(w2, width, norm)
 
     def forward(self, x: torch.Tensor) -> torch.Tensor:
         d1 = self.down1(x)
@@ -68,12 +69,12 @@ class StackedHourglass3D(nn.Module):
         super().__init__()
         if stacks < 1:
             raise ValueError(f"hourglass stacks must be >= 1, got {stacks}")
-        self.stem = nn.Sequential(conv3d(in_channels, width, norm), conv3d(width, width, norm))
-        self.stem_res = nn.Sequential(conv3d(width, width, norm), conv3d(width, width, norm, relu=False))
+        self.stem = nn.Sequential(conv_block(in_channels, width, norm), conv_block(width, width, norm))
+        self.stem_res = nn.Sequential(conv_block(width, width, norm), conv_block(width, width, norm, relu=False))
         self.stacks = nn.ModuleList(Hourglass3D(width, norm) for _ in range(stacks))
         self.heads = nn.ModuleDict(
             {
-                name: nn.Sequential(conv3d(width, width, norm), Conv3d(width, ch, 3, padding=1, bias=True))
+                name: nn.Sequential(conv_block(width, width, norm), Conv3d(width, ch, 3, padding=1, bias=True))
                 for name, ch in heads.items()
             }
         )
