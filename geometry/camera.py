@@ -144,6 +144,19 @@ def backproject_torch(depth: torch.Tensor, K: torch.Tensor) -> torch.Tensor:
     return torch.stack([x, y, depth], dim=-1)
 
 
+def scale_K_torch(K: torch.Tensor, src_hw: tuple[int, int], dst_hw: tuple[int, int]) -> torch.Tensor:
+    """B x 3 x 3 intrinsics of images of size src_hw rescaled to dst_hw, pixel-centre aware
+    (as scale_intrinsics): u_dst + 0.5 = s (u_src + 0.5)."""
+    sy = dst_hw[0] / src_hw[0]
+    sx = dst_hw[1] / src_hw[1]
+    K2 = K.clone()
+    K2[..., 0, 0] = K[..., 0, 0] * sx
+    K2[..., 1, 1] = K[..., 1, 1] * sy
+    K2[..., 0, 2] = (K[..., 0, 2] + 0.5) * sx - 0.5
+    K2[..., 1, 2] = (K[..., 1, 2] + 0.5) * sy - 0.5
+    return K2
+
+
 def transform_points_torch(T: torch.Tensor, points: torch.Tensor) -> torch.Tensor:
     """Apply B x 4 x 4 transforms to B x ... x 3 points."""
     b = T.shape[0]

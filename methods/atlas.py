@@ -10,16 +10,21 @@ head) regresses the TSDF through tanh. Trained with L_TSDF only (`reconbench tra
 """
 from __future__ import annotations
 
+from pathlib import Path
+
+import numpy as np
 import torch
 import torch.nn as nn
 
+from geometry.camera import scale_K_torch
 from geometry.types import Scene
-from methods.base import Method, Reconstruction
-from methods.precision import autocast, geometry_dtype, resolve_precision
-from methods.volumefusion.cost_volume import scale_K_torch
+from methods.base import Reconstruction
+from methods.learned import LearnedMethod, default_checkpoint, finish, load_views, scene_chunks
+from methods.precision import autocast, geometry_dtype
+from methods.volumefusion.config import VolumeFusionConfig, saved_config
 from methods.volumefusion.features import FeatureExtractor
 from methods.volumefusion.hourglass import StackedHourglass3D
-from methods.volumefusion.volume import VoxelGrid, backproject_features, views_seeing
+from methods.volumefusion.volume import VoxelGrid, backproject_features, scene_grid, views_seeing
 
 ARCH_FIELDS = {
     "stage1": ("feature_stride", "feature_channels", "norm"),
@@ -81,30 +86,36 @@ class AtlasNet(nn.Module):
         return {"tsdf": tsdf, "count": count}
 
 
-class Atlas(Method):
+def frustum_grid(cam_to_world: np.ndarray, K: np.ndarray, hw, s2) -> VoxelGrid:
+    """A grid without depth: the cameras' frusta (V x 4 x 4 cam_to_world, V x 3 x 3 K at hw)
+    to s2.depth_max, capped at s2.test_volume (a Stage2Config)."""
+    h, w = hw
+    depths = []
+    for T, k in zip(cam_to_world, K):
+        d = np.zeros((h, w), np.float32)
+        d[:: max(h // 8, 1), :: max(w // 8, 1)] = s2.depth_max * 0.999
+        depths.append((d, k, T))
+    return scene_grid(cam_to_world, depths, s2.voxel_size, s2.bounds_margin, s2.depth_max, s2.test_volume)
+
+
+class Atlas(LearnedMethod):
     name = "atlas"
     description = "Atlas-style single stage: back-projected 2D features averaged over views, 3D CNN, TSDF (L_TSDF only)"
-    takes_precision = True
     task = "atlas"
     arch_fields = ARCH_FIELDS
-    checkpoint_stem = "atlas"
+    config_cls = VolumeFusionConfig
+    default_config = "volumefusion/cpu.yaml"  # a shipped config (methods/configs/)
 
-    def __init__(self, variant=None, device="cpu", checkpoint=None, config=None, config_path=None, precision="auto",
-                 **options):
-        from methods.volumefusion import vf_method
+    @classmethod
+    def default_checkpoint(cls, variant: str | None = None) -> Path:
+        return default_checkpoint("atlas")
 
-        if variant is not None:
-            raise ValueError(f"atlas has no variants (got {variant!r})")
-        cfg, ckpt_path, state = vf_method.resolve_config_and_checkpoint(self, checkpoint, config, config_path, options)
-        super().__init__(variant, device, ckpt_path, cfg)
-        self._state = state
-        self.precision = resolve_precision(precision, device)
+    def saved_config(self, saved: dict, where: str) -> VolumeFusionConfig:
+        return saved_config(saved, where=where)
 
     @classmethod
     def availability(cls, device: str = "cpu") -> tuple[bool, str]:
-        from methods.volumefusion.vf_method import default_checkpoint
-
-        path = default_checkpoint(cls.checkpoint_stem)
+        path = cls.default_checkpoint()
         if not path.is_file():
             return False, f"no checkpoint: train one (`reconbench train --method atlas`) and pass --checkpoint, or ship {path}"
         return True, ""
@@ -113,15 +124,13 @@ class Atlas(Method):
         from methods.checkpoint import load_model_state
 
         net = AtlasNet(self.config)
-        load_model_state(net, self._state, self.checkpoint)
+        load_model_state(net, self.state, self.checkpoint)
         return net.to(self.device).eval()
 
     def reconstruct(self, scene: Scene, progress: bool = False) -> Reconstruction:
-        from methods.volumefusion import vf_method
-
         cfg = self.config
         net = self.build()
-        views = vf_method.load_views(scene, cfg, self.device)
+        views = load_views(scene, cfg, self.device)
         with torch.no_grad(), autocast(self.device, self.precision):
             feats, K_feat = [], []
             for i in range(views.images.shape[0]):
@@ -129,8 +138,7 @@ class Atlas(Method):
                 feats.append(f)
                 K_feat.append(k)
             feats, K_feat = torch.cat(feats).float(), torch.cat(K_feat).float()  # fp32 view means
-        grid = vf_method.frustum_grid(views.cam_to_world.cpu().numpy(), views.K_np, views.hw, cfg.stage2)
+        grid = frustum_grid(views.cam_to_world.cpu().numpy(), views.K_np, views.hw, cfg.stage2)
         with autocast(self.device, self.precision):
-            out = net.infer(feats, K_feat, views.cam_to_world.to(feats.dtype), grid,
-                            vf_method.scene_chunks(grid, cfg.stage2), progress)
-        return vf_method.finish(grid, out, info={"frames": len(views.frame_ids)})
+            out = net.infer(feats, K_feat, views.cam_to_world.to(feats.dtype), grid, scene_chunks(grid, cfg.stage2), progress)
+        return finish(grid, out, info={"frames": len(views.frame_ids)})

@@ -10,6 +10,11 @@ third-party package adds one by declaring
 
 A name may carry a variant after a colon (`volumefusion:conv3d`): the part before the
 colon is looked up and the variant is passed to the constructor.
+
+Every method's config is built the same way (`Method.make_config`): its `config_cls`'s
+defaults < its `default_config` YAML (or the `config` it is given instead: an instance, a
+dict or a YAML path) < its variant's overrides < `overrides` ('stage2.chunk_voxels=64',
+what `reconbench run --set NAME.stage2.chunk_voxels=64` passes).
 """
 from __future__ import annotations
 
@@ -18,10 +23,12 @@ import json
 from abc import ABC, abstractmethod
 from dataclasses import asdict, dataclass, field, is_dataclass
 from importlib.metadata import entry_points
+from typing import Sequence
 
 import numpy as np
 
 from geometry.types import Scene, TSDFVolume
+from methods.config import load_config
 
 ENTRY_POINT_GROUP = "reconbench.methods"
 
@@ -59,27 +66,57 @@ class Reconstruction:
 class Method(ABC):
     """Base of every method.
 
-    Subclasses set `name` and `description`, take `(variant=None, device="cpu",
-    checkpoint=None, config=None, **options)` in their constructor, and implement
-    `reconstruct`. `config` is whatever typed config the method uses; it feeds
-    `config_hash`, which decides whether cached results are still valid.
+    Subclasses set `name`, `description` and `config_cls` (a dataclass; `default_config`
+    names a shipped YAML when the method's defaults are not its dataclass's), take
+    `(variant=None, device="cpu", checkpoint=None, config=None, overrides=())` in their
+    constructor, and implement `reconstruct`. The config feeds `config_hash`, which decides
+    whether cached results are still valid.
     """
 
     name: str = ""
     description: str = ""
     needs_cuda: bool = False
     variant_names: tuple[str, ...] = ()  # what `name:variant` accepts (listed by `reconbench methods`)
+    config_cls: type | None = None  # the typed config (a dataclass)
+    default_config: str | None = None  # a shipped YAML (methods/configs/) over config_cls's defaults
     # learned methods take `precision` (methods.precision: auto | fp32 | bf16 | fp16) and set
     # this to the resolved one; it is part of the cache key
     takes_precision: bool = False
     precision: str | None = None
     takes_checkpoint: bool = True  # False: `--checkpoint` for it is refused (it has no weights)
 
-    def __init__(self, variant: str | None = None, device: str = "cpu", checkpoint: str | None = None, config=None):
+    def __init__(self, variant: str | None = None, device: str = "cpu", checkpoint: str | None = None, config=None,
+                 overrides: Sequence[str] = ()):
+        self.check_variant(variant)
         self.variant = variant
         self.device = device
         self.checkpoint = checkpoint
-        self.config = config
+        self.config = self.make_config(config, overrides)
+
+    @classmethod
+    def check_variant(cls, variant: str | None) -> None:
+        if variant is None or variant in cls.variant_names:
+            return
+        if not cls.variant_names:
+            raise ValueError(f"{cls.name} has no variants (got {variant!r})")
+        raise ValueError(f"{cls.name}: unknown variant {variant!r}; known: {', '.join(cls.variant_names)}")
+
+    def config_source(self, config):
+        """What the overrides apply on: `config` when given, else `default_config` (None:
+        the dataclass defaults). Learned methods fall back to their checkpoint's config."""
+        return config if config is not None else self.default_config
+
+    def variant_overrides(self) -> tuple[str, ...]:
+        """'key=value' overrides that make the variant (before the caller's own)."""
+        return ()
+
+    def make_config(self, config=None, overrides: Sequence[str] = ()):
+        """config_cls's defaults < config_source(config) < variant_overrides() < overrides."""
+        if self.config_cls is None:  # a third party's method that builds its own
+            if overrides:
+                raise ValueError(f"{self.name} has no config_cls: overrides {list(overrides)} cannot apply")
+            return config
+        return load_config(self.config_cls, self.config_source(config), (*self.variant_overrides(), *overrides))
 
     @classmethod
     def availability(cls, device: str = "cpu") -> tuple[bool, str]:

@@ -30,11 +30,7 @@ class GTTSDF(Method):
     name = "gt-tsdf"
     description = "oracle: reads GT depth, fuses it into a 4 cm TSDF and meshes it (the pipeline's ceiling)"
     takes_checkpoint = False
-
-    def __init__(self, variant=None, device="cpu", checkpoint=None, config=None, **options):
-        if variant is not None:
-            raise ValueError(f"gt-tsdf has no variants (got {variant!r})")
-        super().__init__(variant, device, checkpoint, config if config is not None else GTTSDFConfig(**options))
+    config_cls = GTTSDFConfig
 
     def reconstruct(self, scene: Scene, progress: bool = False) -> Reconstruction:
         cfg: GTTSDFConfig = self.config

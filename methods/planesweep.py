@@ -10,7 +10,6 @@ method anyway, as `mesh_*`), or depth rendered from the fused mesh (`depth_outpu
 from __future__ import annotations
 
 from dataclasses import dataclass, field
-from pathlib import Path
 
 import numpy as np
 
@@ -18,12 +17,8 @@ from geometry.render import MeshRenderer
 from geometry.tsdf import fuse_depth_maps, tsdf_to_mesh
 from geometry.types import Scene, TSDFVolume
 from methods.base import DepthPrediction, Method, Reconstruction
-from methods.config import load_config
 from methods.stereo.multiview import scene_depth_maps
 from methods.stereo.plane_sweep import StereoConfig
-
-DEFAULT_CONFIG = Path(__file__).resolve().parents[1] / "configs" / "classical" / "planesweep.yaml"
-
 
 @dataclass
 class PlaneSweepTSDFConfig:
@@ -35,13 +30,9 @@ class PlaneSweepTSDFConfig:
     min_weight: float = 1.5  # voxels integrated fewer times count as unobserved (drops one-view floaters)
     depth_output: str = "stereo"  # stereo | mesh: what feeds the 2D metrics
 
-
-def load_planesweep_config(source=None, overrides=()) -> PlaneSweepTSDFConfig:
-    """The config from an instance, a dict or a YAML path (default: the shipped
-    configs/classical/planesweep.yaml, if present), then key=value overrides."""
-    if source is None and DEFAULT_CONFIG.exists():
-        source = DEFAULT_CONFIG
-    return load_config(PlaneSweepTSDFConfig, source, overrides)
+    def __post_init__(self):
+        if self.depth_output not in ("mesh", "stereo"):
+            raise ValueError(f"depth_output must be 'mesh' or 'stereo', got {self.depth_output!r}")
 
 
 def filter_weight(volume: TSDFVolume, min_weight: float) -> TSDFVolume:
@@ -71,13 +62,7 @@ class PlaneSweepTSDF(Method):
     name = "planesweep-tsdf"
     description = "classical plane-sweep stereo (ZNCC, stage-1 planes) + 4 cm TSDF fusion; CPU or CUDA"
     takes_checkpoint = False
-
-    def __init__(self, variant=None, device="cpu", checkpoint=None, config=None, overrides=(), **options):
-        if variant is not None:
-            raise ValueError(f"{self.name} has no variants (got {variant!r})")
-        super().__init__(variant, device, checkpoint, load_planesweep_config(config, overrides))
-        if self.config.depth_output not in ("mesh", "stereo"):
-            raise ValueError(f"PlaneSweepTSDFConfig.depth_output must be 'mesh' or 'stereo', got {self.config.depth_output!r}")
+    config_cls = PlaneSweepTSDFConfig
 
     def reconstruct(self, scene: Scene, progress: bool = False) -> Reconstruction:
         cfg: PlaneSweepTSDFConfig = self.config

@@ -15,12 +15,11 @@ from methods.colmap import (
     ColmapConfig,
     K_from_colmap,
     colmap_camera_params,
-    fuse_and_mesh,
-    load_colmap_config,
     sparse_with_known_poses,
     stereo_kind,
     write_images,
 )
+from methods.colmap_dense import fuse_and_mesh
 from methods.colmap_io import Workspace, read_dense_map, write_dense_map
 from methods.stereo.plane_sweep import depth_normals
 
@@ -75,7 +74,7 @@ def test_the_stereo_that_runs_is_named_and_never_silently_substituted():
     assert stereo_kind(ColmapConfig(stereo="planesweep"), has_cuda=True) == "planesweep"
     with pytest.raises(RuntimeError, match="CUDA build of pycolmap"):
         stereo_kind(ColmapConfig(stereo="patchmatch"), has_cuda=False)
-    assert load_colmap_config() == ColmapConfig()  # configs/classical/colmap.yaml holds the defaults
+    assert Colmap().config == ColmapConfig()  # no default YAML: the dataclass is the default
 
 
 @pytest.fixture(scope="module")
@@ -222,7 +221,7 @@ def test_a_cloud_too_small_to_mesh_is_refused_before_poisson(monkeypatch):
 def test_plane_sweep_normals_agree_within_colmaps_fusion_tolerance_despite_depth_noise():
     # COLMAP's fusion drops a pixel whose normal differs from the fused point's by more
     # than max_normal_error: normals of a plane seen with 1 % depth noise must be close
-    from methods.colmap import window_normals
+    from methods.colmap_dense import window_normals
 
     h, w = 120, 160
     K = np.array([[144.0, 0, 79.5], [0, 144.0, 59.5], [0, 0, 1]])

@@ -67,7 +67,7 @@ def test_tables_put_ours_beside_the_papers_figures_in_grey():
 
 
 def test_every_ablation_row_names_a_registered_method_or_variant():
-    from methods.volumefusion.vf_method import VARIANTS
+    from methods.volumefusion.volumefusion import VARIANTS
 
     names = {"volumefusion", "atlas"} | {f"volumefusion:{v}" for v in VARIANTS if v}
     assert all(r.method in names for ab in ABLATIONS for r in ab.rows)

@@ -6,7 +6,7 @@ from scipy.ndimage import map_coordinates
 
 from geometry.camera import resize_image
 from geometry.plane_sweep import plane_index_to_depth
-from methods.planesweep import PlaneSweepTSDF, PlaneSweepTSDFConfig, load_planesweep_config
+from methods.planesweep import PlaneSweepTSDF, PlaneSweepTSDFConfig
 from methods.stereo.plane_sweep import (
     StereoConfig,
     aggregate_scores,
@@ -172,14 +172,14 @@ def test_real_middlebury_pair_at_stage1_resolution_scores_a_sane_absrel():
     assert res["valid"] > 0.28
 
 
-def test_config_file_holds_the_defaults_and_overrides_apply(tmp_path):
-    assert load_planesweep_config() == PlaneSweepTSDFConfig()
-    cfg = load_planesweep_config(overrides=["stereo.num_planes=32", "voxel_size=0.08"])
+def test_the_defaults_are_the_dataclass_and_overrides_and_config_files_apply(tmp_path):
+    assert PlaneSweepTSDF().config == PlaneSweepTSDFConfig()
+    cfg = PlaneSweepTSDF(overrides=["stereo.num_planes=32", "voxel_size=0.08"]).config
     assert cfg.stereo.num_planes == 32 and cfg.voxel_size == 0.08
     bad = tmp_path / "bad.yaml"
     bad.write_text("stereo:\n  planes: 3\n")
     with pytest.raises(ValueError, match="bad.yaml.*unknown field.*planes"):
-        load_planesweep_config(bad)
+        PlaneSweepTSDF(config=bad)
     with pytest.raises(ValueError, match="depth_output"):
         PlaneSweepTSDF(config={"depth_output": "sparse"})
 

@@ -57,10 +57,10 @@ def test_a_checkpoint_runs_only_as_the_variant_it_was_trained_as(tmp_path):
 
 def test_the_shipped_checkpoints_name_their_own_variants():
     from methods.checkpoint import load_checkpoint
-    from methods.volumefusion.vf_method import VARIANTS, _variant_stem, default_checkpoint, trained_variant
+    from methods.volumefusion.volumefusion import VARIANTS, VolumeFusion, trained_variant
 
     for variant in VARIANTS:
-        path = default_checkpoint(_variant_stem(variant))
+        path = VolumeFusion.default_checkpoint(variant)
         if path.is_file():
             assert trained_variant(load_checkpoint(path)["config"])[0] == variant, path
 

@@ -4,7 +4,8 @@ import pytest
 import torch
 
 from methods.volumefusion.config import Stage1Config
-from methods.volumefusion.cost_volume import build_cost_volume, scale_K_torch
+from geometry.camera import scale_K_torch
+from methods.volumefusion.cost_volume import build_cost_volume
 from methods.volumefusion.losses import depth_loss, gt_overlap_mask, mask_loss, stage1_loss
 from methods.volumefusion.stage1 import Stage1Net, neighbour_indices, overlap_mask, soft_argmax_depth
 

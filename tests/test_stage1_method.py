@@ -7,9 +7,9 @@ import torch
 
 from geometry.camera import backproject_depth, scale_intrinsics
 from methods.checkpoint import CheckpointError, save_checkpoint
-from methods.volumefusion import method as vf_method
+from methods.volumefusion import stage1_tsdf
 from methods.volumefusion.config import Stage1Config, VolumeFusionConfig
-from methods.volumefusion.method import Stage1TSDF
+from methods.volumefusion.stage1_tsdf import Stage1TSDF
 from methods.volumefusion.stage1 import Stage1Net
 
 TINY = Stage1Config(image_height=32, image_width=48, feature_channels=4, depth_planes=8, hourglass_channels=4,
@@ -64,12 +64,12 @@ def test_every_frame_gets_a_masked_depth_at_feature_resolution_and_a_fused_tsdf(
 def test_a_checkpoint_that_does_not_fit_the_config_is_a_clear_error(confident_checkpoint):
     with pytest.raises(CheckpointError, match="stage1.depth_planes: checkpoint 8, config 16"):
         Stage1TSDF(checkpoint=str(confident_checkpoint), config=dataclasses.replace(TINY, depth_planes=16))
-    with pytest.raises(ValueError, match="fixed by the checkpoint"):
-        Stage1TSDF(checkpoint=str(confident_checkpoint), feature_channels=8)
+    with pytest.raises(CheckpointError, match="stage1.feature_channels: checkpoint 4, config 8"):
+        Stage1TSDF(checkpoint=str(confident_checkpoint), overrides=["feature_channels=8"])
 
 
 def test_without_the_default_checkpoint_availability_says_how_to_train(monkeypatch, tmp_path):
-    monkeypatch.setattr(vf_method, "STAGE1_CHECKPOINT", tmp_path / "absent.pt")
+    monkeypatch.setattr(stage1_tsdf, "STAGE1_CHECKPOINT", tmp_path / "absent.pt")
     ok, why = Stage1TSDF.availability()
     assert not ok and why.startswith("no checkpoint") and "reconbench train" in why and "--checkpoint" in why
     with pytest.raises(FileNotFoundError, match="no checkpoint"):

@@ -79,7 +79,7 @@ def test_chunked_inference_equals_one_forward_when_one_chunk_covers_the_scene():
 
 
 def test_variants_are_config_overrides_of_stage2():
-    from methods.volumefusion.vf_method import VolumeFusion
+    from methods.volumefusion.volumefusion import VolumeFusion
 
     # the architecture the shipped checkpoints were trained with (the variants load them)
     cfg = VolumeFusion(None).config
@@ -127,7 +127,8 @@ def test_the_depth_use_diagnostic_embeds_gt_depth_or_nothing_in_place_of_stage_1
     from methods.base import load_method
     from methods.checkpoint import save_checkpoint
     from methods.volumefusion.model import VolumeFusionNet
-    from methods.volumefusion.vf_method import VolumeFusion, load_views
+    from methods.learned import load_views
+    from methods.volumefusion.volumefusion import VolumeFusion
 
     cfg = load_config(VolumeFusionConfig, "volumefusion/cpu.yaml", TINY)
     torch.manual_seed(0)
@@ -148,7 +149,7 @@ def test_the_depth_use_diagnostic_embeds_gt_depth_or_nothing_in_place_of_stage_1
 
 
 def test_tsdf_loss_averages_over_the_voxels_each_reading_names():
-    from methods.volumefusion.model import tsdf_loss
+    from methods.volumefusion.losses import tsdf_loss
 
     # a 2 x 1 x 4 crop (z last): column 0 observed (free space -1, then the surface), column 1 never observed
     gt = torch.tensor([[[-1.0, -1.0, 0.0, 1.0]], [[1.0, 1.0, 1.0, 1.0]]])

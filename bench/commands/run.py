@@ -34,6 +34,13 @@ def add_arguments(p) -> None:
     p.add_argument("--checkpoint", default=None,
                    help="checkpoint of the one learned method named by --methods, or NAME=PATH pairs "
                         "separated by commas (volumefusion=a.pt,atlas=b.pt)")
+    p.add_argument("--config", dest="configs", action="append", default=[], metavar="METHOD=PATH",
+                   help="a method's YAML config in place of its default (a path, or a shipped config's name: "
+                        "volumefusion=volumefusion/paper.yaml); repeatable")
+    p.add_argument("--set", dest="overrides", action="extend", nargs="+", default=[], metavar="METHOD.KEY=VALUE",
+                   help="override a field of a method's config, e.g. --set planesweep-tsdf.stereo.num_planes=32; "
+                        "METHOD is a name (volumefusion: all its variants) or name:variant "
+                        "(volumefusion:conv3d.stage2.chunk_voxels=64); repeatable")
     p.add_argument("--stride", type=int, default=1, help="use every k-th frame of each recording")
     p.add_argument("--max-frames", type=int, default=None, help="at most this many frames per scene")
     p.add_argument("--eval-stride", type=int, default=1, help="score every k-th frame in 2D (default: all)")
@@ -64,6 +71,46 @@ def parse_checkpoints(spec: str | None, names: list[str] | None) -> dict[str, st
     return out
 
 
+def parse_method_configs(items: list[str], overrides: list[str], names: list[str] | None,
+                         registered) -> tuple[dict[str, str], dict[str, list[str]]]:
+    """--config METHOD=PATH and --set METHOD.KEY=VALUE as ({method: path}, {method: ['KEY=VALUE', ...]}).
+    METHOD is a registered name (for all its variants) or name:variant; one that does not
+    run is refused."""
+    def check(method: str, flag: str, item: str) -> str:
+        base = method.partition(":")[0]
+        if not method or base not in registered:
+            raise ValueError(f"{flag} {item!r}: {method!r} is not a registered method "
+                             f"({', '.join(sorted(registered))})")
+        runs = names if names is not None else sorted(registered)  # no --methods: the base names run
+        if not any(n == method or n.partition(":")[0] == method for n in runs):
+            raise ValueError(f"{flag} {item!r}: {method} does not run (--methods {','.join(runs)})")
+        return method
+
+    configs: dict[str, str] = {}
+    for item in items:
+        method, sep, path = item.partition("=")
+        if not sep or not path.strip():
+            raise ValueError(f"--config {item!r} is not METHOD=PATH")
+        configs[check(method.strip(), "--config", item)] = path.strip()
+    sets: dict[str, list[str]] = {}
+    for item in overrides:
+        head = item.partition("=")[0]
+        method, dot, key = head.partition(".")
+        if "=" not in item or not dot or not key:
+            raise ValueError(f"--set {item!r} is not METHOD.KEY=VALUE (e.g. planesweep-tsdf.voxel_size=0.08)")
+        sets.setdefault(check(method.strip(), "--set", item), []).append(item[len(method) + 1:])
+    return configs, sets
+
+
+def method_settings(name: str, configs: dict[str, str], sets: dict[str, list[str]]) -> dict:
+    """The config and overrides of method `name` (name:variant): those given for its base
+    name first, then those for the variant itself."""
+    base = name.partition(":")[0]
+    config = configs.get(name, configs.get(base))
+    overrides = sets.get(base, []) + (sets.get(name, []) if name != base else [])
+    return {"config": config, "overrides": overrides}
+
+
 def check_device(device: str) -> str:
     """`cpu`, `cuda` or `cuda:N` that exists here; anything else is refused before any work."""
     if not re.fullmatch(r"cpu|cuda(:\d+)?", device or ""):
@@ -80,10 +127,12 @@ def check_device(device: str) -> str:
 
 
 def select_methods(names: list[str] | None, device: str, checkpoints: dict[str, str],
-                   precision: str = "auto") -> tuple[list, list[str], bool]:
+                   precision: str = "auto", configs: dict[str, str] | None = None,
+                   sets: dict[str, list[str]] | None = None) -> tuple[list, list[str], bool]:
     """(methods, skipped reasons, whether a requested one failed). Without names: every
     registered method that loads and whose availability() is OK on `device`; learned
-    methods (`takes_precision`) run in `precision`."""
+    methods (`takes_precision`) run in `precision`; `configs` and `sets` as
+    parse_method_configs returns them."""
     from methods.base import available_methods, load_method
 
     registry = available_methods()
@@ -112,6 +161,7 @@ def select_methods(names: list[str] | None, device: str, checkpoints: dict[str, 
             continue
         try:
             extra = {"precision": precision} if getattr(cls, "takes_precision", False) else {}
+            extra.update(method_settings(name, configs or {}, sets or {}))
             methods.append(load_method(name, device=device, checkpoint=checkpoint, **extra))
         except Exception as e:  # noqa: BLE001 - a method that cannot start is reported, not fatal
             skipped.append(f"{name}: cannot start ({type(e).__name__}: {e})")
@@ -130,18 +180,25 @@ def run_methods(args, names: list[str] | None) -> tuple[int, Path, dict]:
     check_device(args.device)
     out = check_writable_dir(args.out)
     checkpoints = parse_checkpoints(args.checkpoint, names)
+    configs, sets = parse_method_configs(args.configs, args.overrides, names, _registered())
     with RunLock(out, shard):
-        return _run(args, names, shard, checkpoints, out)
+        return _run(args, names, shard, checkpoints, out, configs, sets)
 
 
-def _run(args, names, shard, checkpoints, out: Path) -> tuple[int, Path, dict]:
+def _registered() -> set[str]:
+    from methods.base import available_methods
+
+    return set(available_methods())
+
+
+def _run(args, names, shard, checkpoints, out: Path, configs, sets) -> tuple[int, Path, dict]:
     from bench.datasets import DatasetWarning, open_dataset
     from bench.evaluate import EvalConfig
     from bench.runner import run_benchmark
     from reports.page import write_report
 
     eval_cfg = EvalConfig(protocol=args.protocol, convention=args.convention, frame_stride=args.eval_stride)
-    methods, skipped, load_failed = select_methods(names, args.device, checkpoints, args.precision)
+    methods, skipped, load_failed = select_methods(names, args.device, checkpoints, args.precision, configs, sets)
     for line in skipped:
         print(f"skipped {line}", file=sys.stderr)
     if not methods:

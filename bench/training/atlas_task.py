@@ -9,7 +9,7 @@ from bench.training.frozen_cache import FrozenFrameCache, frozen
 from bench.training.stage2_task import volume_datasets
 from bench.training.volume_data import bare_model, batch_grid, model_dtype, unbatch
 from methods.atlas import ARCH_FIELDS, AtlasNet
-from methods.volumefusion.model import tsdf_loss
+from methods.volumefusion.losses import tsdf_loss
 
 
 class AtlasTask:

@@ -10,7 +10,7 @@ from bench.training.data import open_scenes
 from bench.training.frozen_cache import FrozenFrameCache, frozen
 from bench.training.volume_data import VolumeDataset, bare_model, batch_grid, model_dtype, unbatch
 from methods.volumefusion.model import VolumeFusionNet, volumefusion_loss
-from methods.volumefusion.vf_method import VolumeFusion
+from methods.volumefusion.volumefusion import VolumeFusion
 
 SAMPLES_PER_SCENE = 4  # crops per scene and epoch
 VAL_SEED_OFFSET = 7919  # validation crops differ from training crops

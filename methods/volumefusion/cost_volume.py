@@ -11,19 +11,6 @@ import torch
 from geometry.plane_sweep import warp_to_planes
 
 
-def scale_K_torch(K: torch.Tensor, src_hw: tuple[int, int], dst_hw: tuple[int, int]) -> torch.Tensor:
-    """B x 3 x 3 intrinsics of images of size src_hw rescaled to dst_hw, pixel-centre aware
-    (as geometry.camera.scale_intrinsics): u_dst + 0.5 = s (u_src + 0.5)."""
-    sy = dst_hw[0] / src_hw[0]
-    sx = dst_hw[1] / src_hw[1]
-    K2 = K.clone()
-    K2[..., 0, 0] = K[..., 0, 0] * sx
-    K2[..., 1, 1] = K[..., 1, 1] * sy
-    K2[..., 0, 2] = (K[..., 0, 2] + 0.5) * sx - 0.5
-    K2[..., 1, 2] = (K[..., 1, 2] + 0.5) * sy - 0.5
-    return K2
-
-
 def build_cost_volume(
     ref_feat: torch.Tensor, src_feat: torch.Tensor, K_feat: torch.Tensor, ref_to_src: torch.Tensor, depths: torch.Tensor
 ) -> torch.Tensor:

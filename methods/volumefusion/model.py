@@ -11,38 +11,10 @@ import torch
 import torch.nn as nn
 
 from methods.volumefusion.config import VolumeFusionConfig
-from methods.volumefusion.losses import stage1_loss
+from methods.volumefusion.losses import stage1_loss, tsdf_loss
 from methods.volumefusion.stage1 import Stage1Net
 from methods.volumefusion.stage2 import Stage2Net
 from methods.volumefusion.volume import VoxelGrid
-
-
-TSDF_LOSS_VOXELS = ("all", "atlas", "balanced")
-
-
-def tsdf_loss(pred: torch.Tensor, gt: torch.Tensor, voxels: str = "atlas") -> torch.Tensor:
-    """L_TSDF = mean |TSDF~ - TSDF| over the chosen voxels of an X x Y x Z crop (a mean, so
-    that gamma keeps its balance at any crop size). GT in Atlas's convention (1 unobserved).
-
-    all: every voxel. atlas: observed voxels (GT < 1) and the columns along z (vertical)
-    that no camera observed at all, i.e. outside the room, as Atlas's TSDFHead; voxels
-    behind surfaces that nothing saw are left out. balanced: the mean over the observed
-    voxels plus the mean over those outside columns, so that a crop that is mostly outside
-    (a crop at a wall) does not teach "everything is empty"."""
-    if pred.dtype in (torch.bfloat16, torch.float16):
-        pred = pred.float()  # a mean over 10^5 voxels: never in 8 bits of mantissa
-    err = (pred - gt.to(pred.dtype)).abs()
-    if voxels == "all":
-        return err.mean()
-    if voxels not in TSDF_LOSS_VOXELS:
-        raise ValueError(f"stage2.tsdf_loss_voxels must be one of {TSDF_LOSS_VOXELS}, got {voxels!r}")
-    observed = gt < 1
-    outside = (gt >= 1).all(dim=-1, keepdim=True).expand_as(gt)
-    if voxels == "atlas":
-        mask = observed | outside
-        return err[mask].mean() if bool(mask.any()) else err.sum() * 0
-    parts = [err[m].mean() for m in (observed, outside) if bool(m.any())]
-    return sum(parts) if parts else err.sum() * 0
 
 
 class VolumeFusionNet(nn.Module):

@@ -11,10 +11,11 @@ from __future__ import annotations
 import torch
 import torch.nn as nn
 
+from geometry.camera import scale_K_torch
 from geometry.plane_sweep import plane_depths
 from methods.volumefusion.config import Stage1Config
 from methods.precision import geometry_dtype
-from methods.volumefusion.cost_volume import build_cost_volume, scale_K_torch
+from methods.volumefusion.cost_volume import build_cost_volume
 from methods.volumefusion.features import FeatureExtractor
 from methods.volumefusion.hourglass import StackedHourglass3D
 

@@ -21,8 +21,8 @@ from typing import Sequence
 import torch
 import torch.nn as nn
 
+from geometry.camera import scale_K_torch
 from methods.volumefusion.config import Stage2Config
-from methods.volumefusion.cost_volume import scale_K_torch
 from methods.volumefusion.hourglass import StackedHourglass3D
 from methods.volumefusion.posed_conv import PosedConv
 from methods.volumefusion.volume import VoxelGrid, backproject_features, depth_hits, views_seeing

@@ -1,15 +1,14 @@
-"""VolumeFusion as benchmark methods.
-
-`vf-stage1-tsdf` (Stage1TSDF): stage-1 masked depth maps of every frame, fused by the
+"""`vf-stage1-tsdf` (Stage1TSDF), VolumeFusion's stage 1 as a benchmark method: stage-1 masked depth maps of every frame, fused by the
 shared TSDF integration (geometry.tsdf: 4 cm voxels, 3-voxel truncation, bounds from the
 predicted depth points, never GT), then marching cubes: the paper's "TSDF integration of
 learned MVS depth" row. Frame n uses its neighbours n-1 and n+1; the first and last
 frames, which lack one, use their two nearest frames (stage1.neighbour_indices).
+Its config is the checkpoint's Stage1Config: `--set vf-stage1-tsdf.fusion_voxel_size=0.08`
+changes a field the checkpoint does not fix (methods.learned).
 """
 from __future__ import annotations
 
 import dataclasses
-from dataclasses import replace
 from pathlib import Path
 
 import numpy as np
@@ -18,31 +17,16 @@ from tqdm.auto import tqdm
 
 from geometry.tsdf import fuse_depth_maps, tsdf_to_mesh
 from geometry.types import Scene
-from methods.base import DepthPrediction, Method, Reconstruction
-from methods.checkpoint import check_config, load_checkpoint, load_model_state
+from methods.base import DepthPrediction, Reconstruction
+from methods.checkpoint import load_model_state
 from methods.config import from_dict
-from methods.precision import autocast, resolve_precision
+from methods.learned import LearnedMethod, default_checkpoint
+from methods.precision import autocast
 from methods.volumefusion.config import Stage1Config, VolumeFusionConfig
 from methods.volumefusion.stage1 import ARCH_FIELDS, Stage1Net, neighbour_indices
 
-CHECKPOINT_DIR = Path(__file__).resolve().parents[1] / "checkpoints"
-STAGE1_CHECKPOINT = CHECKPOINT_DIR / "vf_stage1_cpu.pt"
+STAGE1_CHECKPOINT = default_checkpoint("vf_stage1")
 STAGE1_TASK = "volumefusion-stage1"
-
-
-def load_stage1(checkpoint: str | Path, config: Stage1Config | None, device: str) -> tuple[Stage1Net, Stage1Config]:
-    """Stage1Net with the checkpoint's weights, on `device`, in eval mode. Without `config`
-    the checkpoint's own stage-1 config is used; with one, it must agree with the
-    checkpoint on every architecture field (a clear CheckpointError otherwise)."""
-    ckpt = load_checkpoint(checkpoint, task=STAGE1_TASK, map_location="cpu")
-    saved = ckpt["config"]
-    if config is None:
-        config = from_dict(Stage1Config, saved.get("stage1", {}), f"{checkpoint}: stage1")
-    else:
-        check_config(checkpoint, saved, {"stage1": dataclasses.asdict(config)}, {"stage1": ARCH_FIELDS})
-    net = Stage1Net(config)
-    load_model_state(net, ckpt["model"], checkpoint)
-    return net.to(device).eval(), config
 
 
 @torch.no_grad()
@@ -87,31 +71,36 @@ def predict_stage1(net: Stage1Net, scene: Scene, cfg: Stage1Config, device: str,
     return out
 
 
-class Stage1TSDF(Method):
+class Stage1TSDF(LearnedMethod):
     name = "vf-stage1-tsdf"
     description = "VolumeFusion stage-1 masked MVS depth (learned), fused by TSDF integration at 4 cm"
-    takes_precision = True
 
-    def __init__(self, variant=None, device="cpu", checkpoint=None, config=None, precision="auto", **options):
-        if variant is not None:
-            raise ValueError(f"vf-stage1-tsdf has no variants (got {variant!r})")
-        path = Path(checkpoint) if checkpoint else STAGE1_CHECKPOINT
+    task = STAGE1_TASK
+    arch_fields = {"stage1": ARCH_FIELDS}
+    config_cls = Stage1Config
+
+    def __init__(self, variant=None, device="cpu", checkpoint=None, config=None, overrides=(), precision="auto"):
+        path = Path(checkpoint) if checkpoint else self.default_checkpoint(variant)
         if not path.is_file():
             raise FileNotFoundError(self._no_checkpoint(path))
-        if isinstance(config, VolumeFusionConfig):
-            config = config.stage1
-        self.net, cfg = load_stage1(path, config, device)
-        if options:
-            unknown = set(options) - {f.name for f in dataclasses.fields(Stage1Config)}
-            if unknown:
-                raise ValueError(f"vf-stage1-tsdf: unknown options {sorted(unknown)}")
-            clash = set(options) & set(ARCH_FIELDS)
-            if clash:
-                raise ValueError(f"vf-stage1-tsdf: {sorted(clash)} are fixed by the checkpoint")
-            cfg = replace(cfg, **options)
-            self.net.cfg = cfg
-        super().__init__(None, device, str(path), cfg)
-        self.precision = resolve_precision(precision, device)
+        super().__init__(variant, device, checkpoint, config, overrides, precision)
+        net = Stage1Net(self.config)
+        load_model_state(net, self.state, self.checkpoint)
+        self.net = net.to(device).eval()
+
+    @classmethod
+    def default_checkpoint(cls, variant: str | None) -> Path:
+        return STAGE1_CHECKPOINT
+
+    def saved_config(self, saved: dict, where: str) -> Stage1Config:
+        return from_dict(Stage1Config, saved.get("stage1", {}), f"{where}: stage1")
+
+    def config_source(self, config):
+        # a whole VolumeFusionConfig (perf inference passes one): its stage 1
+        return super().config_source(config.stage1 if isinstance(config, VolumeFusionConfig) else config)
+
+    def arch_config(self) -> dict:
+        return {"stage1": dataclasses.asdict(self.config)}
 
     @staticmethod
     def _no_checkpoint(path: Path) -> str:

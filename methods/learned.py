@@ -1,0 +1,126 @@
+"""What the learned methods (volumefusion, vf-stage1-tsdf, atlas) share: their shipped
+checkpoints, the config resolution against a checkpoint, the reference views of a scene
+and the Reconstruction of a predicted TSDF.
+
+Config order of a learned method (`LearnedMethod.config_source`): the `config` it is given
+(an instance, a dict or a YAML path); else its checkpoint's own; else `default_config`.
+The variant's and the caller's overrides apply on top, and the result must agree with
+the checkpoint on every architecture field (`arch_fields`).
+"""
+from __future__ import annotations
+
+from dataclasses import asdict, dataclass
+from pathlib import Path
+from typing import Sequence
+
+import numpy as np
+import torch
+
+from geometry.tsdf import tsdf_to_mesh
+from geometry.types import Scene, TSDFVolume
+from methods.base import Method, Reconstruction
+from methods.checkpoint import check_config, load_checkpoint
+from methods.precision import resolve_precision
+from methods.volumefusion.volume import VoxelGrid, chunks
+
+CHECKPOINT_DIR = Path(__file__).resolve().parent / "checkpoints"  # package data (pyproject.toml)
+
+
+def default_checkpoint(stem: str) -> Path:
+    """The shipped checkpoint `stem`_cpu.pt (trained with volumefusion/cpu.yaml)."""
+    return CHECKPOINT_DIR / f"{stem}_cpu.pt"
+
+
+class LearnedMethod(Method):
+    """A method with a checkpoint of task `task`; its config comes from the checkpoint
+    unless one is given (module docstring). `self.state` holds the checkpoint's weights
+    (None without a checkpoint)."""
+
+    takes_precision = True
+    task: str = ""  # the checkpoint's task string (methods.checkpoint)
+    arch_fields: dict[str, tuple[str, ...]] = {}  # {section: fields} a checkpoint fixes
+
+    def __init__(self, variant=None, device="cpu", checkpoint=None, config=None, overrides: Sequence[str] = (),
+                 precision="auto"):
+        self.check_variant(variant)
+        path = Path(checkpoint) if checkpoint else self.default_checkpoint(variant)
+        ckpt = load_checkpoint(path, task=self.task) if (checkpoint or path.is_file()) else None
+        if ckpt is not None:
+            self.check_trained(path, ckpt["config"], variant)
+        self._saved = (str(path), ckpt["config"]) if ckpt is not None else None
+        super().__init__(variant, device, str(path) if ckpt is not None else None, config, overrides)
+        if ckpt is not None:
+            check_config(path, ckpt["config"], self.arch_config(), self.arch_fields)
+        self.state = ckpt["model"] if ckpt is not None else None
+        self.precision = resolve_precision(precision, device)
+
+    @classmethod
+    def default_checkpoint(cls, variant: str | None) -> Path:
+        raise NotImplementedError
+
+    def check_trained(self, path: Path, saved: dict, variant: str | None) -> None:
+        """Refuse a checkpoint this method (variant) cannot run; nothing by default."""
+
+    def saved_config(self, saved: dict, where: str):
+        """The config_cls instance of a checkpoint's saved config dict."""
+        raise NotImplementedError
+
+    def arch_config(self) -> dict:
+        """The config as the dict a checkpoint saves (its sections are arch_fields' keys)."""
+        return asdict(self.config)
+
+    def config_source(self, config):
+        if config is not None:
+            return config
+        if self._saved is not None:
+            where, saved = self._saved
+            return self.saved_config(saved, where)
+        return self.default_config
+
+
+@dataclass
+class Views:
+    """The reference views of a scene at the network's input size: images V x 3 x H x W in
+    [0, 1], K V x 3 x 3 at H x W (torch and numpy), cam_to_world V x 4 x 4 (float64)."""
+
+    frame_ids: list[str]
+    images: torch.Tensor
+    K: torch.Tensor
+    K_np: np.ndarray
+    cam_to_world: torch.Tensor
+    hw: tuple[int, int]
+
+
+def load_views(scene: Scene, cfg, device: str, stride: int | None = None) -> Views:
+    """Every `stride`-th frame (default cfg.stage2.frames_stride) of a VolumeFusionConfig's
+    input size cfg.stage1.image_height x image_width."""
+    stride = stride or cfg.stage2.frames_stride
+    idx = list(range(0, len(scene), max(stride, 1)))
+    if len(idx) < 1 + len(cfg.stage1.neighbours):
+        raise ValueError(f"scene {scene.name}: {len(idx)} frames, VolumeFusion needs at least {1 + len(cfg.stage1.neighbours)}")
+    hw = (cfg.stage1.image_height, cfg.stage1.image_width)
+    imgs, Ks, poses, ids = [], [], [], []
+    for i in idx:
+        f = scene.frame(i)
+        img, K = f.color_at(hw)
+        imgs.append(torch.tensor(np.asarray(img)).permute(2, 0, 1).float() / 255.0)
+        Ks.append(K)
+        poses.append(f.cam_to_world)
+        ids.append(f.frame_id)
+    K_np = np.stack(Ks)
+    return Views(ids, torch.stack(imgs).to(device), torch.from_numpy(K_np).float().to(device), K_np,
+                 torch.from_numpy(np.stack(poses)).to(device), hw)
+
+
+def scene_chunks(grid: VoxelGrid, s2):
+    """The overlapping test-time chunks of a grid (a Stage2Config's chunk_voxels / overlap)."""
+    return chunks(grid.shape, s2.chunk_voxels, s2.chunk_overlap)
+
+
+def finish(grid: VoxelGrid, out: dict, info: dict, depths: dict | None = None) -> Reconstruction:
+    """TSDFVolume (weight = views per voxel) and its marching-cubes mesh. The 2D columns score
+    depth rendered from the mesh (the evaluator renders it at the GT cameras: the paper's
+    "after fusion"); `depths` (VolumeFusion's stage-1 Z~, "before fusion") are scored beside."""
+    vol = TSDFVolume(np.asarray(grid.origin), grid.voxel_size, out["tsdf"].numpy(), out["count"].numpy())
+    info = {**info, "grid": list(grid.shape), "voxel_size": grid.voxel_size}
+    return Reconstruction(mesh=tsdf_to_mesh(vol), depths=depths or {}, tsdf=vol, info=info, depth_source="mesh")
