@@ -9,7 +9,8 @@ Dense: `undistort_images` (pinhole), then depth and normal maps - from COLMAP's
 stereo ran: `colmap (patchmatch)` or `colmap (planesweep)`. As Atlas's COLMAP baseline,
 depth beyond 5 m is dropped before fusion. The per-image depth maps that fusion consumed
 (`dense/stereo/depth_maps/*.geometric.bin`, read back) feed the 2D metrics; the Poisson
-mesh feeds the 3D ones.
+mesh feeds the 3D ones. This module is the sparse half and the orchestration; the dense
+half (stereo into the workspace, fusion, Poisson) is methods.colmap_dense.
 
 Every pycolmap stage runs in a spawned child process (methods.isolate, `isolate: true`):
 a segfault there is this scene's failure ("colmap: poisson_meshing died with SIGSEGV"),

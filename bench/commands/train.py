@@ -1,6 +1,6 @@
 """`reconbench train`: train a learned method (a task of bench.training.TASKS).
 
-    reconbench train --method volumefusion-stage1 --config configs/volumefusion/cpu.yaml \\
+    reconbench train --method volumefusion-stage1 --config volumefusion/cpu.yaml \\
         --dataset synthetic --out ckpt/stage1
     torchrun --nproc_per_node=2 -m bench train ...      # DDP: gloo on CPU, nccl on CUDA
 """
@@ -14,7 +14,7 @@ def add_arguments(p) -> None:
 
     p.add_argument("--method", required=True, choices=sorted(TASKS), help="what to train")
     p.add_argument("--config", default="volumefusion/cpu.yaml",
-                   help="YAML config (a path, or relative to the shipped configs/); default %(default)s")
+                   help="YAML config (a path, or a shipped config's name, methods/configs/); default %(default)s")
     p.add_argument("--set", dest="overrides", action="append", default=[], metavar="KEY=VALUE",
                    help="override a config field, e.g. --set train.epochs=4 (repeatable)")
     p.add_argument("--dataset", default="synthetic",

@@ -15,7 +15,7 @@ stage2:
   hourglass_channels: 8    # paper 32
   hourglass_stacks: 2      # paper 3
   norm: batch              # ours: test-time statistics that do not depend on the chunk (GroupNorm's do)
-  tsdf_loss_voxels: balanced  # not in the paper; atlas (paper.yaml) taught "all empty" in 800 CPU steps
+  tsdf_loss_voxels: balanced  # not in the paper; atlas (the default) taught "all empty" in 800 CPU steps
   chunk_overlap: 16
 train:
   epochs: 20               # paper 100
