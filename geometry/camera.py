@@ -77,6 +77,19 @@ def invert_pose(T: np.ndarray) -> np.ndarray:
     return out
 
 
+def pixels_to_camera(u, v, z, K):
+    """Camera-frame (x, y) of pixels (u, v) at depth z under a 3 x 3 K: the pinhole's
+    inverse, x = (u - cx) / fx * z. u, v, z: numpy arrays or torch tensors of one shape
+    (or scalars); K: numpy or torch (a CPU 3 x 3 serves CUDA tensors too)."""
+    return (u - K[0, 2]) / K[0, 0] * z, (v - K[1, 2]) / K[1, 1] * z
+
+
+def camera_to_pixels(x, y, z, K):
+    """Pixel coordinates (u, v) of camera-frame points (x, y, z) under a 3 x 3 K:
+    u = fx x / z + cx (the caller keeps z > 0). Shapes and types as pixels_to_camera."""
+    return x * K[0, 0] / z + K[0, 2], y * K[1, 1] / z + K[1, 2]
+
+
 def pixel_grid(h: int, w: int) -> np.ndarray:
     """(H, W, 2) array of pixel coordinates (u, v)."""
     v, u = np.mgrid[0:h, 0:w]
@@ -88,8 +101,7 @@ def backproject_depth(depth_m: np.ndarray, K: np.ndarray, cam_to_world: np.ndarr
     if `cam_to_world` is given, else in the camera frame. Row-major pixel order."""
     v, u = np.nonzero(depth_m > 0)
     z = depth_m[v, u].astype(np.float64)
-    x = (u - K[0, 2]) / K[0, 0] * z
-    y = (v - K[1, 2]) / K[1, 1] * z
+    x, y = pixels_to_camera(u, v, z, K)
     pts = np.stack([x, y, z], axis=-1)
     if cam_to_world is not None:
         pts = pts @ cam_to_world[:3, :3].T + cam_to_world[:3, 3]
@@ -101,8 +113,7 @@ def project_points(points_world: np.ndarray, K: np.ndarray, world_to_cam: np.nda
     pc = points_world @ world_to_cam[:3, :3].T + world_to_cam[:3, 3]
     z = pc[:, 2]
     with np.errstate(divide="ignore", invalid="ignore"):
-        u = K[0, 0] * pc[:, 0] / z + K[0, 2]
-        v = K[1, 1] * pc[:, 1] / z + K[1, 2]
+        u, v = camera_to_pixels(pc[:, 0], pc[:, 1], z, K)
     return np.stack([u, v], axis=-1), z
 
 

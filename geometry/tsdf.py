@@ -11,7 +11,7 @@ from typing import Iterable
 import numpy as np
 import trimesh
 
-from geometry.camera import backproject_depth, open3d_intrinsics
+from geometry.camera import backproject_depth, open3d_intrinsics, pixels_to_camera
 from geometry.types import TSDFVolume
 
 
@@ -113,9 +113,7 @@ class TSDFIntegrator:
         _, o3c = _o3d()
         h, w = hw
         corners = np.array([[0, 0], [w - 1, 0], [0, h - 1], [w - 1, h - 1]], dtype=np.float64)
-        rays = np.stack(
-            [(corners[:, 0] - K[0, 2]) / K[0, 0], (corners[:, 1] - K[1, 2]) / K[1, 1], np.ones(4)], axis=-1
-        )
+        rays = np.stack([*pixels_to_camera(corners[:, 0], corners[:, 1], 1.0, K), np.ones(4)], axis=-1)
         pts = np.concatenate([np.zeros((1, 3)), rays * self.depth_max])
         pts = pts @ cam_to_world[:3, :3].T + cam_to_world[:3, 3]
         block_size = self.voxel_size * self.res

@@ -18,6 +18,7 @@ import numpy as np
 import torch
 import torch.nn.functional as F
 
+from geometry.camera import camera_to_pixels, pixels_to_camera
 from geometry.plane_sweep import plane_depths, plane_index_to_depth, warp_to_planes
 
 
@@ -161,6 +162,11 @@ def _transform(T: torch.Tensor, x, y, z):
     return tuple(T[r, 0] * x + T[r, 1] * y + T[r, 2] * z + T[r, 3] for r in range(3))
 
 
+def _host(K) -> np.ndarray:
+    """A 3 x 3 K as float64 numpy: its entries act as Python floats on any device."""
+    return np.asarray(K.detach().cpu() if torch.is_tensor(K) else K, dtype=np.float64)
+
+
 def consistency_count(
     depth_ref: torch.Tensor,
     K: torch.Tensor,
@@ -180,31 +186,29 @@ def consistency_count(
     device = depth_ref.device
     h, w = depth_ref.shape
     count = torch.zeros(h, w, dtype=torch.int64, device=device)
-    fx, fy, cx, cy = (float(K[0, 0]), float(K[1, 1]), float(K[0, 2]), float(K[1, 2]))
+    K = _host(K)
     v, u = torch.meshgrid(
         torch.arange(h, device=device, dtype=torch.float32), torch.arange(w, device=device, dtype=torch.float32), indexing="ij"
     )
     z = depth_ref.float()
-    xr, yr = (u - cx) / fx * z, (v - cy) / fy * z
+    xr, yr = pixels_to_camera(u, v, z, K)
     for n, (depth_src, src_to_world) in enumerate(zip(depth_srcs, src_to_worlds)):
-        Ks = K if K_srcs is None else K_srcs[n]
-        sfx, sfy, scx, scy = (float(Ks[0, 0]), float(Ks[1, 1]), float(Ks[0, 2]), float(Ks[1, 2]))
+        Ks = K if K_srcs is None else _host(K_srcs[n])
         hs, ws = depth_src.shape
         ref_to_src = np.linalg.inv(src_to_world) @ ref_to_world
         T = torch.from_numpy(ref_to_src).float().to(device)
         Tinv = torch.from_numpy(np.linalg.inv(ref_to_src)).float().to(device)
         xs, ys, zs = _transform(T, xr, yr, z)
         zc = zs.clamp(min=1e-6)
-        qu = torch.round(sfx * xs / zc + scx)
-        qv = torch.round(sfy * ys / zc + scy)
+        qu, qv = (torch.round(q) for q in camera_to_pixels(xs, ys, zc, Ks))
         inside = (zs > 1e-6) & (qu >= 0) & (qu < ws) & (qv >= 0) & (qv < hs)
         qi = torch.where(inside, qu, torch.zeros_like(qu)).long()
         qj = torch.where(inside, qv, torch.zeros_like(qv)).long()
         d_src = depth_src.float()[qj, qi]
         # the neighbour's point at q, back in the reference camera
-        xb, yb, zb = _transform(Tinv, (qu - scx) / sfx * d_src, (qv - scy) / sfy * d_src, d_src)
-        zbc = zb.clamp(min=1e-6)
-        reproj = torch.hypot(fx * xb / zbc + cx - u, fy * yb / zbc + cy - v)
+        xb, yb, zb = _transform(Tinv, *pixels_to_camera(qu, qv, d_src, Ks), d_src)
+        ub, vb = camera_to_pixels(xb, yb, zb.clamp(min=1e-6), K)
+        reproj = torch.hypot(ub - u, vb - v)
         rel = (zb - z).abs() / z.clamp(min=1e-6)
         ok = inside & (z > 0) & (d_src > 0) & (zb > 1e-6) & (reproj <= cfg.consistency_px) & (rel <= cfg.consistency_rel_depth)
         count += ok.long()
@@ -223,7 +227,7 @@ def depth_normals(depth_m: torch.Tensor, K: torch.Tensor) -> torch.Tensor:
         indexing="ij",
     )
     z = depth_m.to(torch.float64)
-    pts = torch.stack([(u - Kd[0, 2]) / Kd[0, 0] * z, (v - Kd[1, 2]) / Kd[1, 1] * z, z], -1)
+    pts = torch.stack([*pixels_to_camera(u, v, z, Kd), z], -1)
     pad = F.pad(pts.permute(2, 0, 1)[None], (1, 1, 1, 1), mode="replicate")[0].permute(1, 2, 0)
     zp = F.pad(z[None, None], (1, 1, 1, 1))[0, 0]
     dx = pad[1:-1, 2:] - pad[1:-1, :-2]

@@ -14,7 +14,7 @@ import numpy as np
 import torch
 import torch.nn.functional as F
 
-from geometry.camera import normalize_pixels
+from geometry.camera import camera_to_pixels, normalize_pixels, pixels_to_camera
 from geometry.tsdf import bounds_from_depths
 
 
@@ -47,9 +47,7 @@ def project_voxels(grid: VoxelGrid, K: torch.Tensor, cam_to_world: torch.Tensor,
     pc = pts @ world_to_cam[:3, :3].T + world_to_cam[:3, 3]
     z = pc[..., 2]
     zs = z.clamp(min=1e-6)
-    Kd = K.to(pts.dtype)
-    u = Kd[0, 0] * pc[..., 0] / zs + Kd[0, 2]
-    v = Kd[1, 1] * pc[..., 1] / zs + Kd[1, 2]
+    u, v = camera_to_pixels(pc[..., 0], pc[..., 1], zs, K.to(pts.dtype))
     h, w = hw
     valid = (z > 1e-6) & (u >= -0.5) & (u < w - 0.5) & (v >= -0.5) & (v < h - 0.5)
     if max_depth > 0:
@@ -97,7 +95,7 @@ def depth_hits(depth_m: torch.Tensor, K: torch.Tensor, cam_to_world: torch.Tenso
     ok = depth_m > 0
     z = depth_m[ok].to(dtype)
     Kd, T = K.to(dtype), cam_to_world.to(dtype)
-    pc = torch.stack([(u[ok] - Kd[0, 2]) / Kd[0, 0] * z, (v[ok] - Kd[1, 2]) / Kd[1, 1] * z, z], dim=-1)
+    pc = torch.stack([*pixels_to_camera(u[ok], v[ok], z, Kd), z], dim=-1)
     pw = pc @ T[:3, :3].T + T[:3, 3]
     origin = torch.tensor(grid.origin, device=depth_m.device, dtype=dtype)
     f = (pw - origin) / grid.voxel_size  # continuous voxel index
