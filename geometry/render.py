@@ -5,6 +5,7 @@ import numpy as np
 import trimesh
 
 from geometry.camera import invert_pose, open3d_intrinsics
+from geometry.mesh import is_empty_mesh
 from geometry.tsdf import _o3d
 
 
@@ -13,7 +14,7 @@ class MeshRenderer:
 
     def __init__(self, mesh: trimesh.Trimesh):
         o3d, o3c = _o3d()
-        self.empty = mesh is None or len(mesh.faces) == 0
+        self.empty = is_empty_mesh(mesh)
         self.scene = o3d.t.geometry.RaycastingScene()
         if not self.empty:
             self.scene.add_triangles(

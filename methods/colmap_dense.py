@@ -11,6 +11,7 @@ import typing
 import numpy as np
 import torch
 
+from geometry.mesh import is_empty_mesh
 from geometry.types import Scene
 from methods.colmap_io import Workspace, read_dense_map, write_dense_map
 from methods.isolate import stage
@@ -106,7 +107,7 @@ def load_mesh(ws: Workspace):
     if not ws.meshed.exists():
         return None
     mesh = trimesh.load(ws.meshed, process=False, force="mesh")
-    if len(mesh.faces) == 0:
+    if is_empty_mesh(mesh):
         return None
     return trimesh.Trimesh(np.asarray(mesh.vertices, np.float64), np.asarray(mesh.faces), process=False)
 

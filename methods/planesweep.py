@@ -13,6 +13,7 @@ from dataclasses import dataclass, field
 
 import numpy as np
 
+from geometry.mesh import is_empty_mesh
 from geometry.render import MeshRenderer
 from geometry.tsdf import fuse_depth_maps, tsdf_to_mesh
 from geometry.types import Scene, TSDFVolume
@@ -53,7 +54,7 @@ def fuse_stereo_depths(
     volume = fuse_depth_maps(frames, cfg.voxel_size, cfg.trunc_voxels, cfg.depth_max, device=device)
     volume = filter_weight(volume, cfg.min_weight)
     mesh = tsdf_to_mesh(volume)
-    if len(mesh.faces) == 0:
+    if is_empty_mesh(mesh):
         return volume, None, "TSDF of the stereo depth has no surface"
     return volume, mesh, None
 

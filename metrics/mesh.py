@@ -25,6 +25,7 @@ from typing import Sequence
 import numpy as np
 import trimesh
 
+from geometry.mesh import is_empty_mesh
 from metrics.points import as_points, mutual_nearest_distances, sample_surface, voxel_down_sample
 from metrics.visibility import check_cameras, trim_by_refusion, visible_mask
 
@@ -111,7 +112,8 @@ def make_protocol(protocol="atlas", **options):
     return dataclasses.replace(protocol, **options)
 
 
-def _is_empty(mesh) -> bool:
+def _has_no_vertices(mesh) -> bool:
+    # the atlas protocol scores a GT mesh's vertices: a GT without faces still has points
     return mesh is None or len(getattr(mesh, "vertices", ())) == 0
 
 
@@ -119,7 +121,7 @@ def atlas_points(pred_mesh, gt_mesh, cameras, protocol: AtlasProtocol) -> tuple[
     """The two point sets the atlas protocol compares: vertices of the trimmed
     prediction and of the GT mesh, both voxel down-sampled (N x 3, M x 3)."""
     gt = voxel_down_sample(np.asarray(gt_mesh.vertices, dtype=np.float64), protocol.down_sample)
-    if _is_empty(pred_mesh):
+    if is_empty_mesh(pred_mesh):
         return np.zeros((0, 3)), gt
     if protocol.trim:
         pred_mesh = trim_by_refusion(
@@ -137,7 +139,7 @@ def culled_points(pred_mesh, gt_mesh, cameras, protocol: CulledProtocol, seed: i
     gt = sample_surface(gt_mesh, protocol.n_points, seed=seed + 1)
     if protocol.cull_gt:
         gt = gt[visible_mask(gt, cams, gt_mesh, protocol.depth_max, protocol.occlusion_margin)]
-    pred = sample_surface(pred_mesh, protocol.n_points, seed=seed) if not _is_empty(pred_mesh) else np.zeros((0, 3))
+    pred = sample_surface(pred_mesh, protocol.n_points, seed=seed) if not is_empty_mesh(pred_mesh) else np.zeros((0, 3))
     keep = visible_mask(pred, cams, gt_mesh, protocol.depth_max, protocol.occlusion_margin)
     return pred[keep], gt, int((~keep).sum())
 
@@ -164,10 +166,10 @@ def mesh_metrics(
     if threshold is not None:
         proto = dataclasses.replace(proto, threshold=float(threshold))
     # the culled protocol samples the GT surface, so it needs faces; atlas only vertices
-    if _is_empty(gt_mesh) or (proto.name == "culled" and len(getattr(gt_mesh, "faces", ())) == 0):
+    if _has_no_vertices(gt_mesh) or (proto.name == "culled" and is_empty_mesh(gt_mesh)):
         raise ValueError("mesh_metrics: the GT mesh is empty")
     if isinstance(proto, AtlasProtocol):
-        if proto.trim and not _is_empty(pred_mesh):
+        if proto.trim and not is_empty_mesh(pred_mesh):
             check_cameras(cameras, "mesh_metrics(protocol='atlas')")
         pred, gt = atlas_points(pred_mesh, gt_mesh, cameras, proto)
         out = point_metrics(pred, gt, proto.threshold)

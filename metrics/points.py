@@ -6,6 +6,8 @@ import numpy as np
 import trimesh
 from scipy.spatial import cKDTree
 
+from geometry.mesh import is_empty_mesh
+
 
 def as_points(name: str, points) -> np.ndarray:
     """N x 3 float64 array (an empty input gives 0 x 3); a clear error otherwise."""
@@ -70,7 +72,7 @@ def voxel_down_sample(points: np.ndarray, voxel_size: float) -> np.ndarray:
 def sample_surface(mesh: trimesh.Trimesh | None, n_points: int, seed: int = 0) -> np.ndarray:
     """n_points points (n_points x 3) uniform in area on a mesh's surface (seeded).
     An empty or missing mesh gives 0 x 3."""
-    if mesh is None or len(mesh.faces) == 0 or mesh.area <= 0:
+    if is_empty_mesh(mesh) or mesh.area <= 0:
         return np.zeros((0, 3))
     pts, _ = trimesh.sample.sample_surface(mesh, int(n_points), seed=seed)
     return np.asarray(pts, dtype=np.float64)

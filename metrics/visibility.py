@@ -15,6 +15,7 @@ import numpy as np
 import trimesh
 
 from geometry.camera import invert_pose, project_points
+from geometry.mesh import is_empty_mesh
 from geometry.render import MeshRenderer
 from geometry.tsdf import fuse_depth_maps, tsdf_to_mesh
 
@@ -55,7 +56,7 @@ def trim_by_refusion(
     mesh's bounds (+ margin) and meshed again at level 0. The rendered depth is exact, so
     the meshing continues rims by one voxel (tsdf_to_mesh extend=1): else each frustum
     edge and each border of the mesh cut the trimmed mesh one cell short again."""
-    if mesh is None or len(mesh.faces) == 0:
+    if is_empty_mesh(mesh):
         return trimesh.Trimesh()
     cams = check_cameras(cameras, "trim_by_refusion")
     renderer = MeshRenderer(mesh)

@@ -1,0 +1,12 @@
+"""What "empty mesh" means, once for every package: no mesh, or one without faces.
+
+A method with no surface may return either (methods.planesweep and methods.colmap return
+None, the learned methods the marching-cubes mesh, faceless when nothing crossed 0); the
+evaluation, the metrics and the renderers treat both alike through `is_empty_mesh`.
+"""
+from __future__ import annotations
+
+
+def is_empty_mesh(mesh) -> bool:
+    """True for None and for a mesh (anything with `faces`) that has no faces."""
+    return mesh is None or len(getattr(mesh, "faces", ())) == 0
