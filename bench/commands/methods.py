@@ -8,6 +8,7 @@ def add_arguments(p) -> None:
 
 def main(args) -> int:
     from methods.base import available_methods
+    from methods.learned import LearnedMethod
 
     rows = []
     methods = available_methods()
@@ -26,4 +27,10 @@ def main(args) -> int:
         variants = getattr(methods[name], "variant_names", ())
         if variants:
             print(f"{'':<{width}}  {'':<9}  variants: {', '.join(f'{name}:{v}' for v in variants)}")
+        config_cls = getattr(methods[name], "config_cls", None)
+        if config_cls is not None:
+            default = getattr(methods[name], "default_config", None)
+            base = "the checkpoint's" if issubclass(methods[name], LearnedMethod) else (default or "the defaults")
+            print(f"{'':<{width}}  {'':<9}  config: {config_cls.__name__}, {base}; "
+                  f"`run --set {name}.FIELD=VALUE`, `--config {name}=PATH`")
     return 0
