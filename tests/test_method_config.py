@@ -173,3 +173,24 @@ def test_the_package_data_a_wheel_gets_holds_every_shipped_config_and_loads_with
                          timeout=120)
     assert out.returncode == 0, out.stderr
     assert out.stdout.strip() == str(sorted(names))
+
+
+def test_the_run_command_line_carries_set_and_config_to_the_methods(tmp_path):
+    from bench.cli import build_parser
+
+    args = build_parser().parse_args([
+        "run", "--methods", "planesweep-tsdf,volumefusion:conv3d", "--set", "planesweep-tsdf.stereo.num_planes=32",
+        "volumefusion:conv3d.stage2.chunk_voxels=40", "--set", "planesweep-tsdf.voxel_size=0.08",
+        "--config", "planesweep-tsdf=my.yaml", "--out", str(tmp_path)])
+    assert args.overrides == ["planesweep-tsdf.stereo.num_planes=32", "volumefusion:conv3d.stage2.chunk_voxels=40",
+                              "planesweep-tsdf.voxel_size=0.08"]
+    configs, sets = parse_method_configs(args.configs, args.overrides, args.methods.split(","), registered())
+    assert configs == {"planesweep-tsdf": "my.yaml"}
+    assert sets == {"planesweep-tsdf": ["stereo.num_planes=32", "voxel_size=0.08"],
+                    "volumefusion:conv3d": ["stage2.chunk_voxels=40"]}
+    # a bad one is refused by `reconbench run` before any work, in one line
+    from bench.cli import main
+
+    assert main(["run", "--methods", "gt-tsdf", "--set", "gt-tsdf.voxel_sise=0.08", "--out", str(tmp_path / "o")]) != 0
+    assert main(["run", "--methods", "gt-tsdf", "--set", "planesweep-tsdf.voxel_size=0.08",
+                 "--out", str(tmp_path / "o")]) != 0
