@@ -161,7 +161,8 @@ def select_methods(names: list[str] | None, device: str, checkpoints: dict[str, 
             continue
         try:
             extra = {"precision": precision} if getattr(cls, "takes_precision", False) else {}
-            extra.update(method_settings(name, configs or {}, sets or {}))
+            # only what was asked: a plug-in whose constructor predates config/overrides still loads
+            extra.update({k: v for k, v in method_settings(name, configs or {}, sets or {}).items() if v})
             methods.append(load_method(name, device=device, checkpoint=checkpoint, **extra))
         except Exception as e:  # noqa: BLE001 - a method that cannot start is reported, not fatal
             skipped.append(f"{name}: cannot start ({type(e).__name__}: {e})")

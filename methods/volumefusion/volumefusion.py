@@ -43,6 +43,11 @@ VARIANTS: dict[str | None, dict] = {
 VARIANT_FIELDS = tuple(sorted({k for ov in VARIANTS.values() for k in ov}))  # stage2 fields a variant sets
 
 
+def _setting(field: str, value) -> str:
+    """'stage2.FIELD=value' as --set spells it (booleans in YAML's lower case)."""
+    return f"stage2.{field}={str(value).lower() if isinstance(value, bool) else value}"
+
+
 def variant_label(variant: str | None) -> str:
     return "volumefusion" if variant is None else f"volumefusion:{variant}"
 
@@ -55,7 +60,7 @@ def trained_variant(saved_config: dict) -> tuple[str | None, str]:
     default = Stage2Config()
     saved = (saved_config or {}).get("stage2", {}) or {}
     actual = {k: saved.get(k, getattr(default, k)) for k in VARIANT_FIELDS}
-    settings = ", ".join(f"stage2.{k}={str(v).lower() if isinstance(v, bool) else v}" for k, v in actual.items())
+    settings = ", ".join(_setting(k, v) for k, v in actual.items())
     for variant, overrides in VARIANTS.items():
         if actual == {**{k: getattr(default, k) for k in VARIANT_FIELDS}, **overrides}:
             return variant, settings
@@ -103,7 +108,7 @@ class VolumeFusion(LearnedMethod):
         return saved_config(saved, where=where)
 
     def variant_overrides(self) -> tuple[str, ...]:
-        return tuple(f"stage2.{k}={str(v).lower() if isinstance(v, bool) else v}" for k, v in VARIANTS[self.variant].items())
+        return tuple(_setting(k, v) for k, v in VARIANTS[self.variant].items())
 
     @classmethod
     def availability(cls, device: str = "cpu") -> tuple[bool, str]:
