@@ -76,7 +76,7 @@ class Method(ABC):
     name: str = ""
     description: str = ""
     needs_cuda: bool = False
-    variant_names: tuple[str, ...] = ()  # what `name:variant` accepts (listed by `reconbench methods`)
+    variant_names: tuple[str, ...] = ()  # what `name:variant` accepts (listed by `reconbench methods`; others are refused)
     config_cls: type | None = None  # the typed config (a dataclass)
     default_config: str | None = None  # a shipped YAML (methods/configs/) over config_cls's defaults
     # learned methods take `precision` (methods.precision: auto | fp32 | bf16 | fp16) and set

@@ -77,6 +77,7 @@ class Garbage(Method):
 
     name = "garbage"
     description = "test method"
+    variant_names = tuple(GARBAGE)  # the base class accepts only declared variants
 
     def __init__(self, variant=None, device="cpu", checkpoint=None, config=None):
         super().__init__(variant, device, checkpoint, {"kind": variant})
