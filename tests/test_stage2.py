@@ -78,16 +78,23 @@ def test_chunked_inference_equals_one_forward_when_one_chunk_covers_the_scene():
     assert torch.all(out2["count"] == out["count"])
 
 
-def test_variants_are_config_overrides_of_stage2():
+EXPECTED_VARIANT = {None: ("rotation", "discrete"), "conv3d": ("rotation", "none"), "rot-interp": ("rotation", "interp"),
+                    "no-mask": ("use_mask", False), "no-depth": ("use_depth", False)}
+
+
+def test_variants_are_config_overrides_of_stage2(monkeypatch, tmp_path):
     from methods.volumefusion.volumefusion import VolumeFusion
 
-    # the architecture the shipped checkpoints were trained with (the variants load them)
+    # each shipped checkpoint runs under its variant, whose override its config holds
+    for variant, (field, value) in EXPECTED_VARIANT.items():
+        assert getattr(VolumeFusion(variant).config.stage2, field) == value
+    # without a checkpoint the variant's override applies to any given config
+    monkeypatch.setattr(VolumeFusion, "default_checkpoint", classmethod(lambda cls, v: tmp_path / "absent.pt"))
     cfg = VolumeFusion(None).config
-    assert VolumeFusion("conv3d", config=cfg, checkpoint=None).config.stage2.rotation == "none"
-    assert VolumeFusion("rot-interp", config=cfg).config.stage2.rotation == "interp"
-    assert VolumeFusion("no-mask", config=cfg).config.stage2.use_mask is False
-    assert VolumeFusion("no-depth", config=cfg).config.stage2.use_depth is False
-    assert VolumeFusion(None, config=cfg).config.stage2.rotation == "discrete"
+    for variant, (field, value) in EXPECTED_VARIANT.items():
+        method = VolumeFusion(variant, config=cfg)
+        assert method.state is None and getattr(method.config.stage2, field) == value
+        assert method.config.stage1 == cfg.stage1  # nothing else moves
     with pytest.raises(ValueError, match="unknown variant"):
         VolumeFusion("spin", config=cfg)
 
