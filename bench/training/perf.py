@@ -25,7 +25,7 @@ def add_arguments(p) -> None:
                    help="comma-separated precisions to time (fp32, bf16, fp16, auto); default %(default)s")
 
 
-def _batch(task_name: str, task, cfg):
+def _batch(task_name: str, cfg):
     """One training batch of the perf room, as the loop's default collate makes it."""
     import torch
 
@@ -57,7 +57,7 @@ def main(args) -> int:
     torch.set_num_threads(args.threads)
     cfg = load_config(VolumeFusionConfig, args.config, args.overrides)
     s1, s2 = cfg.stage1, cfg.stage2
-    batch = _to_device(_batch(args.method, get_task(args.method), cfg), args.device)
+    batch = _to_device(_batch(args.method, cfg), args.device)
     what = f"{s1.image_height}x{s1.image_width}, D={s1.depth_planes}, C={s1.feature_channels}"
     if args.method != "volumefusion-stage1":
         what += f", crop {'x'.join(map(str, s2.train_volume))} at {s2.voxel_size * 100:g} cm, {s2.views_per_volume} views"
