@@ -193,6 +193,14 @@ def fuse_depth_maps(
     return integrator.volume()
 
 
+def filter_weight(volume: TSDFVolume, min_weight: float) -> TSDFVolume:
+    """Voxels with weight below min_weight become unobserved (tsdf 1, weight 0)."""
+    if min_weight <= 0 or volume.weight is None:
+        return volume
+    low = volume.weight < min_weight
+    return TSDFVolume(volume.origin, volume.voxel_size, np.where(low, 1.0, volume.tsdf), np.where(low, 0.0, volume.weight))
+
+
 def _shifted(a: np.ndarray, axis: int, step: int, fill) -> np.ndarray:
     """a moved by `step` voxels along `axis`: out[i] = a[i - step], `fill` where that is outside."""
     out = np.full_like(a, fill)

@@ -15,7 +15,7 @@ import numpy as np
 
 from geometry.mesh import is_empty_mesh
 from geometry.render import MeshRenderer
-from geometry.tsdf import fuse_depth_maps, tsdf_to_mesh
+from geometry.tsdf import filter_weight, fuse_depth_maps, tsdf_to_mesh
 from geometry.types import Scene, TSDFVolume
 from methods.base import DepthPrediction, Method, Reconstruction
 from methods.stereo.multiview import scene_depth_maps
@@ -34,14 +34,6 @@ class PlaneSweepTSDFConfig:
     def __post_init__(self):
         if self.depth_output not in ("mesh", "stereo"):
             raise ValueError(f"depth_output must be 'mesh' or 'stereo', got {self.depth_output!r}")
-
-
-def filter_weight(volume: TSDFVolume, min_weight: float) -> TSDFVolume:
-    """Voxels with weight below min_weight become unobserved (tsdf 1, weight 0)."""
-    if min_weight <= 0 or volume.weight is None:
-        return volume
-    low = volume.weight < min_weight
-    return TSDFVolume(volume.origin, volume.voxel_size, np.where(low, 1.0, volume.tsdf), np.where(low, 0.0, volume.weight))
 
 
 def fuse_stereo_depths(

@@ -15,7 +15,7 @@ from geometry.camera import (
     transform_points_torch,
 )
 from geometry.render import MeshRenderer, distance_to_mesh, render_depth
-from geometry.tsdf import fuse_depth_maps, tsdf_to_mesh
+from geometry.tsdf import filter_weight, fuse_depth_maps, tsdf_to_mesh
 from geometry.types import TSDFVolume
 
 K = np.array([[100.0, 0, 79.5], [0, 100.0, 59.5], [0, 0, 1]])
@@ -123,6 +123,25 @@ def test_tsdf_fusion_of_a_plane_lies_within_1cm_at_4cm_voxels():
     assert free.any() and np.all(vol.tsdf[free] == pytest.approx(-1.0))
     behind = centres[..., 2] > 2.2
     assert np.all(vol.tsdf[behind] == 1.0) and not vol.observed[behind].any()
+
+
+def test_a_floater_seen_by_one_frame_goes_with_min_weight_and_the_plane_seen_by_two_stays():
+    plane = render_depth(plane_mesh(2.0), K, np.eye(4), (120, 160))
+    floater = plane.copy()
+    floater[40:80, 60:100] = 1.0  # one frame's wrong depth: a patch 1 m in front of the wall
+    holed = plane.copy()
+    holed[40:80, 60:100] = 0.0  # which the other frame does not see (no depth there)
+    bounds = np.array([[-1.5, -1.0, 0.5], [1.5, 1.0, 2.5]])
+    vol = fuse_depth_maps([(holed, K, np.eye(4)), (floater, K, np.eye(4))], voxel_size=0.04, depth_max=5.0,
+                          bounds=bounds)
+    assert (np.abs(tsdf_to_mesh(vol).vertices[:, 2] - 1.0) < 0.05).any()
+    kept = filter_weight(vol, 1.5)
+    z = tsdf_to_mesh(kept).vertices[:, 2]
+    assert len(z) > 100 and np.abs(z - 2.0).max() < 0.01  # the floater is gone, the wall remains
+    low = vol.weight < 1.5
+    assert low.any() and np.all(kept.tsdf[low] == 1.0) and not kept.observed[low].any()
+    assert np.array_equal(kept.tsdf[~low], vol.tsdf[~low])
+    assert filter_weight(vol, 0.0) is vol
 
 
 def test_tsdf_fusion_of_a_box_room_lies_within_1cm_of_the_truth():

@@ -49,8 +49,8 @@ stage2:
   frames_stride: 1
   norm: batch
 train:
-  epochs: 20
-  lr: 0.001
+  epochs: 10
+  lr: 0.0005
   lr_schedule: cosine
   lr_halve_at: 0.5
   lr_min: 1.0e-05
@@ -67,6 +67,5 @@ train:
   checkpoint_minutes: 5.0
   grad_clip: 0.0
   frames_per_scene: 0
-  init: methods/checkpoints/vf_stage1_cpu.pt
-  freeze:
-  - features
+  init: methods/checkpoints/atlas_cpu.pt
+  freeze: []

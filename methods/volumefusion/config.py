@@ -30,6 +30,9 @@ class Stage1Config:
     fusion_trunc_voxels: float = 3.0  # ours: truncation of that integration, in voxels (Atlas)
     fusion_depth_max: float = 5.0  # ours: m; depths beyond are not integrated (as planesweep-tsdf)
     fusion_bounds_margin: float = 0.25  # ours: m around the predicted points (as gt-tsdf: holds the band)
+    # ours: voxels integrated fewer times count as unobserved (one-view floaters); chosen on val:
+    # vf-stage1-tsdf F 0.420 / 0.445 / 0.450 / 0.397 at 0 / 1.5 / 3 / 5 (docs/models.md)
+    fusion_min_weight: float = 3.0
 
 
 @dataclass

@@ -1,7 +1,8 @@
 """`vf-stage1-tsdf` (Stage1TSDF), VolumeFusion's stage 1 as a benchmark method: stage-1 masked depth maps of every frame, fused by the
 shared TSDF integration (geometry.tsdf: 4 cm voxels, 3-voxel truncation, bounds from the
-predicted depth points, never GT), then marching cubes: the paper's "TSDF integration of
-learned MVS depth" row. Frame n uses its neighbours n-1 and n+1; the first and last
+predicted depth points, never GT), voxels integrated fewer than `fusion_min_weight` times
+dropped (as planesweep-tsdf's `min_weight`: one-view floaters), then marching cubes: the
+paper's "TSDF integration of learned MVS depth" row. Frame n uses its neighbours n-1 and n+1; the first and last
 frames, which lack one, use their two nearest frames (stage1.neighbour_indices).
 Its config is the checkpoint's Stage1Config: `--set vf-stage1-tsdf.fusion_voxel_size=0.08`
 changes a field the checkpoint does not fix (methods.learned).
@@ -15,7 +16,7 @@ import numpy as np
 import torch
 from tqdm.auto import tqdm
 
-from geometry.tsdf import fuse_depth_maps, tsdf_to_mesh
+from geometry.tsdf import filter_weight, fuse_depth_maps, tsdf_to_mesh
 from geometry.types import Scene
 from methods.base import DepthPrediction, Reconstruction
 from methods.checkpoint import load_model_state
@@ -129,4 +130,5 @@ class Stage1TSDF(LearnedMethod):
             return Reconstruction(depths=depths, info=info)
         volume = fuse_depth_maps(frames, cfg.fusion_voxel_size, cfg.fusion_trunc_voxels, cfg.fusion_depth_max,
                                  device=self.device, bounds_margin=cfg.fusion_bounds_margin)
+        volume = filter_weight(volume, cfg.fusion_min_weight)
         return Reconstruction(mesh=tsdf_to_mesh(volume), depths=depths, tsdf=volume, info=info)
