@@ -12,8 +12,10 @@ from methods.volumefusion.config import Stage1Config, VolumeFusionConfig
 from methods.volumefusion.stage1_tsdf import Stage1TSDF
 from methods.volumefusion.stage1 import Stage1Net
 
+# an untrained net's depths agree between frames by chance only: the fusion check is off
+# here (its own test is below), so that every masked depth is fused
 TINY = Stage1Config(image_height=32, image_width=48, feature_channels=4, depth_planes=8, hourglass_channels=4,
-                    hourglass_stacks=1, fusion_voxel_size=0.08)
+                    hourglass_stacks=1, fusion_voxel_size=0.08, fusion_min_consistent=0)
 
 
 @pytest.fixture(scope="module")
@@ -51,7 +53,7 @@ def test_every_frame_gets_a_masked_depth_at_feature_resolution_and_a_fused_tsdf(
         assert (pred.depth_m > 0).all()  # the mask says overlap everywhere
         pts.append(backproject_depth(pred.depth_m, pred.K, scene.poses[scene.frame_ids.index(fid)]))
     assert rec.tsdf is not None and rec.tsdf.voxel_size == pytest.approx(0.08)
-    assert rec.info["masked_fraction"] == pytest.approx(1.0)
+    assert rec.info["masked_fraction"] == pytest.approx(1.0) and rec.info["fused_fraction"] == pytest.approx(1.0)
     # bounds come from the predicted points (within depth_max), not from the GT
     pts = np.concatenate(pts)
     pts = pts[np.concatenate([p.depth_m.ravel() for p in rec.depths.values()]) < TINY.fusion_depth_max]
@@ -74,3 +76,25 @@ def test_without_the_default_checkpoint_availability_says_how_to_train(monkeypat
     assert not ok and why.startswith("no checkpoint") and "reconbench train" in why and "--checkpoint" in why
     with pytest.raises(FileNotFoundError, match="no checkpoint"):
         Stage1TSDF()
+
+
+def test_the_fusion_check_drops_a_depth_no_neighbour_confirms_and_keeps_the_plane_they_all_see():
+    # five cameras sliding 5 cm along x in front of a wall at 2 m: their depth maps agree
+    K = np.array([[50.0, 0, 31.5], [0, 50.0, 23.5], [0, 0, 1]])
+    preds = []
+    for n in range(5):
+        T = np.eye(4)
+        T[0, 3] = 0.05 * n
+        preds.append({"masked_depth": np.full((48, 64), 2.0, np.float32), "K": K, "cam_to_world": T})
+    preds[2]["masked_depth"][10:20, 10:20] = 1.0  # frame 2 alone puts a patch 1 m in front
+    cfg = dataclasses.replace(TINY, fusion_min_consistent=2, fusion_check_offsets=(-2, -1, 1, 2))
+    kept = stage1_tsdf.confirmed_depths(preds, cfg)
+    assert np.all(kept[2][10:20, 10:20] == 0)  # the patch is gone
+    interior = (slice(5, 43), slice(8, 56))
+    wall = kept[2][interior].copy()
+    wall[10 - 5:20 - 5, 10 - 8:20 - 8] = 2.0
+    assert np.all(wall == 2.0)  # everything else of frame 2 is confirmed
+    # frame 1's view of the patch is still confirmed by frames 0 and 3 (two of three)
+    assert np.all(kept[1][interior] == 2.0)
+    off = stage1_tsdf.confirmed_depths(preds, dataclasses.replace(cfg, fusion_min_consistent=0))
+    assert off[2] is preds[2]["masked_depth"]

@@ -30,9 +30,15 @@ class Stage1Config:
     fusion_trunc_voxels: float = 3.0  # ours: truncation of that integration, in voxels (Atlas)
     fusion_depth_max: float = 5.0  # ours: m; depths beyond are not integrated (as planesweep-tsdf)
     fusion_bounds_margin: float = 0.25  # ours: m around the predicted points (as gt-tsdf: holds the band)
-    # ours: voxels integrated fewer times count as unobserved (one-view floaters); chosen on val:
-    # vf-stage1-tsdf F 0.420 / 0.445 / 0.450 / 0.397 at 0 / 1.5 / 3 / 5 (docs/models.md)
-    fusion_min_weight: float = 3.0
+    # ours: voxels integrated fewer times count as unobserved (one-view floaters, as planesweep-tsdf)
+    fusion_min_weight: float = 1.5
+    # ours: a depth is fused only where >= this many of the frames at fusion_check_offsets
+    # confirm it (forward-backward reprojection, as planesweep-tsdf's geometric check); 0 = off.
+    # This and fusion_min_weight were chosen on val (vf-stage1-tsdf F, docs/models.md)
+    fusion_min_consistent: int = 1
+    fusion_check_offsets: tuple[int, ...] = (-2, -1, 1, 2)  # ours: frames n + k checked against frame n
+    fusion_check_px: float = 1.0  # ours: reprojection error (feature pixels) of a confirmed depth
+    fusion_check_rel_depth: float = 0.02  # ours: relative depth disagreement of a confirmed depth
 
 
 @dataclass

@@ -1,9 +1,14 @@
-"""`vf-stage1-tsdf` (Stage1TSDF), VolumeFusion's stage 1 as a benchmark method: stage-1 masked depth maps of every frame, fused by the
-shared TSDF integration (geometry.tsdf: 4 cm voxels, 3-voxel truncation, bounds from the
-predicted depth points, never GT), voxels integrated fewer than `fusion_min_weight` times
-dropped (as planesweep-tsdf's `min_weight`: one-view floaters), then marching cubes: the
-paper's "TSDF integration of learned MVS depth" row. Frame n uses its neighbours n-1 and n+1; the first and last
-frames, which lack one, use their two nearest frames (stage1.neighbour_indices).
+"""`vf-stage1-tsdf` (Stage1TSDF), VolumeFusion's stage 1 as a benchmark method.
+
+Stage-1 masked depth maps of every frame (frame n uses its neighbours n-1 and n+1; the
+first and last frames, which lack one, use their two nearest frames:
+stage1.neighbour_indices); of those, the depths that `fusion_min_consistent` of the frames
+at `fusion_check_offsets` (n-2..n+2) confirm (planesweep-tsdf's geometric check), fused by the shared TSDF integration
+(geometry.tsdf: 4 cm voxels, 3-voxel truncation, bounds from the predicted depth points,
+never GT), voxels integrated fewer than `fusion_min_weight` times dropped (as
+planesweep-tsdf's `min_weight`: one-view floaters), then marching cubes: the paper's "TSDF
+integration of learned MVS depth" row. The 2D metrics score the masked depth maps
+themselves, before the check.
 Its config is the checkpoint's Stage1Config: `--set vf-stage1-tsdf.fusion_voxel_size=0.08`
 changes a field the checkpoint does not fix (methods.learned).
 """
@@ -23,6 +28,7 @@ from methods.checkpoint import load_model_state
 from methods.config import from_dict
 from methods.learned import LearnedMethod, default_checkpoint
 from methods.precision import autocast
+from methods.stereo.plane_sweep import StereoConfig, consistency_count
 from methods.volumefusion.config import Stage1Config, VolumeFusionConfig
 from methods.volumefusion.stage1 import ARCH_FIELDS, Stage1Net, neighbour_indices
 
@@ -69,6 +75,23 @@ def predict_stage1(net: Stage1Net, scene: Scene, cfg: Stage1Config, device: str,
             "K": res["K_feat"][0].double().cpu().numpy(),
             "cam_to_world": scene.poses[n],
         })
+    return out
+
+
+def confirmed_depths(preds: list[dict], cfg: Stage1Config) -> list[np.ndarray]:
+    """Each frame's masked depth where at least cfg.fusion_min_consistent of the frames at
+    cfg.fusion_check_offsets confirm it (the geometric check of planesweep-tsdf: MVSNet /
+    COLMAP's forward-backward reprojection); the masked depths as they are when it is 0."""
+    if cfg.fusion_min_consistent <= 0:
+        return [p["masked_depth"] for p in preds]
+    check = StereoConfig(consistency_px=cfg.fusion_check_px, consistency_rel_depth=cfg.fusion_check_rel_depth)
+    depths = [torch.from_numpy(p["masked_depth"]) for p in preds]
+    out = []
+    for n, p in enumerate(preds):
+        nbrs = [n + k for k in cfg.fusion_check_offsets if 0 <= n + k < len(preds)]
+        count = consistency_count(depths[n], p["K"], p["cam_to_world"], [depths[i] for i in nbrs],
+                                  [preds[i]["cam_to_world"] for i in nbrs], check, K_srcs=[preds[i]["K"] for i in nbrs])
+        out.append(np.where(count.numpy() >= cfg.fusion_min_consistent, p["masked_depth"], 0.0).astype(np.float32))
     return out
 
 
@@ -121,12 +144,15 @@ class Stage1TSDF(LearnedMethod):
         cfg: Stage1Config = self.config
         with autocast(self.device, self.precision):
             preds = predict_stage1(self.net, scene, cfg, self.device, progress, desc=f"{self.name} {scene.name}")
-        frames = [(p["masked_depth"], p["K"], p["cam_to_world"]) for p in preds]
+        frames = [(d, p["K"], p["cam_to_world"]) for d, p in zip(confirmed_depths(preds, cfg), preds)]
         masked = np.mean([float((p["masked_depth"] > 0).mean()) for p in preds])
-        info = {"frames": len(preds), "masked_fraction": float(masked)}
+        fused = np.mean([float((d[0] > 0).mean()) for d in frames])
+        info = {"frames": len(preds), "masked_fraction": float(masked), "fused_fraction": float(fused)}
+        # the 2D metrics score stage 1's masked depth itself; the check only chooses what is fused
         depths = {p["frame_id"]: DepthPrediction(p["masked_depth"], p["K"]) for p in preds}
         if not any((d[0] > 0).any() for d in frames):
-            info["warning"] = "the overlap mask rejected every pixel: nothing to fuse"
+            info["warning"] = ("the overlap mask rejected every pixel" if masked == 0 else
+                               "no masked depth is confirmed by a neighbour") + ": nothing to fuse"
             return Reconstruction(depths=depths, info=info)
         volume = fuse_depth_maps(frames, cfg.fusion_voxel_size, cfg.fusion_trunc_voxels, cfg.fusion_depth_max,
                                  device=self.device, bounds_margin=cfg.fusion_bounds_margin)
