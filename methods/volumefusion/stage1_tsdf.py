@@ -150,7 +150,7 @@ class Stage1TSDF(LearnedMethod):
         info = {"frames": len(preds), "masked_fraction": float(masked), "fused_fraction": float(fused)}
         # the 2D metrics score stage 1's masked depth itself; the check only chooses what is fused
         depths = {p["frame_id"]: DepthPrediction(p["masked_depth"], p["K"]) for p in preds}
-        if not any((d[0] > 0).any() for d in frames):
+        if fused == 0:
             info["warning"] = ("the overlap mask rejected every pixel" if masked == 0 else
                                "no masked depth is confirmed by a neighbour") + ": nothing to fuse"
             return Reconstruction(depths=depths, info=info)
