@@ -130,7 +130,8 @@ def pipeline_code_version() -> str:
 
 def scene_fingerprint(dataset, scene) -> dict:
     """What identifies the frames a row was made from: the dataset root, the scene, the
-    frame selection (stride, max-frames) and the frames themselves (ids, poses, cameras).
+    frame selection (stride, key frames, max-frames) and the frames themselves (ids, poses,
+    cameras).
     The GT depth content is hashed by bench.gt's own cache."""
     root = getattr(dataset, "root", None)
     poses = np.ascontiguousarray(np.round(np.asarray(scene.poses, dtype=np.float64), 6)) + 0.0  # no -0.0
@@ -141,6 +142,7 @@ def scene_fingerprint(dataset, scene) -> dict:
         "scene": scene.meta.get("scene_id", scene.name),
         "stride": getattr(dataset, "stride", None),
         "max_frames": getattr(dataset, "max_frames", None),
+        "key_frames": scene.meta.get("key_frames", "all frames"),
         "frames": len(scene),
         "frame_ids_sha1": hashlib.sha1("\n".join(scene.frame_ids).encode()).hexdigest(),
         "poses_sha1": hashlib.sha1(poses.tobytes()).hexdigest(),

@@ -147,12 +147,13 @@ def attach_gt(
 ) -> Scene:
     """Set scene.gt_tsdf (at voxel_size) and, when the dataset has no mesh
     (scene.load_gt_mesh and scene.gt_mesh are None), scene.gt_mesh = marching cubes of
-    that TSDF, cached as mesh_<size>.ply. Returns the scene."""
+    that TSDF, cached as mesh_<size>.ply. Both are fused from scene.reference where the
+    scene has one (every frame of the span its key frames came from). Returns the scene."""
     cfg = _normalise(cfg)
     match = [v for v in cfg.voxel_sizes if abs(v - voxel_size) < 1e-9]
     if not match:
         raise ValueError(f"voxel size {voxel_size} is not prepared; GTConfig.voxel_sizes = {cfg.voxel_sizes}")
-    volumes = prepare_scene(scene, cache_dir, cfg, device=device)
+    volumes = prepare_scene(scene.reference if scene.reference is not None else scene, cache_dir, cfg, device=device)
     scene.gt_tsdf = volumes[match[0]]
     if scene.gt_mesh is None and scene.load_gt_mesh is None:
         path = Path(cache_dir) / scene.name / f"mesh_{voxel_tag(voxel_size)}.ply"

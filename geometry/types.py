@@ -45,7 +45,10 @@ class Scene:
     `frame_ids` are the valid frames in order (bad poses already dropped by the reader);
     `load_frame(frame_id)` reads one. `gt_mesh` is a trimesh.Trimesh or None; `gt_tsdf` a
     TSDFVolume or None (set by GT preparation). `poses` holds every frame's cam_to_world
-    (N x 4 x 4) so that methods can pick neighbours without reading images.
+    (N x 4 x 4) so that methods can pick neighbours without reading images. `reference`:
+    where key frames were selected, the same span of the recording with every frame (after
+    the stride), from which the GT is fused where the dataset has no GT mesh, so that the
+    reference does not depend on the frame selection; None: the scene's own frames.
     """
 
     name: str
@@ -60,6 +63,7 @@ class Scene:
     gt_tsdf: "TSDFVolume | None" = None
     load_gt_mesh: Callable[[], object] | None = None
     meta: dict = field(default_factory=dict)
+    reference: "Scene | None" = None
 
     def __len__(self) -> int:
         return len(self.frame_ids)
@@ -93,6 +97,7 @@ class Scene:
             gt_tsdf=self.gt_tsdf,
             load_gt_mesh=self.load_gt_mesh,
             meta=dict(self.meta),
+            reference=self.reference,
         )
 
 

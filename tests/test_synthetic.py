@@ -5,7 +5,7 @@ import pytest
 from bench.synthetic import make_scene, scene_recipe
 from bench.synthetic.config import SPLITS, SyntheticConfig, scene_seed
 from bench.synthetic.layout import inside_plan, make_room, shell_parts
-from bench.synthetic.trajectory import rotation_angle, select_key_frames
+from geometry.frame_selection import rotation_angle, select_key_frames
 from geometry.camera import scale_intrinsics
 from geometry.render import MeshRenderer, distance_to_mesh
 

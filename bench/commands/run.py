@@ -42,7 +42,11 @@ def add_arguments(p) -> None:
                         "METHOD is a name (volumefusion: all its variants) or name:variant "
                         "(volumefusion:conv3d.stage2.chunk_voxels=64); repeatable")
     p.add_argument("--stride", type=int, default=1, help="use every k-th frame of each recording")
-    p.add_argument("--max-frames", type=int, default=None, help="at most this many frames per scene")
+    p.add_argument("--key-frames", default=None, metavar="METRES,DEGREES|all",
+                   help="keep a frame once the camera moved METRES or turned DEGREES since the last kept one, "
+                        "after --stride (Atlas's and NeuralRecon's ScanNet rule); 'all' keeps every frame. "
+                        "Default: 0.1,15 on real datasets, all on the synthetic rooms (their generator applies it)")
+    p.add_argument("--max-frames", type=int, default=None, help="at most this many frames per scene (after --key-frames)")
     p.add_argument("--eval-stride", type=int, default=1, help="score every k-th frame in 2D (default: all)")
     p.add_argument("--data-dir", default=None, help="where the built-in synthetic benchmark is generated")
     p.add_argument("--renderer", default="raycast", choices=["raycast", "open3d"], help="mesh pictures")
@@ -193,7 +197,7 @@ def _registered() -> set[str]:
 
 
 def _run(args, names, shard, checkpoints, out: Path, configs, sets) -> tuple[int, Path, dict]:
-    from bench.datasets import DatasetWarning, open_dataset
+    from bench.datasets import DatasetWarning, describe_key_frames, open_dataset
     from bench.evaluate import EvalConfig
     from bench.runner import run_benchmark
     from reports.page import write_report
@@ -212,13 +216,16 @@ def _run(args, names, shard, checkpoints, out: Path, configs, sets) -> tuple[int
     with warnings.catch_warnings(record=True) as caught:  # a partly downloaded split: one line, not a traceback line
         warnings.simplefilter("always", DatasetWarning)
         dataset = open_dataset(args.dataset, root=args.root, split=args.split, scenes=args.scenes, stride=args.stride,
-                               max_frames=args.max_frames, missing="warn", **extra)
+                               max_frames=args.max_frames, missing="warn", key_frames=args.key_frames or "default",
+                               **extra)
     for w in caught:
         if issubclass(w.category, DatasetWarning):
             print(f"warning: {w.message}", file=sys.stderr)
         else:
             warnings.showwarning(w.message, w.category, w.filename, w.lineno)
-    print(f"{dataset.name}: {len(dataset.scene_names)} scenes; methods: {', '.join(m.display_name for m in methods)}"
+    print(f"{dataset.name}: {len(dataset.scene_names)} scenes, {describe_key_frames(dataset.key_frames)}"
+          f"{f' after stride {dataset.stride}' if dataset.stride > 1 else ''}; "
+          f"methods: {', '.join(m.display_name for m in methods)}"
           + (f"; shard {shard[0]}/{shard[1]}" if shard != (1, 1) else ""), file=sys.stderr)
     summary = run_benchmark(dataset, methods, out, eval_cfg, shard=shard, progress=not args.no_progress, device=args.device)
     report = write_report(out, renderer=args.renderer, skipped=skipped, pictures=not args.no_pictures)

@@ -8,7 +8,16 @@ from __future__ import annotations
 from pathlib import Path
 from typing import Sequence
 
-from bench.datasets.base import Dataset, DatasetWarning, SceneFiles, safe_scene_name
+from bench.datasets.base import (
+    SCANNET_KEY_FRAMES,
+    Dataset,
+    DatasetWarning,
+    KeyFrameRule,
+    SceneFiles,
+    describe_key_frames,
+    parse_key_frames,
+    safe_scene_name,
+)
 from bench.datasets.files import DatasetError
 from bench.datasets.scannet import ScanNetReader
 from bench.datasets.scannet_sens import ScanNetSensReader, SensFile
@@ -21,10 +30,17 @@ _READERS = {"scannet": ScanNetReader, "scannet-sens": ScanNetSensReader, "7scene
 SYNTHETIC_DEFAULT_SPLIT = "test"
 
 
+def default_key_frames(name: str) -> KeyFrameRule | None:
+    """The key-frame rule a dataset is read with unless `--key-frames` says otherwise: the
+    ScanNet rule for every real dataset; none for the synthetic rooms, whose generator
+    already selects its frames by that rule from a dense path (docs/synthetic.md)."""
+    return None if name == "synthetic" else SCANNET_KEY_FRAMES
+
+
 def open_dataset(name: str, root: str | Path | None = None, split: str | None = None,
                  scenes: Sequence[str] | None = None, stride: int = 1,
                  data_dir: str | Path | None = None, max_frames: int | None = None, missing: str = "error",
-                 **kwargs) -> Dataset:
+                 key_frames: KeyFrameRule | None | str = None, **kwargs) -> Dataset:
     """The dataset `name` (one of DATASET_NAMES) at `root`.
 
     split: a known split name (ScanNet train/val/test; 7-Scenes test = DVMVS's 13
@@ -32,7 +48,11 @@ def open_dataset(name: str, root: str | Path | None = None, split: str | None = 
     root) or the path of a scene list; missing: "error" (default) or "warn": scenes of a
     partly downloaded split are one DatasetWarning and the present ones are read;
     scenes: names that select (or narrow the split to) some scenes; stride: every
-    stride-th frame of each recording; max_frames: at most this many frames per scene.
+    stride-th frame of each recording; key_frames: (metres, degrees) keeps a frame once the
+    camera moved or turned that much since the last kept one (after the stride), None
+    (default) keeps every frame, "default" the dataset's own rule as the harness applies
+    it (`default_key_frames`), "0.1,15" / "all" as `--key-frames` spells them; max_frames: at most
+    this many frames per scene (after the key-frame selection).
     synthetic: without `root`, the built-in benchmark under `data_dir` is generated on
     first use (`bench.synthetic.ensure_split`; extra kwargs such as `quick` go to it).
     """
@@ -46,17 +66,23 @@ def open_dataset(name: str, root: str | Path | None = None, split: str | None = 
             except ImportError as e:
                 raise DatasetError(f"the synthetic benchmark generator is not available ({e}); pass --root") from None
             root = ensure_split(split, data_dir=data_dir, **kwargs)
-        return ScanNetReader(root, split=split, scenes=scenes, stride=stride, max_frames=max_frames, name="synthetic",
-                             missing=missing)
-    if kwargs:
-        raise TypeError(f"open_dataset({name!r}) got unexpected arguments {sorted(kwargs)}")
-    if root is None:
-        raise DatasetError(f"dataset {name!r} needs a root folder (--root DIR)")
-    return _READERS[name](root, split=split, scenes=scenes, stride=stride, max_frames=max_frames, missing=missing)
+        ds = ScanNetReader(root, split=split, scenes=scenes, stride=stride, max_frames=max_frames, name="synthetic",
+                           missing=missing)
+    else:
+        if kwargs:
+            raise TypeError(f"open_dataset({name!r}) got unexpected arguments {sorted(kwargs)}")
+        if root is None:
+            raise DatasetError(f"dataset {name!r} needs a root folder (--root DIR)")
+        ds = _READERS[name](root, split=split, scenes=scenes, stride=stride, max_frames=max_frames, missing=missing)
+    if isinstance(key_frames, str):
+        key_frames = default_key_frames(name) if key_frames == "default" else parse_key_frames(key_frames)
+    ds.key_frames = None if key_frames is None else (float(key_frames[0]), float(key_frames[1]))
+    return ds
 
 
 __all__ = [
-    "DATASET_NAMES", "Dataset", "DatasetError", "DatasetWarning", "SceneFiles", "ScanNetReader",
+    "DATASET_NAMES", "Dataset", "DatasetError", "DatasetWarning", "KeyFrameRule", "SceneFiles", "ScanNetReader",
+    "default_key_frames", "describe_key_frames", "parse_key_frames",
     "ScanNetSensReader", "SensFile", "SevenScenesReader", "open_dataset", "read_scene_list",
     "resolve_split", "safe_scene_name",
 ]

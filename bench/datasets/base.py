@@ -2,8 +2,10 @@
 
 A reader implements `_read_scene(scene_id) -> SceneFiles` (every frame of the recording,
 poses eager, frames lazy). The base applies the frame stride, drops frames whose pose
-has a non-finite entry (one warning per scene), applies `max_frames`, and builds the
-`geometry.types.Scene` that methods receive.
+has a non-finite entry (one warning per scene), keeps the key frames (`key_frames`: a new
+frame once the camera moved so many metres or turned so many degrees, as Atlas and
+NeuralRecon select ScanNet's), applies `max_frames`, and builds the `geometry.types.Scene`
+that methods receive.
 """
 from __future__ import annotations
 
@@ -16,7 +18,31 @@ import numpy as np
 from tqdm import tqdm
 
 from bench.datasets.files import DatasetError
+from geometry.frame_selection import select_key_frames
 from geometry.types import Frame, Scene
+
+KeyFrameRule = tuple[float, float]  # (metres, degrees)
+SCANNET_KEY_FRAMES: KeyFrameRule = (0.1, 15.0)  # Atlas's and NeuralRecon's rule for ScanNet
+
+
+def parse_key_frames(text: str | None) -> KeyFrameRule | None:
+    """`--key-frames`: "0.1,15" (metres, degrees) -> (0.1, 15.0); "all" -> None (every frame
+    after the stride). Raises DatasetError on anything else."""
+    if text is None or str(text).strip().lower() == "all":
+        return None
+    parts = str(text).split(",")
+    try:
+        rule = tuple(float(p) for p in parts)
+    except ValueError:
+        rule = ()
+    if len(rule) != 2 or not all(np.isfinite(rule)) or rule[0] < 0 or rule[1] < 0 or rule == (0.0, 0.0):
+        raise DatasetError(f"--key-frames takes METRES,DEGREES (e.g. 0.1,15) or 'all', got {text!r}")
+    return rule
+
+
+def describe_key_frames(rule: KeyFrameRule | None) -> str:
+    """How a table names the rule: "key frames 0.1 m / 15 deg" or "all frames"."""
+    return "all frames" if rule is None else f"key frames {rule[0]:g} m / {rule[1]:g} deg"
 
 
 class DatasetWarning(UserWarning):
@@ -69,6 +95,7 @@ class Dataset:
         self.scene_names = list(scene_names)
         self.stride = int(stride)
         self.max_frames = None if max_frames is None else int(max_frames)
+        self.key_frames: KeyFrameRule | None = None  # set by open_dataset (`--key-frames`)
 
     # -- what a reader implements
     def _read_scene(self, scene_id: str) -> SceneFiles:
@@ -87,27 +114,36 @@ class Dataset:
     # -- the public API
     def load_scene(self, scene_name: str) -> Scene:
         """The scene with lazy frames: stride applied over the recording, frames with a
-        non-finite pose dropped (one DatasetWarning), then the first `max_frames` kept."""
+        non-finite pose dropped (one DatasetWarning), the key frames selected (when
+        `key_frames` is set), then the first `max_frames` kept."""
         scene_id = self._scene_id(scene_name)
         files = self._read_scene(scene_id)
-        ids, poses, dropped = self._select(scene_id, files)
+        ids, poses, dropped, span = self._select(scene_id, files)
         meta = {"dataset": self.name, "scene_id": scene_id, "root": str(self.root),
-                "stride": self.stride, "dropped_frames": dropped, "total_frames": len(files.frame_ids)}
+                "stride": self.stride, "key_frames": describe_key_frames(self.key_frames),
+                "dropped_frames": dropped, "total_frames": len(files.frame_ids)}
         meta.update(files.meta)
-        return Scene(
-            name=safe_scene_name(scene_id),
-            frame_ids=ids,
-            load_frame=files.load_frame,
-            poses=poses,
-            depth_hw=tuple(files.depth_hw),
-            color_hw=tuple(files.color_hw),
-            K_depth=files.K_depth,
-            K_color=files.K_color,
-            load_gt_mesh=files.load_gt_mesh,
-            meta=meta,
-        )
 
-    def _select(self, scene_id: str, files: SceneFiles) -> tuple[list[str], np.ndarray, int]:
+        def scene(frame_idx: np.ndarray, reference=None) -> Scene:
+            return Scene(
+                name=safe_scene_name(scene_id),
+                frame_ids=[files.frame_ids[i] for i in frame_idx],
+                load_frame=files.load_frame,
+                poses=poses[frame_idx].copy(),
+                depth_hw=tuple(files.depth_hw),
+                color_hw=tuple(files.color_hw),
+                K_depth=files.K_depth,
+                K_color=files.K_color,
+                load_gt_mesh=files.load_gt_mesh,
+                meta=dict(meta),
+                reference=reference,
+            )
+
+        return scene(ids, reference=None if span is None else scene(span))
+
+    def _select(self, scene_id: str, files: SceneFiles) -> tuple[np.ndarray, np.ndarray, int, np.ndarray | None]:
+        """(indices of the scene's frames, every pose, frames dropped, indices of the
+        reference span or None): stride, finite poses, key frames, max_frames."""
         poses = np.asarray(files.poses, dtype=np.float64).reshape(-1, 4, 4)
         if len(files.frame_ids) == 0:
             raise DatasetError(f"{self.reader}: scene {scene_id} in {self.root} has no frames")
@@ -122,12 +158,17 @@ class Dataset:
                 DatasetWarning,
                 stacklevel=3,
             )
-        idx = idx[finite]
-        if self.max_frames is not None:
-            idx = idx[: self.max_frames]
-        if len(idx) == 0:
+        every = idx[finite]
+        if len(every) == 0:
             raise DatasetError(f"{self.reader}: scene {scene_id} in {self.root} has no frame with a finite pose")
-        return [files.frame_ids[i] for i in idx], poses[idx].copy(), dropped
+        idx = every if self.key_frames is None else every[select_key_frames(poses[every], *self.key_frames)]
+        cut = self.max_frames is not None and len(idx) > self.max_frames
+        if cut:
+            idx = idx[: self.max_frames]
+        span = None
+        if self.key_frames is not None:  # every frame; up to the last kept one where max_frames cut
+            span = every[every <= idx[-1]] if cut else every
+        return idx, poses, dropped, span
 
     def __iter__(self) -> Iterator[Scene]:
         for name in self.scene_names:
@@ -138,7 +179,7 @@ class Dataset:
 
     def describe(self) -> list[dict]:
         """One dict per scene (what `reconbench info` prints): scene, scene_id, frames
-        (after stride, dropping and max_frames), dropped, total_frames, color_hw,
+        (after stride, dropping, key frames and max_frames), dropped, total_frames, color_hw,
         depth_hw, K_color, K_depth (3x3 lists), gt_mesh (bool). Reads no image data."""
         rows = []
         with warnings.catch_warnings():

@@ -7,7 +7,7 @@ from bench.synthetic.config import SyntheticConfig, load_synthetic_config, scene
 from bench.synthetic.layout import KINDS, SyntheticRoom, make_room
 from bench.synthetic.render import render_frame
 from bench.synthetic.scene import SceneRecipe, default_intrinsics, make_scene, scene_recipe
-from bench.synthetic.trajectory import camera_path, select_key_frames
+from bench.synthetic.trajectory import camera_path
 from bench.synthetic.writer import default_data_dir, ensure_split, generate_split, write_scene
 
 __all__ = [
@@ -27,6 +27,5 @@ __all__ = [
     "scene_name",
     "scene_recipe",
     "scene_seed",
-    "select_key_frames",
     "write_scene",
 ]

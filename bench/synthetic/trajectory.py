@@ -13,28 +13,9 @@ from scipy.ndimage import gaussian_filter1d
 from skimage.graph import route_through_array
 
 from bench.synthetic.layout import SyntheticRoom
+from geometry.frame_selection import select_key_frames
 
 STEP_M = 0.01  # spacing of the dense trajectory the key frames are chosen from
-
-
-def rotation_angle(R_a: np.ndarray, R_b: np.ndarray) -> np.ndarray:
-    """Angle (rad) of the relative rotation between rotation matrices (... x 3 x 3)."""
-    tr = np.einsum("...ji,...ji->...", R_a, R_b)
-    return np.arccos(np.clip((tr - 1) / 2, -1.0, 1.0))
-
-
-def select_key_frames(poses: np.ndarray, key_translation_m: float, key_rotation_deg: float) -> list[int]:
-    """Indices of key frames in a dense N x 4 x 4 trajectory: the first frame, then each
-    frame that moved >= key_translation_m or turned >= key_rotation_deg from the last key."""
-    keys = [0]
-    eps = 1e-9  # a 10 cm step of 1 cm steps is 0.0999... in floating point
-    max_rot = np.deg2rad(key_rotation_deg) - eps
-    for i in range(1, len(poses)):
-        last = poses[keys[-1]]
-        moved = np.linalg.norm(poses[i, :3, 3] - last[:3, 3]) >= key_translation_m - eps
-        if moved or rotation_angle(last[:3, :3], poses[i, :3, :3]) >= max_rot:
-            keys.append(i)
-    return keys
 
 
 def _look(yaw: np.ndarray, pitch: np.ndarray, roll: np.ndarray, eye: np.ndarray) -> np.ndarray:

@@ -9,6 +9,10 @@ from __future__ import annotations
 
 from dataclasses import dataclass, field
 
+from geometry.frame_selection import NeighbourRule
+
+NEIGHBOUR_SELECTIONS = ("pose", "index")
+
 
 @dataclass
 class Stage1Config:
@@ -19,6 +23,12 @@ class Stage1Config:
     depth_planes: int = 48  # paper: D = 48, Sec. 3.1
     z_min: float = 0.5  # paper: z_min (m), plane d at z_min * D / d, Sec. 3.1
     neighbours: tuple[int, ...] = (-1, 1)  # paper: views n-1 and n+1 beside the reference n, Sec. 3.1
+    # ours: how those len(neighbours) views are found: pose (by baseline, view angle and overlap,
+    # neighbour_rule; on key frames the paper's n-1 and n+1 are such frames) | index (n + offset).
+    # By pose the network sees the spacing it was trained at whatever the capture rate or stride
+    neighbour_selection: str = "pose"
+    # ours: target baseline 0.1 m = the key-frame spacing of the training triplets (ScanNet's rule)
+    neighbour_rule: NeighbourRule = field(default_factory=NeighbourRule)
     hourglass_channels: int = 32  # ours: the cost-aggregation hourglass's width is not given; C
     hourglass_stacks: int = 3  # ours: stacked hourglass (PSMNet style), no count given
     mask_threshold: float = 0.5  # ours: Z^ = Z~ where M~ > threshold; the paper gives no value
@@ -39,6 +49,10 @@ class Stage1Config:
     fusion_check_offsets: tuple[int, ...] = (-2, -1, 1, 2)  # ours: frames n + k checked against frame n
     fusion_check_px: float = 1.0  # ours: reprojection error (feature pixels) of a confirmed depth
     fusion_check_rel_depth: float = 0.02  # ours: relative depth disagreement of a confirmed depth
+
+    def __post_init__(self):
+        if self.neighbour_selection not in NEIGHBOUR_SELECTIONS:
+            raise ValueError(f"neighbour_selection must be one of {NEIGHBOUR_SELECTIONS}, got {self.neighbour_selection!r}")
 
 
 @dataclass

@@ -1,6 +1,7 @@
 """VolumeFusion stage 1 (Sec. 3.1): local MVS with the overlapping mask.
 
-Per reference frame n with neighbours n-1 and n+1: 2D features at 1/4 resolution, the
+Per reference frame n with two neighbours (the paper's n-1 and n+1 on ScanNet key frames;
+here chosen by pose, `scene_neighbours`): 2D features at 1/4 resolution, the
 plane-sweep cost volume (3C x D x h x w), a stacked hourglass 3D CNN giving the cost
 aggregated volume (1 x D x h x w) and the overlapping volume (2 x D x h x w); depth by
 soft-argmax over the planes, overlap probability by softmax over the 2 channels, mask =
@@ -8,10 +9,12 @@ max over the planes, masked depth where the mask exceeds the threshold.
 """
 from __future__ import annotations
 
+import numpy as np
 import torch
 import torch.nn as nn
 
 from geometry.camera import scale_K_torch
+from geometry.frame_selection import pose_neighbours
 from geometry.plane_sweep import plane_depths
 from methods.volumefusion.config import Stage1Config
 from methods.precision import geometry_dtype
@@ -31,6 +34,20 @@ ARCH_FIELDS = (
     "hourglass_stacks",
     "norm",
 )
+
+
+def scene_neighbours(poses: np.ndarray, K: np.ndarray, hw: tuple[int, int], cfg) -> list[list[int]]:
+    """Stage 1's neighbours of every frame of a sequence (poses: N x 4 x 4 cam_to_world; K:
+    3 x 3 at hw = (H, W)), as a Stage1Config says: by pose (`pose_neighbours` under
+    cfg.neighbour_rule, then in frame order, as n-1 before n+1) or by index offsets."""
+    poses = np.asarray(poses, dtype=np.float64).reshape(-1, 4, 4)
+    count = len(cfg.neighbours)
+    if cfg.neighbour_selection == "index":
+        return [neighbour_indices(n, len(poses), tuple(cfg.neighbours)) for n in range(len(poses))]
+    if len(poses) < count + 1:
+        raise ValueError(f"stage 1 needs {count + 1} frames, the sequence has {len(poses)}")
+    return [sorted(pose_neighbours(poses, n, count, cfg.neighbour_rule, np.asarray(K, np.float64), hw))
+            for n in range(len(poses))]
 
 
 def neighbour_indices(n: int, num_frames: int, offsets=(-1, 1)) -> list[int]:

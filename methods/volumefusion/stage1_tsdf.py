@@ -1,8 +1,7 @@
 """`vf-stage1-tsdf` (Stage1TSDF), VolumeFusion's stage 1 as a benchmark method.
 
-Stage-1 masked depth maps of every frame (frame n uses its neighbours n-1 and n+1; the
-first and last frames, which lack one, use their two nearest frames:
-stage1.neighbour_indices); of those, the depths that `fusion_min_consistent` of the frames
+Stage-1 masked depth maps of every frame (frame n uses two neighbours chosen by pose,
+baseline nearest the 0.1 m stage 1 was trained at: stage1.scene_neighbours); of those, the depths that `fusion_min_consistent` of the frames
 at `fusion_check_offsets` (n-2..n+2) confirm (planesweep-tsdf's geometric check), fused by the shared TSDF integration
 (geometry.tsdf: 4 cm voxels, 3-voxel truncation, bounds from the predicted depth points,
 never GT), voxels integrated fewer than `fusion_min_weight` times dropped (as
@@ -30,7 +29,7 @@ from methods.learned import LearnedMethod, default_checkpoint
 from methods.precision import autocast
 from methods.stereo.plane_sweep import StereoConfig, consistency_count
 from methods.volumefusion.config import Stage1Config, VolumeFusionConfig
-from methods.volumefusion.stage1 import ARCH_FIELDS, Stage1Net, neighbour_indices
+from methods.volumefusion.stage1 import ARCH_FIELDS, Stage1Net, scene_neighbours
 
 STAGE1_CHECKPOINT = default_checkpoint("vf_stage1")
 STAGE1_TASK = "volumefusion-stage1"
@@ -55,11 +54,16 @@ def predict_stage1(net: Stage1Net, scene: Scene, cfg: Stage1Config, device: str,
             cache[i] = (torch.from_numpy(np.array(img)).permute(2, 0, 1).float().div(255.0), K)
         return cache[i]
 
+    neighbours = scene_neighbours(scene.poses, scene.K_color, scene.color_hw, cfg)
+    last_use = {}
+    for n, nbrs in enumerate(neighbours):
+        for i in [n, *nbrs]:
+            last_use[i] = n
     out = []
     for n in tqdm(range(n_frames), desc=desc, unit="frame", leave=False, disable=not progress):
-        nbrs = neighbour_indices(n, n_frames, offsets)
-        for i in [i for i in cache if i < min([n] + nbrs) - 1]:
-            del cache[i]  # frames are visited in order: keep the few still needed
+        nbrs = neighbours[n]
+        for i in [i for i in cache if last_use[i] < n]:
+            del cache[i]  # keep only the frames a later reference still needs
         ref, K = image(n)
         srcs = torch.stack([image(i)[0] for i in nbrs])
         T = np.stack([np.linalg.inv(scene.poses[i]) @ scene.poses[n] for i in nbrs])

@@ -137,15 +137,16 @@ class VolumeFusion(LearnedMethod):
             return self._reconstruct(scene, progress, embed)
 
     def _reconstruct(self, scene: Scene, progress: bool, embed: str) -> Reconstruction:
-        from methods.volumefusion.stage1 import neighbour_indices
+        from methods.volumefusion.stage1 import scene_neighbours
 
         cfg = self.config
         net = self.build()
         views = load_views(scene, cfg, self.device)
         V = len(views.frame_ids)
         feats, K_feat, depths, masked, stage1_depth = [], [], [], [], []
+        neighbours = scene_neighbours(views.cam_to_world.cpu().numpy(), views.K_np[0], views.hw, cfg.stage1)
         for n in range(V):
-            nb = neighbour_indices(n, V, tuple(cfg.stage1.neighbours))
+            nb = neighbours[n]
             imgs = views.images[[n] + nb].unsqueeze(0)
             poses = views.cam_to_world[[n] + nb].unsqueeze(0)
             s1 = net.run_stage1(imgs, views.K[n : n + 1], poses)
