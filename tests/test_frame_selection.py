@@ -8,7 +8,7 @@ import torch
 
 from bench.cache_key import scene_fingerprint
 from bench.datasets import DatasetError, default_key_frames, parse_key_frames
-from bench.datasets.base import Dataset, SceneFiles
+from bench.datasets.base import Dataset, SceneFiles, split_frame_range
 from geometry.frame_selection import NeighbourRule, frustum_overlap, pose_neighbours, select_key_frames
 from geometry.types import Frame
 from methods.volumefusion.config import Stage1Config
@@ -132,3 +132,30 @@ def test_stage1_inference_feeds_the_network_neighbours_chosen_by_pose():
     # pause frames see the sweep at about the trained spacing; the sweep sees 0.1 m
     assert all(0.05 < b < 0.2 for n in range(PAUSE) for b in net.baselines[n])
     assert all(abs(b - 0.1) < 1e-6 for n in range(12, 28) for b in net.baselines[n])
+
+
+def test_a_frame_range_selects_a_block_of_the_recording_before_the_stride():
+    ds = MemoryDataset()
+    ds.scene_names = ["room@10-20"]
+    scene = ds.load_scene("room@10-20")
+    assert scene.name == "room@10-20" and scene.frame_ids == [f"{i:03d}" for i in range(10, 20)]
+    ds.stride = 3
+    assert ds.load_scene("room@10-20").frame_ids == ["010", "013", "016", "019"]
+    ds.scene_names = ["room@40-50"]
+    with pytest.raises(DatasetError, match="has 30 frames, none in 40-50"):
+        ds.load_scene("room@40-50")
+    with pytest.raises(DatasetError, match="is empty"):
+        split_frame_range("room@20-10")
+
+
+def test_redkitchen_splits_hold_out_a_contiguous_block_of_real_frames(shared_dir):
+    from bench.datasets import open_dataset
+
+    root = shared_dir / "data" / "7scenes-redkitchen"
+    val = open_dataset("7scenes", root, split="redkitchen-val").load_scene("redkitchen/seq-01@0-200")
+    train = open_dataset("7scenes", root, split="redkitchen-train", key_frames=(0.1, 15.0))
+    [name] = train.scene_names
+    scene = train.load_scene(name)
+    assert len(val) == 200 and val.frame_ids[0] == "000000" and val.frame_ids[-1] == "000199"
+    ids = [int(f) for f in scene.frame_ids]
+    assert min(ids) >= 250 and len(scene.reference) == 750  # no frame of (or next to) the held-out block

@@ -9,6 +9,7 @@ that methods receive.
 """
 from __future__ import annotations
 
+import re
 import warnings
 from dataclasses import dataclass, field
 from pathlib import Path
@@ -52,6 +53,22 @@ class DatasetWarning(UserWarning):
 def safe_scene_name(scene_id: str) -> str:
     """A scene id usable as one folder name: `chess/seq-01` -> `chess__seq-01`."""
     return scene_id.strip("/").replace("/", "__")
+
+
+_FRAME_RANGE = re.compile(r"^(?P<base>.+)@(?P<start>\d+)-(?P<end>\d+)$")
+
+
+def split_frame_range(scene_id: str) -> tuple[str, tuple[int, int] | None]:
+    """A scene id with a frame range, `redkitchen/seq-01@0-200` (frames at positions 0..199
+    of the recording, before the stride) -> ("redkitchen/seq-01", (0, 200)); a plain id ->
+    (id, None). Raises DatasetError for an empty range."""
+    m = _FRAME_RANGE.match(scene_id)
+    if m is None:
+        return scene_id, None
+    start, end = int(m["start"]), int(m["end"])
+    if end <= start:
+        raise DatasetError(f"scene {scene_id!r}: the frame range {start}-{end} is empty (END is exclusive, after START)")
+    return m["base"], (start, end)
 
 
 @dataclass
@@ -117,8 +134,9 @@ class Dataset:
         non-finite pose dropped (one DatasetWarning), the key frames selected (when
         `key_frames` is set), then the first `max_frames` kept."""
         scene_id = self._scene_id(scene_name)
-        files = self._read_scene(scene_id)
-        ids, poses, dropped, span = self._select(scene_id, files)
+        recording, frame_range = split_frame_range(scene_id)
+        files = self._read_scene(recording)
+        ids, poses, dropped, span = self._select(scene_id, files, frame_range)
         meta = {"dataset": self.name, "scene_id": scene_id, "root": str(self.root),
                 "stride": self.stride, "key_frames": describe_key_frames(self.key_frames),
                 "dropped_frames": dropped, "total_frames": len(files.frame_ids)}
@@ -141,13 +159,18 @@ class Dataset:
 
         return scene(ids, reference=None if span is None else scene(span))
 
-    def _select(self, scene_id: str, files: SceneFiles) -> tuple[np.ndarray, np.ndarray, int, np.ndarray | None]:
+    def _select(self, scene_id: str, files: SceneFiles, frame_range: tuple[int, int] | None = None
+                ) -> tuple[np.ndarray, np.ndarray, int, np.ndarray | None]:
         """(indices of the scene's frames, every pose, frames dropped, indices of the
-        reference span or None): stride, finite poses, key frames, max_frames."""
+        reference span or None): frame range, stride, finite poses, key frames, max_frames."""
         poses = np.asarray(files.poses, dtype=np.float64).reshape(-1, 4, 4)
-        if len(files.frame_ids) == 0:
+        n = len(files.frame_ids)
+        if n == 0:
             raise DatasetError(f"{self.reader}: scene {scene_id} in {self.root} has no frames")
-        idx = np.arange(0, len(files.frame_ids), self.stride)
+        start, end = frame_range or (0, n)
+        if start >= n:
+            raise DatasetError(f"{self.reader}: scene {scene_id}: the recording has {n} frames, none in {start}-{end}")
+        idx = np.arange(start, min(end, n), self.stride)
         finite = np.isfinite(poses[idx]).all(axis=(1, 2))
         dropped = int((~finite).sum())
         if dropped:

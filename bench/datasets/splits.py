@@ -1,6 +1,9 @@
 """Scene lists: the split files shipped with the package, lists given by path, and the
 selection of scenes from what a root holds (`--split`, `--scenes`). `--split all` is
-every scene found under the root."""
+every scene found under the root. A name may end in a frame range, `ID@START-END`: the
+frames at positions START..END-1 of that recording (before the stride), so that one
+sequence can give a training part and a held-out block (`7scenes` `redkitchen-train` /
+`redkitchen-val`)."""
 from __future__ import annotations
 
 import warnings
@@ -8,7 +11,7 @@ from importlib import resources
 from pathlib import Path
 from typing import Sequence
 
-from bench.datasets.base import DatasetWarning
+from bench.datasets.base import DatasetWarning, split_frame_range
 from bench.datasets.files import DatasetError
 
 ALL_SCENES = "all"  # the split name meaning every scene under the root
@@ -18,10 +21,11 @@ MISSING = ("error", "warn")  # what a split naming scenes absent from the root d
 SHIPPED_SPLITS: dict[str, dict[str, str]] = {
     "scannet": {s: f"scannetv2_{s}.txt" for s in ("train", "val", "test")},
     "scannet-sens": {s: f"scannetv2_{s}.txt" for s in ("train", "val", "test")},
-    # the 13 test sequences of DeepVideoMVS and SimpleRecon
-    "7scenes": {"test": "7scenes_dvmvs_test.txt"},
+    # the 13 test sequences of DeepVideoMVS and SimpleRecon; redkitchen seq-01 (a training
+    # sequence of 7-Scenes) split into a training part and a held-out block of its frames
+    "7scenes": {"test": "7scenes_dvmvs_test.txt", "redkitchen-train": "7scenes_redkitchen_train.txt",
+                "redkitchen-val": "7scenes_redkitchen_val.txt"},
 }
-
 
 def read_scene_list(path: str | Path, who: str = "splits") -> list[str]:
     """Scene names in a text file, one a line; blank lines and `#` comments ignored."""
@@ -96,7 +100,11 @@ def select_scenes(who: str, available: Sequence[str], where: str, split_names: S
     if missing not in MISSING:
         raise ValueError(f"missing must be one of {MISSING}, got {missing!r}")
     aliases = dict(aliases or {})
-    norm = lambda n: aliases.get(n, n)  # noqa: E731
+
+    def norm(name: str) -> str:  # an alias may carry a frame range: `chess__seq-01@0-100`
+        base, frames = split_frame_range(name)
+        return aliases.get(base, base) + ("" if frames is None else f"@{frames[0]}-{frames[1]}")
+
     label = f"of split {split_label!r}" if split_label else ""
     if split_label == ALL_SCENES:
         split_names, label = None, ""
@@ -115,7 +123,7 @@ def select_scenes(who: str, available: Sequence[str], where: str, split_names: S
             raise DatasetError(f"{who}: no scenes found in {where}")
     wanted = list(dict.fromkeys(wanted))  # drop repeats, keep order
     have = set(available)
-    absent = [s for s in wanted if s not in have]
+    absent = [s for s in wanted if split_frame_range(s)[0] not in have]
     if absent:
         found = f"found {len(have)}: {_listing(sorted(have))}" if have else "found none"
         what = f"{len(absent)} of {len(wanted)} scenes {label + ' ' if label else ''}are not in {where}"
@@ -123,7 +131,7 @@ def select_scenes(who: str, available: Sequence[str], where: str, split_names: S
         if partial and missing == "warn" and split_names is not None and not scenes:
             warnings.warn(f"{who}: {what} (missing: {_listing(absent, 10)}); reading the "
                           f"{len(wanted) - len(absent)} present", DatasetWarning, stacklevel=3)
-            return [s for s in wanted if s in have]
+            return [s for s in wanted if split_frame_range(s)[0] in have]
         hint = ""
         if split_names is not None and not scenes:
             hint = (f"; pick the present ones with --scenes, or give --split {ALL_SCENES} for every scene under the root"
