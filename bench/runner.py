@@ -24,6 +24,7 @@ from bench.cache_key import cache_key, method_key, scene_fingerprint
 from bench.evaluate import EvalConfig, eval_frame_indices, evaluate
 from bench.datasets.base import safe_scene_name
 from bench.results import SceneResult, gt_cache_dir, preview_is_current, read_json, save_preview
+from bench.scheduler import AUTO, shard_from_environment
 
 PREVIEW_FRAMES = 3  # frames of each scene kept for the reports' pictures
 
@@ -86,9 +87,12 @@ class RunSummary:
 
 
 def parse_shard(text: str | None) -> tuple[int, int]:
-    """'K/N' (1-based) -> (K, N); None -> (1, 1)."""
+    """'K/N' (1-based) -> (K, N); None -> (1, 1); 'auto' -> this job-array task's shard
+    (bench.scheduler: Slurm, Grid Engine)."""
     if not text:
         return 1, 1
+    if text.strip().lower() == AUTO:
+        return shard_from_environment()
     try:
         k, n = (int(x) for x in text.split("/"))
     except ValueError:

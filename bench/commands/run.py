@@ -30,7 +30,9 @@ def add_arguments(p) -> None:
                    help="learned methods' inference: auto = bf16 where the CPU or GPU computes it fast, else fp32")
     p.add_argument("--out", default=DEFAULT_OUT, help=f"results folder (default: {DEFAULT_OUT})")
     p.add_argument("--quick", action="store_true", help="the quick synthetic benchmark (2 small scenes)")
-    p.add_argument("--shard", default=None, help="K/N: run every N-th scene starting at the K-th (cluster job arrays)")
+    p.add_argument("--shard", default=None,
+                   help="K/N: run every N-th scene starting at the K-th; auto: K/N of this Slurm or Grid Engine "
+                        "job-array task (docs/cluster.md)")
     p.add_argument("--checkpoint", default=None,
                    help="checkpoint of the one learned method named by --methods, or NAME=PATH pairs "
                         "separated by commas (volumefusion=a.pt,atlas=b.pt)")
