@@ -15,11 +15,15 @@ DEFAULT_OUT = "results"
 
 
 def add_arguments(p) -> None:
-    p.add_argument("--dataset", default="synthetic", choices=["synthetic", "scannet", "scannet-sens", "7scenes"])
+    from bench.commands.reader_options import add_reader_options
+    from bench.datasets import DATASET_NAMES
+
+    p.add_argument("--dataset", default="synthetic", choices=DATASET_NAMES)
     p.add_argument("--root", default=None, help="dataset root (synthetic: generated under --data-dir when absent)")
-    p.add_argument("--split", default="test",
-                   help="split name, 'all' (every scene under --root) or scene-list file (default: test; scenes of "
-                        "it missing under --root are named in one warning and the present ones run)")
+    p.add_argument("--split", default=None,
+                   help="split name, 'all' (every scene under --root) or scene-list file (default: test, and all for "
+                        "tum and nerfstudio; scenes of it missing under --root are named in one warning and the "
+                        "present ones run)")
     p.add_argument("--scenes", nargs="+", default=None, help="run only these scenes")
     p.add_argument("--methods", default=None, help="comma-separated method names (default: every one that runs here)")
     p.add_argument("--protocol", default="atlas", choices=["atlas", "culled"], help="3D metric protocol")
@@ -55,6 +59,7 @@ def add_arguments(p) -> None:
     p.add_argument("--no-pictures", action="store_true", help="no mesh or depth pictures (tables and charts only)")
     p.add_argument("--no-progress", action="store_true", help="no progress bars")
     p.add_argument("--debug", action="store_true", help="tracebacks instead of one-line errors")
+    add_reader_options(p)
 
 
 def parse_checkpoints(spec: str | None, names: list[str] | None) -> dict[str, str]:
@@ -199,7 +204,8 @@ def _registered() -> set[str]:
 
 
 def _run(args, names, shard, checkpoints, out: Path, configs, sets) -> tuple[int, Path, dict]:
-    from bench.datasets import DatasetWarning, describe_key_frames, open_dataset
+    from bench.commands.reader_options import reader_options
+    from bench.datasets import DatasetWarning, default_split, describe_key_frames, open_dataset
     from bench.evaluate import EvalConfig
     from bench.runner import run_benchmark
     from reports.page import write_report
@@ -210,14 +216,15 @@ def _run(args, names, shard, checkpoints, out: Path, configs, sets) -> tuple[int
         print(f"skipped {line}", file=sys.stderr)
     if not methods:
         raise ValueError("no method can run" + (" (why: the lines above)" if skipped else ": none registered"))
-    extra = {}
+    extra = reader_options(args)
     if args.dataset == "synthetic" and args.root is None:
         extra = {"quick": args.quick, "data_dir": args.data_dir}
     elif args.quick:
         print("--quick only changes the built-in synthetic benchmark; ignored", file=sys.stderr)
     with warnings.catch_warnings(record=True) as caught:  # a partly downloaded split: one line, not a traceback line
         warnings.simplefilter("always", DatasetWarning)
-        dataset = open_dataset(args.dataset, root=args.root, split=args.split, scenes=args.scenes, stride=args.stride,
+        split = args.split or default_split(args.dataset)
+        dataset = open_dataset(args.dataset, root=args.root, split=split, scenes=args.scenes, stride=args.stride,
                                max_frames=args.max_frames, missing="warn", key_frames=args.key_frames or "default",
                                **extra)
     for w in caught:

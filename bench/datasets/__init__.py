@@ -19,15 +19,26 @@ from bench.datasets.base import (
     safe_scene_name,
 )
 from bench.datasets.files import DatasetError
+from bench.datasets.nerfstudio import NerfstudioReader
 from bench.datasets.scannet import ScanNetReader
 from bench.datasets.scannet_sens import ScanNetSensReader, SensFile
 from bench.datasets.sevenscenes import SevenScenesReader
-from bench.datasets.splits import read_scene_list, resolve_split
+from bench.datasets.splits import ALL_SCENES, read_scene_list, resolve_split
+from bench.datasets.tum import TUMReader
 
-DATASET_NAMES = ("synthetic", "scannet", "scannet-sens", "7scenes")
+DATASET_NAMES = ("synthetic", "scannet", "scannet-sens", "7scenes", "tum", "nerfstudio")
 
-_READERS = {"scannet": ScanNetReader, "scannet-sens": ScanNetSensReader, "7scenes": SevenScenesReader}
+_READERS = {"scannet": ScanNetReader, "scannet-sens": ScanNetSensReader, "7scenes": SevenScenesReader,
+            "tum": TUMReader, "nerfstudio": NerfstudioReader}
+# options only some readers take: --calibration (TUM), --depth-unit and --gt-mesh (nerfstudio)
+READER_OPTIONS = {"tum": ("calibration",), "nerfstudio": ("depth_unit", "gt_mesh")}
 SYNTHETIC_DEFAULT_SPLIT = "test"
+CAPTURES = ("tum", "nerfstudio")  # a root of one's own captures: no named splits, every scene by default
+
+
+def default_split(name: str) -> str:
+    """The split `run` reads when none is given: `test` of the benchmarks, every scene of one's own captures."""
+    return ALL_SCENES if name in CAPTURES else "test"
 
 
 def default_key_frames(name: str) -> KeyFrameRule | None:
@@ -55,6 +66,9 @@ def open_dataset(name: str, root: str | Path | None = None, split: str | None = 
     this many frames per scene (after the key-frame selection).
     synthetic: without `root`, the built-in benchmark under `data_dir` is generated on
     first use (`bench.synthetic.ensure_split`; extra kwargs such as `quick` go to it).
+    Other kwargs are reader options (READER_OPTIONS; None = not given): tum
+    `calibration` (a file `fx fy cx cy [k1 k2 p1 p2 [k3]]`), nerfstudio `depth_unit`
+    (mm, cm, m or metres per unit) and `gt_mesh` (a mesh file).
     """
     if name not in DATASET_NAMES:
         raise DatasetError(f"unknown dataset {name!r}; known: {', '.join(DATASET_NAMES)}")
@@ -69,11 +83,17 @@ def open_dataset(name: str, root: str | Path | None = None, split: str | None = 
         ds = ScanNetReader(root, split=split, scenes=scenes, stride=stride, max_frames=max_frames, name="synthetic",
                            missing=missing)
     else:
-        if kwargs:
-            raise TypeError(f"open_dataset({name!r}) got unexpected arguments {sorted(kwargs)}")
+        options = {k: v for k, v in kwargs.items() if v is not None}
+        unknown = sorted(set(options) - set(READER_OPTIONS.get(name, ())))
+        if unknown:
+            flag = lambda k: "--" + k.replace("_", "-")  # noqa: E731
+            flags = ", ".join(flag(k) for k in unknown)
+            takers = "; ".join(f"{d}: {', '.join(flag(k) for k in o)}" for d, o in READER_OPTIONS.items())
+            raise DatasetError(f"dataset {name!r} takes no {flags} (reader options: {takers})")
         if root is None:
             raise DatasetError(f"dataset {name!r} needs a root folder (--root DIR)")
-        ds = _READERS[name](root, split=split, scenes=scenes, stride=stride, max_frames=max_frames, missing=missing)
+        ds = _READERS[name](root, split=split, scenes=scenes, stride=stride, max_frames=max_frames, missing=missing,
+                            **options)
     if isinstance(key_frames, str):
         key_frames = default_key_frames(name) if key_frames == "default" else parse_key_frames(key_frames)
     ds.key_frames = None if key_frames is None else (float(key_frames[0]), float(key_frames[1]))
@@ -81,8 +101,8 @@ def open_dataset(name: str, root: str | Path | None = None, split: str | None = 
 
 
 __all__ = [
-    "DATASET_NAMES", "Dataset", "DatasetError", "DatasetWarning", "KeyFrameRule", "SceneFiles", "ScanNetReader",
-    "default_key_frames", "describe_key_frames", "parse_key_frames",
-    "ScanNetSensReader", "SensFile", "SevenScenesReader", "open_dataset", "read_scene_list",
-    "resolve_split", "safe_scene_name",
+    "CAPTURES", "DATASET_NAMES", "Dataset", "DatasetError", "DatasetWarning", "KeyFrameRule", "NerfstudioReader",
+    "READER_OPTIONS", "SceneFiles", "ScanNetReader", "ScanNetSensReader", "SensFile", "SevenScenesReader", "TUMReader",
+    "default_key_frames", "default_split", "describe_key_frames", "open_dataset", "parse_key_frames",
+    "read_scene_list", "resolve_split", "safe_scene_name",
 ]

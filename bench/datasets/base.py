@@ -20,6 +20,7 @@ from tqdm import tqdm
 
 from bench.datasets.files import DatasetError
 from geometry.frame_selection import select_key_frames
+from geometry.keyframes import path_stats
 from geometry.types import Frame, Scene
 
 KeyFrameRule = tuple[float, float]  # (metres, degrees)
@@ -203,13 +204,19 @@ class Dataset:
     def describe(self) -> list[dict]:
         """One dict per scene (what `reconbench info` prints): scene, scene_id, frames
         (after stride, dropping, key frames and max_frames), dropped, total_frames, color_hw,
-        depth_hw, K_color, K_depth (3x3 lists), gt_mesh (bool). Reads no image data."""
+        depth_hw, K_color, K_depth (3x3 lists), gt_mesh (bool), path_length_m,
+        median_baseline_m, median_rotation_deg (between consecutive frames of the whole
+        span, before key frames), key_frames (how many the dataset's key-frame rule, else
+        the ScanNet rule 0.1 m / 15 deg, keeps of them), key_frame_rule, meta (the reader's
+        notes: calibration, depth source, ...). Reads no image data."""
         rows = []
         with warnings.catch_warnings():
             warnings.simplefilter("ignore", DatasetWarning)  # `dropped` reports it
             for sid in tqdm(self.scene_names, desc=f"{self.name} scenes", unit="scene",
                             disable=None if len(self.scene_names) > 1 else True):
                 s = self.load_scene(sid)
+                span = s.reference if s.reference is not None else s  # every frame, before key frames
+                rule = self.key_frames or SCANNET_KEY_FRAMES
                 rows.append({
                     "scene": s.name,
                     "scene_id": sid,
@@ -221,11 +228,29 @@ class Dataset:
                     "K_color": np.asarray(s.K_color).round(6).tolist(),
                     "K_depth": np.asarray(s.K_depth).round(6).tolist(),
                     "gt_mesh": s.load_gt_mesh is not None,
+                    **path_stats(span.poses),
+                    "key_frames": len(select_key_frames(span.poses, *rule)),
+                    "key_frame_rule": f"{rule[0]:g} m or {rule[1]:g} deg",
+                    "meta": {k: v for k, v in s.meta.items() if k not in ("dataset", "scene_id", "root")},
                 })
         return rows
 
     def __repr__(self) -> str:
         return f"{type(self).__name__}(name={self.name!r}, root={str(self.root)!r}, scenes={len(self)})"
+
+
+def find_capture_dirs(root: Path, marker: str, who: str) -> tuple[dict[str, Path], str]:
+    """Capture folders (each one scene) under `root`: `root` itself when it holds `marker`
+    (a file such as `rgb.txt` or `transforms.json`), else its subfolders that do, by
+    folder name. Also a description of where we looked, for errors."""
+    root = Path(root)
+    if not root.is_dir():
+        raise DatasetError(f"{who}: dataset root {root} is not a folder")
+    if (root / marker).is_file():
+        return {root.name: root}, f"{root} (a folder holding {marker})"
+    found = {d.name: d for d in sorted(root.iterdir())
+             if d.is_dir() and not d.name.startswith(".") and (d / marker).is_file()}
+    return found, f"{root} (it and its subfolders: none holds {marker})" if not found else str(root)
 
 
 def check_frame_hw(array: np.ndarray, hw: tuple[int, int], who: str, rel: str, what: str) -> None:

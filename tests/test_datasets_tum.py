@@ -1,0 +1,147 @@
+"""TUM RGB-D reader: on sequences written in TUM's layout (rgb.txt, depth.txt,
+groundtruth.txt, rgb/, depth/), with a depth stream that starts later than colour."""
+from __future__ import annotations
+
+from pathlib import Path
+
+import numpy as np
+import pytest
+from PIL import Image
+from scipy.spatial.transform import Rotation
+
+from bench.datasets import DatasetError, open_dataset
+from bench.datasets.tum import associate, camera_of_sequence
+from geometry.camera import backproject_depth
+
+HW = (60, 80)
+CALIB = "60 60 39.5 29.5"  # fx fy cx cy of the small test images, no distortion
+T0 = 1305031102.0  # a TUM-like Unix time
+
+
+def write_sequence(root: Path, name: str = "rgbd_dataset_freiburg1_test", n: int = 10, depth_delay: float = 0.2,
+                   plane_z: float = 1.5, hw=HW, gt_lines: list[str] | None = None) -> Path:
+    """Colour at 30 Hz from T0, depth at 30 Hz from T0 + depth_delay (offset by 7 ms),
+    ground truth at 100 Hz over the whole span: the camera moves along world x at 0.3 m/s
+    and turns about y; every depth map sees a fronto-parallel plane plane_z metres ahead."""
+    d = root / name
+    (d / "rgb").mkdir(parents=True)
+    (d / "depth").mkdir()
+    rgb, dep = ["# color images", "# file: 'test.bag'", "# timestamp filename"], ["# depth maps"]
+    for i in range(n):
+        t = T0 + i / 30
+        Image.fromarray(np.full((*hw, 3), (20 * i) % 256, np.uint8)).save(d / "rgb" / f"{t:.6f}.png")
+        rgb.append(f"{t:.6f} rgb/{t:.6f}.png")
+        td = t + depth_delay + 0.007
+        Image.fromarray(np.full(hw, round(plane_z * 5000), np.uint16)).save(d / "depth" / f"{td:.6f}.png")
+        dep.append(f"{td:.6f} depth/{td:.6f}.png")
+    (d / "rgb.txt").write_text("\n".join(rgb) + "\n")
+    (d / "depth.txt").write_text("\n".join(dep) + "\n")
+    if gt_lines is None:
+        gt_lines = ["# ground truth trajectory", "# timestamp tx ty tz qx qy qz qw"]
+        for k in range(int((n / 30 + depth_delay + 0.1) * 100)):
+            t = T0 - 0.05 + k / 100
+            q = Rotation.from_euler("y", 10 * (t - T0), degrees=True).as_quat()  # 10 deg/s
+            gt_lines.append(f"{t:.4f} {0.3 * (t - T0):.6f} 0 0 " + " ".join(f"{v:.6f}" for v in q))
+    (d / "groundtruth.txt").write_text("\n".join(gt_lines) + "\n")
+    return d
+
+
+def calib(tmp_path, text=CALIB) -> Path:
+    p = tmp_path / "calib.txt"
+    p.write_text(text + "\n")
+    return p
+
+
+def test_depth_starting_later_pairs_only_the_overlap_and_poses_are_interpolated(tmp_path):
+    write_sequence(tmp_path / "data", n=12, depth_delay=0.2)
+    scene = open_dataset("tum", tmp_path / "data", calibration=calib(tmp_path)).load_scene("rgbd_dataset_freiburg1_test")
+    # depth frame j at T0 + 0.207 + j/30 pairs with colour frame j + 6 (T0 + 0.2 + j/30) only
+    # where they are 7 ms apart: colour frames 0..5 have no depth within 0.02 s
+    assert len(scene) == 6 and scene.meta["paired_frames"] == 6 and scene.meta["color_frames"] == 12
+    first = scene.frame(0)
+    t = T0 + 6 / 30
+    assert first.frame_id == f"{t:.6f}"
+    assert first.color[0, 0, 0] == 120  # colour frame 6
+    np.testing.assert_allclose(first.cam_to_world[:3, 3], [0.3 * (t - T0), 0, 0], atol=1e-5)
+    angle = Rotation.from_matrix(first.cam_to_world[:3, :3]).as_euler("xyz", degrees=True)
+    np.testing.assert_allclose(angle, [0, 10 * (t - T0), 0], atol=1e-3)  # slerped between the 100 Hz samples
+    np.testing.assert_allclose(first.depth, 1.5)  # uint16 7500 / 5000
+
+
+def test_a_plane_at_known_depth_fuses_to_a_mesh_at_that_depth(tmp_path):
+    from methods.gt_tsdf import GTTSDF
+
+    write_sequence(tmp_path, n=9, depth_delay=0.0, plane_z=1.2)
+    scene = open_dataset("tum", tmp_path, calibration=calib(tmp_path)).load_scene("rgbd_dataset_freiburg1_test")
+    recon = GTTSDF().reconstruct(scene)
+    v = np.asarray(recon.mesh.vertices)
+    # the camera turns 10 deg/s about y: in each camera's frame the plane is 1.2 m ahead
+    f = scene.frame(4)
+    v_cam = (v - f.cam_to_world[:3, 3]) @ f.cam_to_world[:3, :3]
+    central = np.abs(v_cam[:, 0]) < 0.2
+    assert central.sum() > 20
+    assert np.median(np.abs(v_cam[central, 2] - 1.2)) < 0.01
+    np.testing.assert_allclose(backproject_depth(f.depth, f.K_depth)[:, 2], 1.2, atol=1e-6)
+
+
+def test_calibration_is_chosen_by_the_sequence_name_and_undistorts(tmp_path):
+    assert camera_of_sequence("rgbd_dataset_freiburg2_desk") == "freiburg2"
+    assert camera_of_sequence("fr3_office") == "freiburg3" and camera_of_sequence("living_room") is None
+    write_sequence(tmp_path, name="rgbd_dataset_freiburg1_desk", n=2, depth_delay=0.0, hw=(480, 640))
+    write_sequence(tmp_path, name="rgbd_dataset_freiburg3_desk", n=2, depth_delay=0.0, hw=(480, 640))
+    ds = open_dataset("tum", tmp_path)
+    fr1 = ds.load_scene("rgbd_dataset_freiburg1_desk")
+    np.testing.assert_allclose(fr1.K_color, [[517.3, 0, 318.6], [0, 516.5, 255.3], [0, 0, 1]])
+    assert fr1.meta["distortion"] == [0.2624, -0.9531, -0.0054, 0.0026, 1.1633]
+    f = fr1.frame(0)
+    # fr1 has barrel distortion: the undistorted corners see past the lens' image (black /
+    # no depth); the centre keeps the plane's depth exactly (nearest, no blending)
+    assert f.depth[0, 0] == 0 and f.depth[240, 320] == pytest.approx(1.5)
+    assert set(np.unique(f.depth)) <= {0.0, np.float32(1.5)}
+    fr3 = ds.load_scene("rgbd_dataset_freiburg3_desk").frame(0)
+    np.testing.assert_allclose(fr3.K_depth, [[535.4, 0, 320.1], [0, 539.2, 247.6], [0, 0, 1]])
+    assert (fr3.depth == np.float32(1.5)).all()  # fr3: no distortion, images as they are
+
+
+def test_an_unknown_camera_asks_for_a_calibration_file(tmp_path):
+    write_sequence(tmp_path, name="living_room", n=2, depth_delay=0.0)
+    with pytest.raises(DatasetError, match="cannot tell the camera of sequence living_room.*--calibration"):
+        open_dataset("tum", tmp_path).load_scene("living_room")
+    with pytest.raises(DatasetError, match="calib.txt has 3 numbers"):
+        open_dataset("tum", tmp_path, calibration=calib(tmp_path, "60 60 39.5"))
+
+
+def test_streams_that_do_not_overlap_are_one_error_naming_both(tmp_path):
+    write_sequence(tmp_path, n=4, depth_delay=5.0)
+    ds = open_dataset("tum", tmp_path, calibration=calib(tmp_path))
+    with pytest.raises(DatasetError, match=r"no colour frame of rgb.txt \(t = .*\) has a depth frame of depth.txt "
+                                           r"\(t = .*\) within 0.02 s: the streams do not overlap"):
+        ds.load_scene("rgbd_dataset_freiburg1_test")
+
+
+def test_ground_truth_that_misses_the_frames_is_an_error(tmp_path):
+    lines = [f"{T0 + 100:.4f} 0 0 0 0 0 0 1", f"{T0 + 100.01:.4f} 0 0 0 0 0 0 1"]
+    write_sequence(tmp_path, n=3, depth_delay=0.0, gt_lines=lines)
+    with pytest.raises(DatasetError, match="within 0.02 s of a pose of groundtruth.txt"):
+        open_dataset("tum", tmp_path, calibration=calib(tmp_path)).load_scene("rgbd_dataset_freiburg1_test")
+
+
+@pytest.mark.parametrize("line, why", [
+    ("0 0 0 0 0 0 0", "line 3: quaternion qx qy qz qw = 0 0 0 0 has norm 0, expected a unit quaternion"),
+    ("0 0 0 0 0 0 2", "line 3: quaternion qx qy qz qw = 0 0 0 2 has norm 2"),
+    ("0 0 0 0 0 1", "line 3: 7 fields, expected 'timestamp tx ty tz qx qy qz qw'"),
+    ("0 0 x 0 0 0 1", "line 3: a value is not a number"),
+])
+def test_a_malformed_pose_line_names_the_file_and_line(tmp_path, line, why):
+    lines = ["# ground truth", f"{T0:.4f} 0 0 0 0 0 0 1", f"{T0 + 0.01:.4f} {line}"]
+    write_sequence(tmp_path, n=2, depth_delay=0.0, gt_lines=lines)
+    with pytest.raises(DatasetError, match=f"TUMReader: rgbd_dataset_freiburg1_test/groundtruth.txt {why}"):
+        open_dataset("tum", tmp_path, calibration=calib(tmp_path)).load_scene("rgbd_dataset_freiburg1_test")
+
+
+def test_association_is_greedy_closest_first_within_tolerance():
+    a = np.array([0.0, 0.033, 0.066, 0.1])
+    b = np.array([0.01, 0.04, 0.045, 0.2])
+    # 0.033 takes 0.04 (7 ms) before 0.066 could; 0.066 takes 0.045 (21 ms): too far
+    assert associate(a, b) == [(0, 0), (1, 1)]
+    assert associate(a, b, max_difference=0.025) == [(0, 0), (1, 1), (2, 2)]
