@@ -145,3 +145,17 @@ def test_association_is_greedy_closest_first_within_tolerance():
     # 0.033 takes 0.04 (7 ms) before 0.066 could; 0.066 takes 0.045 (21 ms): too far
     assert associate(a, b) == [(0, 0), (1, 1)]
     assert associate(a, b, max_difference=0.025) == [(0, 0), (1, 1), (2, 2)]
+
+
+def test_reconbench_run_on_a_tum_sequence_scores_the_oracle(tmp_path):
+    import json
+
+    from bench.cli import main
+
+    write_sequence(tmp_path / "data", n=6, depth_delay=0.0, plane_z=1.2)
+    out = tmp_path / "out"
+    code = main(["run", "--dataset", "tum", "--root", str(tmp_path / "data"), "--calibration", str(calib(tmp_path)),
+                 "--methods", "gt-tsdf", "--no-pictures", "--no-progress", "--out", str(out)])
+    assert code == 0
+    row = json.loads((out / "gt-tsdf" / "rgbd_dataset_freiburg1_test" / "metrics.json").read_text())["row"]
+    assert row["dataset"] == "tum" and row["status"] == "ok" and row["fscore"] > 0.9
