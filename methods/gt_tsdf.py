@@ -34,17 +34,22 @@ class GTTSDF(Method):
 
     def reconstruct(self, scene: Scene, progress: bool = False) -> Reconstruction:
         cfg: GTTSDFConfig = self.config
-        frames = []
-        for frame in tqdm(scene, total=len(scene), desc=f"{self.name} read", leave=False, disable=not progress):
-            if frame.depth is None:
-                raise ValueError(f"gt-tsdf: scene {scene.name} frame {frame.frame_id} has no depth")
-            frames.append((frame.depth, frame.K_depth, frame.cam_to_world))
-        if not frames:
+        if len(scene) == 0:
             raise ValueError(f"gt-tsdf: scene {scene.name} has no frames")
-        bounds = bounds_from_depths(frames, cfg.depth_max, quantile=cfg.bounds_quantile, margin=cfg.bounds_margin)
+        # two streamed passes (bounds, then fusion), as bench.gt prepares the GT: memory
+        # stays one frame whatever the length of the capture
+        bounds = bounds_from_depths(self._depths(scene, progress, "bounds"), cfg.depth_max,
+                                    quantile=cfg.bounds_quantile, margin=cfg.bounds_margin)
         integrator = TSDFIntegrator(bounds, cfg.voxel_size, cfg.trunc_voxels, cfg.depth_max, self.device)
-        for depth_m, K, cam_to_world in tqdm(frames, desc=f"{self.name} fuse", leave=False, disable=not progress):
+        for depth_m, K, cam_to_world in self._depths(scene, progress, "fuse"):
             integrator.integrate(depth_m, K, cam_to_world)
         volume = integrator.volume()
         mesh = tsdf_to_mesh(volume, extend=cfg.mesh_extend)
         return Reconstruction(mesh=mesh, tsdf=volume, info={"frames_fused": integrator.frames})
+
+    def _depths(self, scene: Scene, progress: bool, what: str):
+        """(depth_m, K_depth, cam_to_world) of each frame, read one at a time."""
+        for frame in tqdm(scene, total=len(scene), desc=f"{self.name} {what}", leave=False, disable=not progress):
+            if frame.depth is None:
+                raise ValueError(f"gt-tsdf: scene {scene.name} frame {frame.frame_id} has no depth")
+            yield frame.depth, frame.K_depth, frame.cam_to_world
