@@ -159,3 +159,12 @@ def test_reconbench_run_on_a_tum_sequence_scores_the_oracle(tmp_path):
     assert code == 0
     row = json.loads((out / "gt-tsdf" / "rgbd_dataset_freiburg1_test" / "metrics.json").read_text())["row"]
     assert row["dataset"] == "tum" and row["status"] == "ok" and row["fscore"] > 0.9
+
+
+def test_an_8_bit_depth_image_is_an_error_naming_tums_unit(tmp_path):
+    d = write_sequence(tmp_path, n=2, depth_delay=0.0)
+    first = sorted((d / "depth").iterdir())[0]
+    Image.fromarray(np.full(HW, 7, np.uint8)).save(first)
+    scene = open_dataset("tum", tmp_path, calibration=calib(tmp_path)).load_scene("rgbd_dataset_freiburg1_test")
+    with pytest.raises(DatasetError, match=f"depth/{first.name} has image mode L .*depth in units of 1/5000 m"):
+        scene.frame(0)

@@ -178,15 +178,16 @@ def read_raw_depth_png(path: Path, who: str, rel: str, depth_shift: float = 1000
     `invalid`: a raw value that means no measurement (7-Scenes: 65535); 0 always does.
     """
     img = _open_image(path, who, rel)
+    unit = "millimetres" if depth_shift == 1000.0 else f"units of 1/{depth_shift:g} m"
     if img.mode not in _UINT16_MODES:
         raise DatasetError(
             f"{who}: {rel} has image mode {img.mode} ({_mode_words(img.mode)}), expected a 16-bit "
-            "greyscale PNG of depth in millimetres"
+            f"greyscale PNG of depth in {unit}"
         )
     raw = np.asarray(img)
     if raw.dtype != np.uint16:
         if raw.min(initial=0) < 0 or raw.max(initial=0) > 65535:
-            raise DatasetError(f"{who}: {rel} holds values outside uint16, expected depth in millimetres")
+            raise DatasetError(f"{who}: {rel} holds values outside uint16, expected depth in {unit}")
         raw = raw.astype(np.uint16)
     return depth_from_uint16(raw, depth_shift, invalid)
 
