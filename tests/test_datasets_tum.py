@@ -168,3 +168,16 @@ def test_an_8_bit_depth_image_is_an_error_naming_tums_unit(tmp_path):
     scene = open_dataset("tum", tmp_path, calibration=calib(tmp_path)).load_scene("rgbd_dataset_freiburg1_test")
     with pytest.raises(DatasetError, match=f"depth/{first.name} has image mode L .*depth in units of 1/5000 m"):
         scene.frame(0)
+
+
+def test_info_reports_the_path_and_what_the_key_frame_rule_keeps(tmp_path, capsys):
+    from bench.cli import main
+
+    write_sequence(tmp_path, n=30, depth_delay=0.0)  # 0.3 m/s at 30 Hz: 1 cm a frame, 29 cm in all
+    assert main(["info", "--dataset", "tum", "--root", str(tmp_path), "--calibration", str(calib(tmp_path))]) == 0
+    out = capsys.readouterr().out
+    assert "1.0 cm, 0.3 deg" in out and "30 colour, 30 depth, 30 paired within 0.02 s" in out
+    row = open_dataset("tum", tmp_path, calibration=calib(tmp_path)).describe()[0]
+    assert row["path_length_m"] == pytest.approx(0.29, rel=1e-3)
+    assert row["median_baseline_m"] == pytest.approx(0.01, rel=1e-3)
+    assert row["key_frames"] == 3  # frames 0, 11 (0.11 m), 22
