@@ -44,6 +44,19 @@ def consecutive_baselines(poses: np.ndarray) -> np.ndarray:
     return np.linalg.norm(np.diff(centres, axis=0), axis=1)
 
 
+def path_stats(poses: np.ndarray) -> dict:
+    """Path length (m: the sum of consecutive camera-centre distances), median baseline (m)
+    and median rotation (deg) between consecutive frames of an N x 4 x 4 trajectory (what
+    `reconbench info` reports of a capture; 0 for fewer than two frames)."""
+    poses = np.asarray(poses, dtype=np.float64).reshape(-1, 4, 4)
+    if len(poses) < 2:
+        return {"path_length_m": 0.0, "median_baseline_m": 0.0, "median_rotation_deg": 0.0}
+    steps = consecutive_baselines(poses)
+    turns = np.rad2deg(rotation_angle(poses[:-1, :3, :3], poses[1:, :3, :3]))
+    return {"path_length_m": float(steps.sum()), "median_baseline_m": float(np.median(steps)),
+            "median_rotation_deg": float(np.median(turns))}
+
+
 def frustum_overlap(K: np.ndarray, hw: tuple[int, int], ref_to_world: np.ndarray, src_to_world: np.ndarray,
                     depths_m: tuple[float, ...] = (1.0, 2.0, 3.0), grid: int = 8) -> np.ndarray:
     """Fraction of the reference's view that each source camera sees: points on a grid x grid

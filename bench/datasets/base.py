@@ -19,8 +19,7 @@ import numpy as np
 from tqdm import tqdm
 
 from bench.datasets.files import DatasetError
-from geometry.frame_selection import select_key_frames
-from geometry.keyframes import path_stats
+from geometry.frame_selection import path_stats, select_key_frames
 from geometry.types import Frame, Scene
 
 KeyFrameRule = tuple[float, float]  # (metres, degrees)
