@@ -51,26 +51,43 @@ def _sources_digest(paths) -> str:
 _imports_cache: dict[tuple, list[str]] = {}
 
 
-def _imported_modules(path: Path) -> list[str]:
-    """Names of the modules a source file imports, at top level or inside functions
-    (absolute imports, and relative ones resolved against the file's package is left out:
-    they are absolute in this project)."""
+def _package_of(path: Path, module: str | None) -> str:
+    """The package a relative import in `path` (module `module`, when known) resolves against."""
+    if module:
+        return module if path.name == "__init__.py" else module.rpartition(".")[0]
+    return ""
+
+
+def _imported_modules(path: Path, module: str | None = None) -> list[str]:
+    """Names of the modules a source file imports, at top level or inside functions;
+    relative imports are resolved against the file's package (`module` is the file's own
+    module name; without it they are left out)."""
     import ast
 
     st = path.stat()
-    k = (str(path), st.st_mtime_ns, st.st_size)
+    k = (str(path), st.st_mtime_ns, st.st_size, module)
     if k not in _imports_cache:
         names = []
         try:
             tree = ast.parse(path.read_text(), str(path))
         except (SyntaxError, UnicodeDecodeError, OSError):
             tree = None
+        package = _package_of(path, module)
         for node in ast.walk(tree) if tree is not None else ():
             if isinstance(node, ast.Import):
                 names += [a.name for a in node.names]
-            elif isinstance(node, ast.ImportFrom) and node.module and not node.level:
-                names.append(node.module)
-                names += [f"{node.module}.{a.name}" for a in node.names]
+            elif isinstance(node, ast.ImportFrom):
+                base = node.module or ""
+                if node.level:
+                    if not package:
+                        continue
+                    parts = package.split(".")
+                    if node.level - 1 >= len(parts):
+                        continue
+                    anchor = ".".join(parts[: len(parts) - (node.level - 1)])
+                    base = f"{anchor}.{base}" if base else anchor
+                names.append(base)
+                names += [f"{base}.{a.name}" for a in node.names]
         _imports_cache[k] = names
     return _imports_cache[k]
 
@@ -89,39 +106,50 @@ def _module_file(name: str) -> Path | None:
     return Path(f) if f and f.endswith(".py") else None
 
 
-def method_code_version(method) -> str:
-    """A version of a method's code: the hash of the source of every module its class and
-    its bases (down to methods.base.Method) are defined in, and of every module of this
-    project or of the method's own folder that those import, transitively (methods/stereo
-    for planesweep-tsdf, a plug-in's helper modules); a module inside a subpackage
-    (methods/volumefusion/...) stands for the whole subpackage."""
+def _with_packages(name: str) -> list[str]:
+    """'methods.volumefusion.stage1' -> itself and the packages importing it runs
+    ('methods', 'methods.volumefusion')."""
+    parts = name.split(".")
+    return [".".join(parts[: i + 1]) for i in range(len(parts))]
+
+
+def method_code_files(method) -> list[Path]:
+    """The source files of a method's code: the modules its class and its bases (down to
+    methods.base.Method) are defined in, and every module of this project or of the
+    method's own folder that those import, transitively (at top level or inside
+    functions; relative imports resolved), with the packages each import runs
+    (`__init__.py`). Precise to the module: vf-stage1-tsdf's stage1_tsdf.py is not in
+    volumefusion's code, nor volumefusion.py in vf-stage1-tsdf's."""
     from methods.base import Method
 
-    roots, files = [], []
+    todo, homes = [], [_ROOT]
     for cls in type(method).__mro__:
         if not (isinstance(cls, type) and issubclass(cls, Method)):
             continue
         f = _module_file(cls.__module__)
         if f is None:
             continue
-        mod = sys.modules.get(cls.__module__)
-        pkg = getattr(mod, "__package__", "") or ""
-        roots.append(f.parent if "." in pkg else f)
-        files.append(f)
-    if not roots:
-        return "unknown"
-    homes = [_ROOT] + [f.parent for f in files]
-    seen, todo = set(), [f for r in roots for f in ([r] if r.is_file() else sorted(r.rglob("*.py")))]
+        homes.append(f.parent)
+        todo += [(n, g) for n in _with_packages(cls.__module__) if (g := _module_file(n)) is not None]
+    seen: dict[Path, str] = {}
     while todo:
-        f = todo.pop()
+        name, f = todo.pop()
         if f in seen:
             continue
-        seen.add(f)
-        for name in _imported_modules(f):
-            g = _module_file(name)
-            if g is not None and g not in seen and any(h in g.parents for h in homes) and "site-packages" not in g.parts:
-                todo.append(g)
-    return _sources_digest(sorted(seen))
+        seen[f] = name
+        for imported in _imported_modules(f, name):
+            for n in _with_packages(imported):
+                g = _module_file(n)
+                if g is not None and g not in seen and any(h in g.parents for h in homes) and "site-packages" not in g.parts:
+                    todo.append((n, g))
+    return sorted(seen)
+
+
+def method_code_version(method) -> str:
+    """A version of a method's code: the hash of its method_code_files ("unknown" when
+    none is found)."""
+    files = method_code_files(method)
+    return _sources_digest(files) if files else "unknown"
 
 
 def pipeline_code_version() -> str:

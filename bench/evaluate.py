@@ -29,7 +29,7 @@ from tqdm.auto import tqdm
 
 from geometry.camera import reproject_depth
 from geometry.render import MeshRenderer
-from geometry.tsdf import TSDFIntegrator
+from geometry.fusion import FusionConfig, fusion_integrator
 from geometry.types import Scene, TSDFVolume
 from reports.layout import DEPTH_COLUMN_PREFIX
 
@@ -228,7 +228,7 @@ def evaluate(recon, scene: Scene, cfg: EvalConfig = EvalConfig(), device: str = 
     fuse_mesh = gt_tsdf is not None and has_mesh and not use_tsdf
     renderer = MeshRenderer(mesh) if has_mesh else None
     integrator = (
-        TSDFIntegrator(grid_bounds(gt_tsdf), gt_tsdf.voxel_size, cfg.l1_trunc_voxels, cfg.l1_depth_max, device)
+        fusion_integrator(grid_bounds(gt_tsdf), FusionConfig(gt_tsdf.voxel_size, cfg.l1_trunc_voxels, cfg.l1_depth_max), device)
         if fuse_mesh else None
     )
 

@@ -14,7 +14,7 @@ from __future__ import annotations
 import dataclasses
 import hashlib
 import json
-from dataclasses import dataclass
+from dataclasses import dataclass, field
 from pathlib import Path
 
 import numpy as np
@@ -22,8 +22,19 @@ import trimesh
 from tqdm import tqdm
 
 from geometry.files import atomic_write, atomic_write_text
-from geometry.tsdf import TSDFIntegrator, bounds_from_depths, tsdf_to_mesh
+from geometry.fusion import FusionConfig, fuse_tsdfs, fusion_bounds
+from geometry.tsdf import tsdf_to_mesh
 from geometry.types import Scene, TSDFVolume
+
+
+def gt_fusion() -> FusionConfig:
+    """Atlas's GT fusion (FusionConfig's defaults: 3-voxel truncation, depth beyond 3 m
+    ignored, the training targets too; bounds from the 0.5 / 99.5 % quantiles of the depth
+    points) with a 0.25 m margin around those quantiles: it holds the 4 cm truncation band
+    (0.12 m) behind the outermost surfaces twice over, and the 0.5 % of points clipped by
+    the quantiles. Every voxel is kept (no weight filter) and the GT mesh of a dataset
+    without one is cut at the observed rims (no extension)."""
+    return FusionConfig(bounds_margin=0.25)
 
 
 @dataclass
@@ -31,12 +42,7 @@ class GTConfig:
     """Atlas's ScanNet GT preparation."""
 
     voxel_sizes: tuple[float, ...] = (0.04, 0.08, 0.16)  # Atlas: GT TSDFs at 4, 8, 16 cm
-    trunc_voxels: float = 3.0       # Atlas: truncation of 3 voxels
-    depth_max: float = 3.0          # Atlas: depth beyond 3 m ignored (the training targets too)
-    bounds_quantile: float = 0.005  # bounds from the 0.5 / 99.5 % quantiles of the depth points
-    # margin (m) around those quantiles: 0.25 m holds the 4 cm truncation band (0.12 m)
-    # behind the outermost surfaces twice over, and the 0.5 % of points clipped by the quantiles
-    bounds_margin: float = 0.25
+    fusion: FusionConfig = field(default_factory=gt_fusion)  # its voxel_size is replaced by each of voxel_sizes
 
 
 def voxel_tag(voxel_size: float) -> str:
@@ -92,7 +98,7 @@ def _normalise(cfg: GTConfig) -> GTConfig:
 
 def fuse_gt_tsdf(scene: Scene, cfg: GTConfig = GTConfig(), progress: bool = False, device: str = "cpu") -> dict[float, TSDFVolume]:
     """GT TSDFs of `scene` at every cfg.voxel_sizes, keyed by voxel size, as Atlas makes them:
-    TSDF fusion of the GT depth of every valid frame up to cfg.depth_max (3 m), over bounds
+    TSDF fusion of the GT depth of every valid frame up to cfg.fusion.depth_max (3 m), over bounds
     common to all sizes. The one maker of GT TSDFs: evaluation caches its output
     (prepare_scene) and training fuses its targets with it (bench.training.volume_data), so
     the network learns the target it is scored on."""
@@ -100,19 +106,10 @@ def fuse_gt_tsdf(scene: Scene, cfg: GTConfig = GTConfig(), progress: bool = Fals
     if len(scene) == 0:
         raise ValueError(f"scene {scene.name}: no frames, cannot prepare a GT TSDF")
     try:
-        bounds = bounds_from_depths(
-            _valid_frames(scene, progress, f"{scene.name} bounds"),
-            cfg.depth_max,
-            quantile=cfg.bounds_quantile,
-            margin=cfg.bounds_margin,
-        )
+        bounds = fusion_bounds(_valid_frames(scene, progress, f"{scene.name} bounds"), cfg.fusion)
     except ValueError as e:
         raise ValueError(f"scene {scene.name}: {e}") from e
-    integrators = {v: TSDFIntegrator(bounds, v, cfg.trunc_voxels, cfg.depth_max, device) for v in cfg.voxel_sizes}
-    for depth_m, K, cam_to_world in _valid_frames(scene, progress, f"{scene.name} fusion"):
-        for integrator in integrators.values():
-            integrator.integrate(depth_m, K, cam_to_world)
-    return {v: integrator.volume() for v, integrator in integrators.items()}
+    return fuse_tsdfs(_valid_frames(scene, progress, f"{scene.name} fusion"), cfg.fusion, bounds, cfg.voxel_sizes, device)
 
 
 def prepare_scene(
@@ -160,7 +157,7 @@ def attach_gt(
         if path.exists() and path.stat().st_mtime >= stamp.stat().st_mtime:
             scene.gt_mesh = trimesh.load(path, process=False)
         else:
-            scene.gt_mesh = tsdf_to_mesh(scene.gt_tsdf)
+            scene.gt_mesh = tsdf_to_mesh(scene.gt_tsdf, extend=cfg.fusion.mesh_extend)
             blob = scene.gt_mesh.export(file_type="ply")
             atomic_write(path, lambda f: f.write(blob))
     return scene

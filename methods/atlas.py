@@ -10,6 +10,7 @@ head) regresses the TSDF through tanh. Trained with L_TSDF only (`reconbench tra
 """
 from __future__ import annotations
 
+from dataclasses import dataclass, field
 from pathlib import Path
 
 import numpy as np
@@ -21,10 +22,25 @@ from geometry.types import Scene
 from methods.base import Reconstruction
 from methods.learned import LearnedMethod, default_checkpoint, finish, load_views, scene_chunks
 from methods.precision import autocast, geometry_dtype
-from methods.volumefusion.config import VolumeFusionConfig, saved_config
+from methods.volumefusion.config import Stage1Config, Stage2Config, TrainConfig, saved_config
 from methods.volumefusion.features import FeatureExtractor
 from methods.volumefusion.hourglass import StackedHourglass3D
 from methods.volumefusion.volume import VoxelGrid, backproject_features, scene_grid, views_seeing
+
+@dataclass
+class AtlasConfig:
+    """Atlas's config, in VolumeFusion's sizes: it shares VolumeFusion's sub-configs by
+    composition, under the same section names, so that the shared training samples
+    (bench.training.volume_data) and the shipped checkpoint read them alike. Atlas reads of
+    `stage1` the input size and the 2D extractor (image_height, image_width,
+    feature_stride, feature_channels, norm; neighbours only shape the training samples),
+    of `stage2` the grid, the chunks, the TSDF head and L_TSDF (no rotation, depth or mask
+    field), and all of `train`."""
+
+    stage1: Stage1Config = field(default_factory=Stage1Config)
+    stage2: Stage2Config = field(default_factory=Stage2Config)
+    train: TrainConfig = field(default_factory=TrainConfig)
+
 
 ARCH_FIELDS = {
     "stage1": ("feature_stride", "feature_channels", "norm"),
@@ -103,15 +119,15 @@ class Atlas(LearnedMethod):
     description = "Atlas-style single stage: back-projected 2D features averaged over views, 3D CNN, TSDF (L_TSDF only)"
     task = "atlas"
     arch_fields = ARCH_FIELDS
-    config_cls = VolumeFusionConfig
-    default_config = "volumefusion/cpu.yaml"  # a shipped config (methods/configs/)
+    config_cls = AtlasConfig
+    default_config = "volumefusion/cpu.yaml"  # a shipped config (methods/configs/): VolumeFusion's CPU sizes
 
     @classmethod
     def default_checkpoint(cls, variant: str | None = None) -> Path:
         return default_checkpoint("atlas")
 
-    def saved_config(self, saved: dict, where: str) -> VolumeFusionConfig:
-        return saved_config(saved, where=where)
+    def saved_config(self, saved: dict, where: str) -> AtlasConfig:
+        return saved_config(saved, where=where, cls=AtlasConfig)
 
     @classmethod
     def availability(cls, device: str = "cpu") -> tuple[bool, str]:

@@ -128,8 +128,8 @@ def _merge(base: dict, extra: dict) -> dict:
 
 
 def load_config(cls, path=None, overrides: typing.Sequence[str] = ()):
-    """Defaults of `cls` < `path` (a YAML path or the name of a shipped config, a dict, or
-    an instance of cls) < overrides like 'stage1.depth_planes=32'."""
+    """Defaults of `cls` < `path` (a YAML path or the name of a shipped config, a dict, an
+    instance of cls, or of another config dataclass with fields cls knows) < overrides like 'stage1.depth_planes=32'."""
     data = dataclasses.asdict(cls())
     where = cls.__name__
     if isinstance(path, cls):
@@ -138,6 +138,8 @@ def load_config(cls, path=None, overrides: typing.Sequence[str] = ()):
         data = dataclasses.asdict(path)
     elif isinstance(path, dict):
         data = _merge(data, path)
+    elif dataclasses.is_dataclass(path) and not isinstance(path, type):  # another class's config, same fields
+        data = _merge(data, dataclasses.asdict(path))
     elif path is not None:
         p = resolve_config_path(path)
         where = str(p)

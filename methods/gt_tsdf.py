@@ -7,23 +7,25 @@ depth rendered from its mesh (the paper's "after fusion" depth).
 """
 from __future__ import annotations
 
-from dataclasses import dataclass
+from dataclasses import dataclass, field
 
 from tqdm.auto import tqdm
 
-from geometry.tsdf import TSDFIntegrator, bounds_from_depths, tsdf_to_mesh
+from geometry.fusion import FusionConfig, fuse_to_mesh
 from geometry.types import Scene
 from methods.base import Method, Reconstruction
 
 
+def oracle_fusion() -> FusionConfig:
+    """Atlas's GT fusion (4 cm, 3 voxels, to 3 m; FusionConfig's defaults) with bench.gt's
+    0.25 m margin (holds the band) and rims continued by one voxel: exact depth, so no holes
+    at frustum edges (ours)."""
+    return FusionConfig(bounds_margin=0.25, mesh_extend=1)
+
+
 @dataclass
 class GTTSDFConfig:
-    voxel_size: float = 0.04  # 4 cm, as VolumeFusion's GT volumes (Sec. 4.1) and Atlas
-    trunc_voxels: float = 3.0  # truncation of 3 voxels (Atlas's GT TSDF)
-    depth_max: float = 3.0  # metres; depth beyond it is ignored, as Atlas fuses its GT TSDFs
-    bounds_margin: float = 0.25  # metres around the depth points' quantiles (as bench.gt: holds the band)
-    bounds_quantile: float = 0.005  # robust bounds against stray depth pixels
-    mesh_extend: int = 1  # tsdf_to_mesh(extend=): exact depth, so rims go on one voxel (ours; no holes at frustum edges)
+    fusion: FusionConfig = field(default_factory=oracle_fusion)
 
 
 class GTTSDF(Method):
@@ -41,10 +43,5 @@ class GTTSDF(Method):
             frames.append((frame.depth, frame.K_depth, frame.cam_to_world))
         if not frames:
             raise ValueError(f"gt-tsdf: scene {scene.name} has no frames")
-        bounds = bounds_from_depths(frames, cfg.depth_max, quantile=cfg.bounds_quantile, margin=cfg.bounds_margin)
-        integrator = TSDFIntegrator(bounds, cfg.voxel_size, cfg.trunc_voxels, cfg.depth_max, self.device)
-        for depth_m, K, cam_to_world in tqdm(frames, desc=f"{self.name} fuse", leave=False, disable=not progress):
-            integrator.integrate(depth_m, K, cam_to_world)
-        volume = integrator.volume()
-        mesh = tsdf_to_mesh(volume, extend=cfg.mesh_extend)
-        return Reconstruction(mesh=mesh, tsdf=volume, info={"frames_fused": integrator.frames})
+        volume, mesh = fuse_to_mesh(frames, cfg.fusion, device=self.device)
+        return Reconstruction(mesh=mesh, tsdf=volume, info={"frames_fused": len(frames)})

@@ -13,22 +13,26 @@ from dataclasses import dataclass, field
 
 import numpy as np
 
+from geometry.fusion import FusionConfig, fuse_to_mesh
 from geometry.mesh import is_empty_mesh
 from geometry.render import MeshRenderer
-from geometry.tsdf import filter_weight, fuse_depth_maps, tsdf_to_mesh
 from geometry.types import Scene, TSDFVolume
 from methods.base import DepthPrediction, Method, Reconstruction
 from methods.stereo.multiview import scene_depth_maps
 from methods.stereo.plane_sweep import StereoConfig
 
+
+def stereo_fusion() -> FusionConfig:
+    """4 cm, 3 voxels (as VolumeFusion's volumes, Sec. 4.1, and Atlas's GT); stereo depth to
+    5 m; voxels integrated fewer than 1.5 times count as unobserved (drops one-view floaters)."""
+    return FusionConfig(depth_max=5.0, min_weight=1.5)
+
+
 @dataclass
 class PlaneSweepTSDFConfig:
     stereo: StereoConfig = field(default_factory=StereoConfig)
+    fusion: FusionConfig = field(default_factory=stereo_fusion)
     reference_stride: int = 1  # sweep every n-th frame (all frames stay usable as neighbours)
-    voxel_size: float = 0.04  # 4 cm, as VolumeFusion's volumes, Sec. 4.1
-    trunc_voxels: float = 3.0  # truncation of 3 voxels (Atlas's GT TSDF)
-    depth_max: float = 5.0  # m; stereo depth beyond this is not integrated
-    min_weight: float = 1.5  # voxels integrated fewer times count as unobserved (drops one-view floaters)
     depth_output: str = "stereo"  # stereo | mesh: what feeds the 2D metrics
 
     def __post_init__(self):
@@ -43,9 +47,7 @@ def fuse_stereo_depths(
     frames = [(d, K, poses[i]) for i, d in depths.items() if (d > 0).any()]
     if not frames:
         return None, None, "plane sweep found no reliable depth in any frame"
-    volume = fuse_depth_maps(frames, cfg.voxel_size, cfg.trunc_voxels, cfg.depth_max, device=device)
-    volume = filter_weight(volume, cfg.min_weight)
-    mesh = tsdf_to_mesh(volume)
+    volume, mesh = fuse_to_mesh(frames, cfg.fusion, device=device)
     if is_empty_mesh(mesh):
         return volume, None, "TSDF of the stereo depth has no surface"
     return volume, mesh, None

@@ -17,7 +17,7 @@ import trimesh
 from geometry.camera import invert_pose, project_points
 from geometry.mesh import is_empty_mesh
 from geometry.render import MeshRenderer
-from geometry.tsdf import fuse_depth_maps, tsdf_to_mesh
+from geometry.fusion import FusionConfig, fuse_to_mesh
 
 Camera = tuple  # (K (3, 3), cam_to_world (4, 4), (H, W))
 
@@ -65,8 +65,8 @@ def trim_by_refusion(
     if not frames:
         return trimesh.Trimesh()
     bounds = np.stack([mesh.bounds[0] - margin, mesh.bounds[1] + margin])
-    volume = fuse_depth_maps(frames, voxel_size, trunc_voxels, depth_max, bounds=bounds, device=device)
-    return tsdf_to_mesh(volume, extend=1)
+    fusion = FusionConfig(voxel_size=voxel_size, trunc_voxels=trunc_voxels, depth_max=depth_max, mesh_extend=1)
+    return fuse_to_mesh(frames, fusion, bounds, device)[1]
 
 
 def visible_mask(

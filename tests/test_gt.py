@@ -6,6 +6,7 @@ import pytest
 
 import bench.gt as gt
 from bench.gt import GTConfig, attach_gt, prepare_scene
+from geometry.fusion import FusionConfig
 from geometry.camera import backproject_depth
 from geometry.render import distance_to_mesh
 from geometry.tsdf import tsdf_to_mesh
@@ -67,13 +68,13 @@ def test_prepare_reads_the_cache_on_a_second_call_and_refuses_it_for_another_con
     def no_fusion(*a, **k):
         raise AssertionError("fused again although the cache is valid")
 
-    monkeypatch.setattr(gt, "TSDFIntegrator", no_fusion)
+    monkeypatch.setattr(gt, "fuse_tsdfs", no_fusion)
     again = prepare_scene(scene, cache)
     for v in volumes:
         np.testing.assert_array_equal(again[v].tsdf, volumes[v].tsdf)
         np.testing.assert_array_equal(again[v].origin, volumes[v].origin)
     with pytest.raises(AssertionError, match="fused again"):
-        prepare_scene(scene, cache, GTConfig(trunc_voxels=4.0))
+        prepare_scene(scene, cache, GTConfig(fusion=FusionConfig(bounds_margin=0.25, trunc_voxels=4.0)))
     with pytest.raises(AssertionError, match="fused again"):
         prepare_scene(scene.subset(range(10)), cache)  # other frames, other GT
 
@@ -119,7 +120,7 @@ def test_the_gt_cache_is_refused_for_other_depth_with_the_same_frames_and_poses(
     def no_fusion(*a, **k):
         raise AssertionError("fused again")
 
-    monkeypatch.setattr(gt, "TSDFIntegrator", no_fusion)
+    monkeypatch.setattr(gt, "fuse_tsdfs", no_fusion)
     prepare_scene(scene, cache)  # the same depth: cached
     with pytest.raises(AssertionError, match="fused again"):
         prepare_scene(other_depth, cache)

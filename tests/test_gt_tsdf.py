@@ -6,6 +6,7 @@ import trimesh
 from geometry.render import MeshRenderer
 from geometry.types import Frame, Scene
 from methods.base import load_method
+from geometry.fusion import FusionConfig
 from methods.gt_tsdf import GTTSDF, GTTSDFConfig
 
 K = np.array([[80.0, 0, 39.5], [0, 80.0, 29.5], [0, 0, 1]])
@@ -50,10 +51,10 @@ def test_oracle_tsdf_follows_atlas_signs_and_the_4cm_grid():
 
 
 def test_oracle_ignores_depth_beyond_depth_max():
-    rec = GTTSDF(config=GTTSDFConfig(depth_max=3.0)).reconstruct(plane_scene(z=2.0))
+    rec = GTTSDF(config=GTTSDFConfig(fusion=FusionConfig(depth_max=3.0))).reconstruct(plane_scene(z=2.0))
     assert len(rec.mesh.faces) > 0
     with pytest.raises(ValueError, match="no valid depth"):
-        GTTSDF(config=GTTSDFConfig(depth_max=1.5)).reconstruct(plane_scene(z=2.0))
+        GTTSDF(config=GTTSDFConfig(fusion=FusionConfig(depth_max=1.5))).reconstruct(plane_scene(z=2.0))
 
 
 def test_oracle_names_the_frame_without_depth():
@@ -64,7 +65,7 @@ def test_oracle_names_the_frame_without_depth():
 def test_oracle_is_registered_and_says_it_reads_gt_depth():
     m = load_method("gt-tsdf")
     assert isinstance(m, GTTSDF) and "oracle" in m.description and "GT depth" in m.description
-    assert m.config_hash() != GTTSDF(config=GTTSDFConfig(voxel_size=0.08)).config_hash()
+    assert m.config_hash() != GTTSDF(config=GTTSDFConfig(fusion=FusionConfig(voxel_size=0.08))).config_hash()
 
 
 def test_oracle_recall_under_the_atlas_protocol_is_above_097(tiny_synthetic_scene):

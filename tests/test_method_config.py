@@ -19,10 +19,10 @@ REPO = Path(__file__).resolve().parents[1]
 
 # per method: a field a `--set` changes (dotted, as on the command line) and its new value
 SETTINGS = {
-    "gt-tsdf": ("voxel_size", 0.08),
+    "gt-tsdf": ("fusion.voxel_size", 0.08),
     "planesweep-tsdf": ("stereo.num_planes", 32),
     "colmap": ("max_num_features", 1024),
-    "vf-stage1-tsdf": ("fusion_voxel_size", 0.08),
+    "vf-stage1-tsdf": ("fusion.voxel_size", 0.08),
     "volumefusion": ("stage2.chunk_voxels", 40),
     "volumefusion:conv3d": ("stage2.chunk_voxels", 40),
     "atlas": ("stage2.chunk_overlap", 4),
@@ -82,13 +82,13 @@ def test_a_set_for_the_base_name_reaches_every_variant_and_a_variants_own_comes_
 
 def test_run_config_method_path_replaces_the_default_yaml(tmp_path):
     cfg = tmp_path / "ps.yaml"
-    cfg.write_text("voxel_size: 0.06\nstereo:\n  window: 5\n")
-    configs, sets = parse_method_configs([f"planesweep-tsdf={cfg}"], ["planesweep-tsdf.min_weight=2.0"],
+    cfg.write_text("fusion:\n  voxel_size: 0.06\nstereo:\n  window: 5\n")
+    configs, sets = parse_method_configs([f"planesweep-tsdf={cfg}"], ["planesweep-tsdf.fusion.min_weight=2.0"],
                                          ["planesweep-tsdf", "gt-tsdf"], registered())
     methods, _, failed = select_methods(["planesweep-tsdf", "gt-tsdf"], "cpu", {}, "fp32", configs, sets)
     assert not failed
     ps, gt = methods
-    assert (ps.config.voxel_size, ps.config.stereo.window, ps.config.min_weight) == (0.06, 5, 2.0)
+    assert (ps.config.fusion.voxel_size, ps.config.stereo.window, ps.config.fusion.min_weight) == (0.06, 5, 2.0)
     assert gt.config == load_method("gt-tsdf").config  # the other method is untouched
     # a shipped config by name: volumefusion on paper.yaml keeps the checkpoint's architecture check
     configs, _ = parse_method_configs(["volumefusion=volumefusion/paper.yaml"], [], ["volumefusion"], registered())
@@ -180,17 +180,17 @@ def test_the_run_command_line_carries_set_and_config_to_the_methods(tmp_path):
 
     args = build_parser().parse_args([
         "run", "--methods", "planesweep-tsdf,volumefusion:conv3d", "--set", "planesweep-tsdf.stereo.num_planes=32",
-        "volumefusion:conv3d.stage2.chunk_voxels=40", "--set", "planesweep-tsdf.voxel_size=0.08",
+        "volumefusion:conv3d.stage2.chunk_voxels=40", "--set", "planesweep-tsdf.fusion.voxel_size=0.08",
         "--config", "planesweep-tsdf=my.yaml", "--out", str(tmp_path)])
     assert args.overrides == ["planesweep-tsdf.stereo.num_planes=32", "volumefusion:conv3d.stage2.chunk_voxels=40",
-                              "planesweep-tsdf.voxel_size=0.08"]
+                              "planesweep-tsdf.fusion.voxel_size=0.08"]
     configs, sets = parse_method_configs(args.configs, args.overrides, args.methods.split(","), registered())
     assert configs == {"planesweep-tsdf": "my.yaml"}
-    assert sets == {"planesweep-tsdf": ["stereo.num_planes=32", "voxel_size=0.08"],
+    assert sets == {"planesweep-tsdf": ["stereo.num_planes=32", "fusion.voxel_size=0.08"],
                     "volumefusion:conv3d": ["stage2.chunk_voxels=40"]}
     # a bad one is refused by `reconbench run` before any work, in one line
     from bench.cli import main
 
-    assert main(["run", "--methods", "gt-tsdf", "--set", "gt-tsdf.voxel_sise=0.08", "--out", str(tmp_path / "o")]) != 0
-    assert main(["run", "--methods", "gt-tsdf", "--set", "planesweep-tsdf.voxel_size=0.08",
+    assert main(["run", "--methods", "gt-tsdf", "--set", "gt-tsdf.fusion.voxel_sise=0.08", "--out", str(tmp_path / "o")]) != 0
+    assert main(["run", "--methods", "gt-tsdf", "--set", "planesweep-tsdf.fusion.voxel_size=0.08",
                  "--out", str(tmp_path / "o")]) != 0

@@ -174,8 +174,8 @@ def test_real_middlebury_pair_at_stage1_resolution_scores_a_sane_absrel():
 
 def test_the_defaults_are_the_dataclass_and_overrides_and_config_files_apply(tmp_path):
     assert PlaneSweepTSDF().config == PlaneSweepTSDFConfig()
-    cfg = PlaneSweepTSDF(overrides=["stereo.num_planes=32", "voxel_size=0.08"]).config
-    assert cfg.stereo.num_planes == 32 and cfg.voxel_size == 0.08
+    cfg = PlaneSweepTSDF(overrides=["stereo.num_planes=32", "fusion.voxel_size=0.08"]).config
+    assert cfg.stereo.num_planes == 32 and cfg.fusion.voxel_size == 0.08
     bad = tmp_path / "bad.yaml"
     bad.write_text("stereo:\n  planes: 3\n")
     with pytest.raises(ValueError, match="bad.yaml.*unknown field.*planes"):

@@ -25,7 +25,7 @@ def test_training_target_is_the_gt_tsdf_the_evaluation_scores_against(scene, tmp
     trained = VolumeDataset([scene], cfg, samples_per_scene=1).gt[0]
     scored = prepare_scene(scene, tmp_path, GTConfig())[cfg.stage2.voxel_size]
     # one maker (bench.gt.fuse_gt_tsdf), one depth limit: Atlas's 3 m (stage2.depth_max is 5 m)
-    assert GTConfig().depth_max == 3.0 and cfg.stage2.depth_max != GTConfig().depth_max
+    assert GTConfig().fusion.depth_max == 3.0 and cfg.stage2.depth_max != GTConfig().fusion.depth_max
     np.testing.assert_array_equal(trained.origin, scored.origin)
     np.testing.assert_array_equal(trained.tsdf, scored.tsdf)
     np.testing.assert_array_equal(trained.weight, scored.weight)

@@ -97,7 +97,7 @@ def parse_method_configs(items: list[str], overrides: list[str], names: list[str
         head = item.partition("=")[0]
         method, dot, key = head.partition(".")
         if "=" not in item or not dot or not key:
-            raise ValueError(f"--set {item!r} is not METHOD.KEY=VALUE (e.g. planesweep-tsdf.voxel_size=0.08)")
+            raise ValueError(f"--set {item!r} is not METHOD.KEY=VALUE (e.g. planesweep-tsdf.fusion.voxel_size=0.08)")
         sets.setdefault(check(method.strip(), "--set", item), []).append(item[len(method) + 1:])
     return configs, sets
 

@@ -11,6 +11,8 @@ and nearer than `Stage2Config.depth_max`; the references are spread evenly over 
 """
 from __future__ import annotations
 
+import dataclasses
+
 import numpy as np
 import torch
 from torch.utils.data import Dataset
@@ -28,7 +30,8 @@ def scene_gt_tsdf(scene: Scene, voxel_size: float, trunc_voxels: float) -> TSDFV
     gt = scene.gt_tsdf
     if gt is not None and abs(gt.voxel_size - voxel_size) < 1e-9:
         return gt
-    cfg = GTConfig(voxel_sizes=(float(voxel_size),), trunc_voxels=trunc_voxels)
+    fusion = dataclasses.replace(GTConfig().fusion, trunc_voxels=trunc_voxels)
+    cfg = GTConfig(voxel_sizes=(float(voxel_size),), fusion=fusion)
     return fuse_gt_tsdf(scene, cfg)[float(voxel_size)]
 
 

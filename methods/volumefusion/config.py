@@ -26,19 +26,6 @@ class Stage1Config:
     beta_mask: float = 0.5  # paper: beta, weight of L_M, Sec. 3.4
     norm: str = "group"  # ours: BatchNorm has no CPU sync for DDP; GroupNorm works everywhere
     smooth_l1_beta: float = 1.0  # ours: smooth L1 of L_Z (Sec. 3.1) has no threshold given: the usual 1.0
-    fusion_voxel_size: float = 0.04  # ours: vf-stage1-tsdf (not in the paper) integrates at stage 2's 4 cm
-    fusion_trunc_voxels: float = 3.0  # ours: truncation of that integration, in voxels (Atlas)
-    fusion_depth_max: float = 5.0  # ours: m; depths beyond are not integrated (as planesweep-tsdf)
-    fusion_bounds_margin: float = 0.25  # ours: m around the predicted points (as gt-tsdf: holds the band)
-    # ours: voxels integrated fewer times count as unobserved (one-view floaters, as planesweep-tsdf)
-    fusion_min_weight: float = 1.5
-    # ours: a depth is fused only where >= this many of the frames at fusion_check_offsets
-    # confirm it (forward-backward reprojection, as planesweep-tsdf's geometric check); 0 = off.
-    # This and fusion_min_weight were chosen on val (vf-stage1-tsdf F, docs/models.md)
-    fusion_min_consistent: int = 1
-    fusion_check_offsets: tuple[int, ...] = (-2, -1, 1, 2)  # ours: frames n + k checked against frame n
-    fusion_check_px: float = 1.0  # ours: reprojection error (feature pixels) of a confirmed depth
-    fusion_check_rel_depth: float = 0.02  # ours: relative depth disagreement of a confirmed depth
 
 
 @dataclass
@@ -137,15 +124,29 @@ class VolumeFusionConfig:
     train: TrainConfig = field(default_factory=TrainConfig)
 
 
-def saved_config(saved: dict, where: str) -> VolumeFusionConfig:
-    """The VolumeFusionConfig a checkpoint was trained with. Checkpoints written before
-    `train.precision` replaced `train.amp` (a CUDA-only switch) still load."""
-    from methods.config import from_dict
+# Stage1Config fields of older checkpoints that belong to vf-stage1-tsdf's fusion
+# (methods.volumefusion.stage1_tsdf translates them): no network reads them
+LEGACY_STAGE1_PREFIX = "fusion_"
 
+
+def translate_saved(saved: dict) -> dict:
+    """A checkpoint's saved config dict in today's field names: `train.amp` (a CUDA-only
+    switch) became `train.precision`; `stage1.fusion_*` left Stage1Config for
+    vf-stage1-tsdf's own config and are dropped here."""
     saved = dict(saved)
     if "amp" in saved.get("train", {}):
         train = dict(saved["train"])
         amp = train.pop("amp")
         train.setdefault("precision", "fp16" if amp else "fp32")
         saved["train"] = train
-    return from_dict(VolumeFusionConfig, saved, where=where)
+    if isinstance(saved.get("stage1"), dict):
+        saved["stage1"] = {k: v for k, v in saved["stage1"].items() if not k.startswith(LEGACY_STAGE1_PREFIX)}
+    return saved
+
+
+def saved_config(saved: dict, where: str, cls=None):
+    """The config (`cls`, default VolumeFusionConfig) a checkpoint was trained with, from
+    its saved dict (translate_saved: older checkpoints still load)."""
+    from methods.config import from_dict
+
+    return from_dict(cls or VolumeFusionConfig, translate_saved(saved), where=where)

@@ -1,0 +1,61 @@
+"""The cache key of a row moves with its own method's code and config, and only with those."""
+import json
+import os
+import shutil
+import subprocess
+import sys
+from pathlib import Path
+
+REPO = Path(__file__).resolve().parents[1]
+METHODS = ["gt-tsdf", "planesweep-tsdf", "colmap", "vf-stage1-tsdf", "volumefusion", "atlas"]
+PACKAGES = ("bench", "geometry", "methods", "metrics", "reports")
+
+KEYS = """
+import json
+from bench.cache_key import method_key
+from methods.base import load_method
+print(json.dumps({n: method_key(load_method(n)) for n in %r}))
+""" % METHODS
+
+
+def method_keys(root: Path) -> dict:
+    """method_key of every built-in method, computed from the sources under `root`."""
+    env = {**os.environ, "PYTHONPATH": str(root), "OMP_NUM_THREADS": "1"}
+    out = subprocess.run([sys.executable, "-c", KEYS], cwd=root, env=env, capture_output=True, text=True, timeout=300)
+    assert out.returncode == 0, out.stderr[-2000:]
+    return json.loads(out.stdout.strip().splitlines()[-1])
+
+
+def copy_sources(dst: Path) -> None:
+    """The project's packages (their .py and YAML files; the shipped checkpoints linked)."""
+    for pkg in PACKAGES:
+        shutil.copytree(REPO / pkg, dst / pkg, ignore=shutil.ignore_patterns("__pycache__", "checkpoints"))
+    (dst / "methods" / "checkpoints").symlink_to(REPO / "methods" / "checkpoints")
+
+
+def test_editing_a_field_default_of_vf_stage1_tsdf_moves_its_key_only(tmp_path):
+    copy_sources(tmp_path)
+    before = method_keys(tmp_path)
+    src = tmp_path / "methods" / "volumefusion" / "stage1_tsdf.py"
+    text = src.read_text()
+    old = "return FusionConfig(depth_max=5.0, bounds_margin=0.25, min_weight=1.5)"
+    assert text.count(old) == 1, "vf-stage1-tsdf's fusion defaults moved: update this test"
+    src.write_text(text.replace(old, "return FusionConfig(depth_max=5.0, bounds_margin=0.25, min_weight=2.5)"))
+    after = method_keys(tmp_path)
+    moved = sorted(n for n in METHODS if after[n] != before[n])
+    assert moved == ["vf-stage1-tsdf"]
+    assert after["vf-stage1-tsdf"]["code"] != before["vf-stage1-tsdf"]["code"]
+    assert after["vf-stage1-tsdf"]["config_hash"] != before["vf-stage1-tsdf"]["config_hash"]
+
+
+def test_code_files_follow_imports_not_whole_subpackages():
+    from bench.cache_key import method_code_files
+    from methods.base import load_method
+
+    rel = {n: {str(f.relative_to(REPO)) for f in method_code_files(load_method(n))} for n in
+           ("vf-stage1-tsdf", "volumefusion", "atlas")}
+    assert "methods/volumefusion/stage1_tsdf.py" in rel["vf-stage1-tsdf"]
+    assert "methods/volumefusion/stage1_tsdf.py" not in rel["volumefusion"] | rel["atlas"]
+    assert "methods/volumefusion/volumefusion.py" not in rel["vf-stage1-tsdf"] | rel["atlas"]
+    assert "methods/volumefusion/stage1.py" in rel["vf-stage1-tsdf"] & rel["volumefusion"]  # shared code is in both
+    assert "methods/volumefusion/__init__.py" in rel["atlas"]  # a package its imports run
