@@ -118,6 +118,7 @@ class Atlas(LearnedMethod):
     name = "atlas"
     description = "Atlas-style single stage: back-projected 2D features averaged over views, 3D CNN, TSDF (L_TSDF only)"
     task = "atlas"
+    training_tasks = {"atlas": "bench.training.atlas_task:AtlasTask"}
     arch_fields = ARCH_FIELDS
     config_cls = AtlasConfig
     default_config = "volumefusion/cpu.yaml"  # a shipped config (methods/configs/): VolumeFusion's CPU sizes
@@ -133,7 +134,7 @@ class Atlas(LearnedMethod):
     def availability(cls, device: str = "cpu") -> tuple[bool, str]:
         path = cls.default_checkpoint()
         if not path.is_file():
-            return False, f"no checkpoint: train one (`reconbench train --method atlas`) and pass --checkpoint, or ship {path}"
+            return False, f"no checkpoint: train one (`reconbench train --config recipes/atlas_cpu.yaml`) and pass --checkpoint, or ship {path}"
         return True, ""
 
     def build(self) -> AtlasNet:

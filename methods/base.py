@@ -84,6 +84,9 @@ class Method(ABC):
     takes_precision: bool = False
     precision: str | None = None
     takes_checkpoint: bool = True  # False: `--checkpoint` for it is refused (it has no weights)
+    # the training tasks that make its checkpoints: {task name: "module:Class"} (a
+    # bench.training.TrainTask, imported only when `reconbench train --method NAME` runs it)
+    training_tasks: dict[str, str] = {}
 
     def __init__(self, variant: str | None = None, device: str = "cpu", checkpoint: str | None = None, config=None,
                  overrides: Sequence[str] = ()):

@@ -127,11 +127,29 @@ def _merge(base: dict, extra: dict) -> dict:
     return out
 
 
-def load_config(cls, path=None, overrides: typing.Sequence[str] = ()):
+def read_config_file(path: str | Path | Traversable) -> dict:
+    """The mapping a YAML config file holds (a path, or a shipped config's name)."""
+    p = resolve_config_path(path) if isinstance(path, (str, Path)) else path
+    try:
+        loaded = yaml.safe_load(p.read_text()) or {}
+    except yaml.YAMLError as e:
+        raise ConfigError(f"{p}: invalid YAML ({' '.join(str(e).split())})") from None
+    if not isinstance(loaded, dict):
+        raise ConfigError(f"{p}: top level must be a mapping")
+    return loaded
+
+
+def merge_config(base: dict, extra: dict) -> dict:
+    """`extra` over `base`, section by section (nested mappings merge, the rest replaces)."""
+    return _merge(base, extra)
+
+
+def load_config(cls, path=None, overrides: typing.Sequence[str] = (), where: str | None = None):
     """Defaults of `cls` < `path` (a YAML path or the name of a shipped config, a dict, an
-    instance of cls, or of another config dataclass with fields cls knows) < overrides like 'stage1.depth_planes=32'."""
+    instance of cls, or of another config dataclass with fields cls knows) < overrides
+    like 'stage1.depth_planes=32'. Errors name `where` (default: the file, else the class)."""
     data = dataclasses.asdict(cls())
-    where = cls.__name__
+    source = cls.__name__
     if isinstance(path, cls):
         if not overrides:
             return path
@@ -142,14 +160,8 @@ def load_config(cls, path=None, overrides: typing.Sequence[str] = ()):
         data = _merge(data, dataclasses.asdict(path))
     elif path is not None:
         p = resolve_config_path(path)
-        where = str(p)
-        try:
-            loaded = yaml.safe_load(p.read_text()) or {}
-        except yaml.YAMLError as e:
-            raise ConfigError(f"{p}: invalid YAML ({e})") from e
-        if not isinstance(loaded, dict):
-            raise ConfigError(f"{p}: top level must be a mapping")
-        data = _merge(data, loaded)
+        source = str(p)
+        data = _merge(data, read_config_file(p))
     for item in overrides:
         if "=" not in item:
             raise ConfigError(f"override {item!r} must look like key=value")
@@ -159,4 +171,4 @@ def load_config(cls, path=None, overrides: typing.Sequence[str] = ()):
         except yaml.YAMLError as e:
             raise ConfigError(f"override {item!r}: {raw!r} is not a value ({' '.join(str(e).split())})") from None
         _set_dotted(data, key.strip(), value)
-    return from_dict(cls, data, where=where)
+    return from_dict(cls, data, where=where or source)

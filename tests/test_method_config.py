@@ -125,7 +125,8 @@ def test_the_shipped_yaml_files_hold_only_what_differs_from_the_defaults():
 
     classes = {"volumefusion/cpu.yaml": VolumeFusionConfig, "synthetic/quick.yaml": SyntheticConfig,
                "synthetic/scannet-sizes.yaml": SyntheticConfig}
-    assert set(shipped_config_names()) == set(classes) | {"volumefusion/paper.yaml"}
+    # recipes (recipes/*.yaml) hold stages, not one config: tests/test_recipes.py
+    assert {n for n in shipped_config_names() if not n.startswith("recipes/")} == set(classes) | {"volumefusion/paper.yaml"}
 
     def leaves(d, prefix=""):
         for k, v in d.items():
@@ -165,8 +166,12 @@ def test_the_package_data_a_wheel_gets_holds_every_shipped_config_and_loads_with
         "from methods.volumefusion.config import VolumeFusionConfig\n"
         "from bench.synthetic.config import SyntheticConfig\n"
         "print(sorted(c.shipped_config_names()))\n"
+        "from bench.training.recipes import load_recipe\n"
         "for n in c.shipped_config_names():\n"
-        "    c.load_config(VolumeFusionConfig if n.startswith('volumefusion/') else SyntheticConfig, n)\n"
+        "    if n.startswith('recipes/'):\n"
+        "        load_recipe(n)\n"
+        "    else:\n"
+        "        c.load_config(VolumeFusionConfig if n.startswith('volumefusion/') else SyntheticConfig, n)\n"
     )
     env = {**os.environ, "PYTHONPATH": str(build), "OMP_NUM_THREADS": "1"}
     out = subprocess.run([sys.executable, "-c", script], cwd=tmp_path, env=env, capture_output=True, text=True,

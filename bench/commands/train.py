@@ -1,7 +1,9 @@
-"""`reconbench train`: train a learned method (a task of bench.training.TASKS).
+"""`reconbench train`: train a learned method (a training task a registered method
+declares, bench.training.training_tasks), from a config or from a recipe.
 
     reconbench train --method volumefusion-stage1 --config volumefusion/cpu.yaml \\
         --dataset synthetic --out ckpt/stage1
+    reconbench train --config recipes/atlas_cpu.yaml --out runs/atlas   # a shipped checkpoint's recipe, every stage
     torchrun --nproc_per_node=2 -m bench train ...      # DDP: gloo on CPU, nccl on CUDA
 """
 from __future__ import annotations
@@ -10,11 +12,12 @@ from pathlib import Path
 
 
 def add_arguments(p) -> None:
-    from bench.training import TASKS
-
-    p.add_argument("--method", required=True, choices=sorted(TASKS), help="what to train")
+    p.add_argument("--method", default=None,
+                   help="the training task (volumefusion-stage1, volumefusion, atlas or a plug-in's); a recipe names its own")
     p.add_argument("--config", default="volumefusion/cpu.yaml",
-                   help="YAML config (a path, or a shipped config's name, methods/configs/); default %(default)s")
+                   help="YAML config or recipe (a path, or a shipped config's name, methods/configs/, e.g. "
+                        "recipes/atlas_cpu.yaml); default %(default)s")
+    p.add_argument("--stage", default=None, help="a recipe: run only this stage (default: every stage, in order)")
     p.add_argument("--set", dest="overrides", action="append", default=[], metavar="KEY=VALUE",
                    help="override a config field, e.g. --set train.epochs=4 (repeatable)")
     p.add_argument("--dataset", default="synthetic",
@@ -38,16 +41,28 @@ def add_arguments(p) -> None:
     p.add_argument("--debug", action="store_true", help="show tracebacks")
 
 
+def _data_args(args, recipe_data: dict):
+    """DataArgs from the command line; a recipe stage's `data` fills what the command line
+    leaves at its default."""
+    from bench.training import DataArgs
+
+    given = {"dataset": args.dataset, "root": args.root, "split_train": args.split_train, "split_val": args.split_val,
+             "scenes": args.scenes, "max_frames": args.max_frames}
+    defaults = {"dataset": "synthetic", "root": None, "split_train": "train", "split_val": "val", "scenes": 0,
+                "max_frames": 0}
+    values = {k: (recipe_data.get(k, v) if v == defaults[k] else v) for k, v in given.items()}
+    return DataArgs(**values, data_dir=args.data_dir, extra={"quick": True} if args.quick else {})
+
+
 def main(args) -> int:
     import torch
 
-    from methods.config import load_config
-    from bench.training import DataArgs, get_task
-    from bench.training.loop import Trainer
-    from methods.volumefusion.config import VolumeFusionConfig
-
     from bench.commands.run import check_device
     from bench.results import check_writable_dir
+    from bench.training import get_task
+    from bench.training.loop import Trainer
+    from bench.training.recipes import is_recipe, load_recipe, stage_config
+    from methods.config import ConfigError, load_config
 
     # before any work: `cuda` without CUDA, a typo, an OUT that cannot be written are refused here
     check_device(args.device)
@@ -59,13 +74,29 @@ def main(args) -> int:
         overrides.append(f"train.seed={args.seed}")
     if args.precision is not None:
         overrides.append(f"train.precision={args.precision}")
-    cfg = load_config(VolumeFusionConfig, args.config, overrides)
-    data = DataArgs(dataset=args.dataset, root=args.root, split_train=args.split_train, split_val=args.split_val,
-                    data_dir=args.data_dir, scenes=args.scenes, max_frames=args.max_frames,
-                    extra={"quick": True} if args.quick else {})
-    trainer = Trainer(get_task(args.method), cfg, data, Path(args.out), device=args.device, resume=args.resume,
-                      max_steps=args.max_steps, progress=not args.no_progress)
-    summary = trainer.run()
-    if trainer.rank == 0:
-        print(f"done: {summary['steps']} steps, {summary['epochs_done']} epochs; checkpoints in {args.out}")
+    recipe = load_recipe(args.config) if is_recipe(args.config) else None
+    if recipe is not None:
+        if args.method is not None and args.method != recipe.task:
+            raise ConfigError(f"{recipe.path} trains {recipe.task!r}, not --method {args.method!r}")
+        task_name = recipe.task
+        stages = [recipe.stage(args.stage)] if args.stage else recipe.stages
+    else:
+        if args.method is None:
+            raise ConfigError(f"--method is needed with {args.config} (a config, not a recipe)")
+        if args.stage:
+            raise ConfigError(f"--stage {args.stage}: {args.config} is a config, not a recipe")
+        task_name, stages = args.method, [None]
+    for stage in stages:
+        task = get_task(task_name)
+        if stage is None:
+            cfg, out, data = load_config(task.config_cls, args.config, overrides), Path(args.out), _data_args(args, {})
+        else:
+            out = recipe.stage_out(args.out, stage)
+            cfg, data = stage_config(recipe, stage, task.config_cls, args.out, overrides), _data_args(args, stage.data)
+            print(f"{recipe.path}: stage {stage.name} -> {out}")
+        trainer = Trainer(task, cfg, data, out, device=args.device, resume=args.resume, max_steps=args.max_steps,
+                          progress=not args.no_progress)
+        summary = trainer.run()
+        if trainer.rank == 0:
+            print(f"done: {summary['steps']} steps, {summary['epochs_done']} epochs; checkpoints in {out}")
     return 0

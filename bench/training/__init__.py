@@ -2,19 +2,23 @@
 trainable network.
 
 A task says how to build the model, its datasets and its loss; the loop does everything
-else (seeding, Adam with the paper's lr halving, DDP, checkpoints, resume, validation,
-the CSV log and the loss curves). Tasks are found by name in `TASKS`
-("module:Class", imported on first use), e.g. `reconbench train --method volumefusion-stage1`.
+else (seeding, Adam with one lr schedule of TrainConfig's, `halve` as the paper or
+`cosine` as the shipped models, DDP, checkpoints, resume, validation, the CSV log and the
+loss curves). Tasks are found by name through the method registry: a method declares the
+tasks that train its checkpoints in `training_tasks` ({name: "module:Class"}, imported on
+first use), so a plug-in method brings its own, e.g. `reconbench train --method
+volumefusion-stage1` (declared by vf-stage1-tsdf).
 
 The contract every task implements::
 
     class TrainTask(Protocol):
         name: str                                        # e.g. "volumefusion-stage1"
+        config_cls: type                                 # its typed config (a dataclass)
         def build_model(self, cfg) -> torch.nn.Module
         def build_datasets(self, cfg, data: DataArgs) -> tuple[Dataset, Dataset]
         def compute_loss(self, model, batch, cfg) -> tuple[torch.Tensor, dict[str, float]]
 
-- `cfg` is the typed config (`methods.volumefusion.config.VolumeFusionConfig`).
+- `cfg` is an instance of `config_cls` (VolumeFusionConfig, methods.atlas.AtlasConfig).
 - `build_datasets` returns (train, val) map-style datasets, deterministic given
   `cfg.train.seed`; items are dicts of tensors (the default collate stacks them).
 - `compute_loss` receives the batch already moved to the model's device and returns the
@@ -56,6 +60,7 @@ class DataArgs:
 @runtime_checkable
 class TrainTask(Protocol):
     name: str
+    config_cls: type
 
     def build_model(self, cfg) -> torch.nn.Module: ...
 
@@ -64,20 +69,27 @@ class TrainTask(Protocol):
     def compute_loss(self, model: torch.nn.Module, batch: dict, cfg) -> tuple[torch.Tensor, dict[str, float]]: ...
 
 
-# task name -> "module:Class" (imported on first use)
-TASKS: dict[str, str] = {
-    "volumefusion-stage1": "bench.training.stage1_task:Stage1Task",
-    "volumefusion": "bench.training.stage2_task:Stage2Task",
-    "atlas": "bench.training.atlas_task:AtlasTask",
-}
+def training_tasks() -> dict[str, str]:
+    """Every training task the registered methods declare: name -> "module:Class". Two
+    methods declaring one name with different classes is an error."""
+    from methods.base import available_methods
+
+    out: dict[str, str] = {}
+    for method, cls in available_methods().items():
+        for name, ref in getattr(cls, "training_tasks", {}).items() if isinstance(cls, type) else ():
+            if out.get(name, ref) != ref:
+                raise ValueError(f"training task {name!r} is declared twice: {out[name]} and {ref} ({method})")
+            out[name] = ref
+    return out
 
 
 def get_task(name: str) -> TrainTask:
     """The task registered as `name`, instantiated."""
-    if name not in TASKS:
-        raise KeyError(f"unknown training task {name!r}; known: {', '.join(sorted(TASKS))}")
-    module, _, cls = TASKS[name].partition(":")
+    tasks = training_tasks()
+    if name not in tasks:
+        raise KeyError(f"unknown training task {name!r}; known: {', '.join(sorted(tasks))}")
+    module, _, cls = tasks[name].partition(":")
     return getattr(importlib.import_module(module), cls)()
 
 
-__all__ = ["DataArgs", "TrainTask", "TASKS", "get_task"]
+__all__ = ["DataArgs", "TrainTask", "get_task", "training_tasks"]

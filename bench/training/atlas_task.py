@@ -8,7 +8,7 @@ from bench.training import DataArgs
 from bench.training.frozen_cache import FrozenFrameCache, frozen
 from bench.training.stage2_task import volume_datasets
 from bench.training.volume_data import bare_model, batch_grid, model_dtype, unbatch
-from methods.atlas import ARCH_FIELDS, AtlasNet
+from methods.atlas import ARCH_FIELDS, AtlasConfig, AtlasNet
 from methods.volumefusion.losses import tsdf_loss
 
 
@@ -17,6 +17,7 @@ class AtlasTask:
     each frame's features are computed once and cached."""
 
     name = "atlas"
+    config_cls = AtlasConfig
     arch_fields = ARCH_FIELDS
 
     def __init__(self):

@@ -52,10 +52,9 @@ def main(args) -> int:
     from bench.training.loop import _to_device, freeze_modules
     from methods.config import load_config
     from methods.precision import autocast, resolve_precision
-    from methods.volumefusion.config import VolumeFusionConfig
 
     torch.set_num_threads(args.threads)
-    cfg = load_config(VolumeFusionConfig, args.config, args.overrides)
+    cfg = load_config(get_task(args.method).config_cls, args.config, args.overrides)
     s1, s2 = cfg.stage1, cfg.stage2
     batch = _to_device(_batch(args.method, cfg), args.device)
     what = f"{s1.image_height}x{s1.image_width}, D={s1.depth_planes}, C={s1.feature_channels}"

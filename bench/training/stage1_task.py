@@ -7,11 +7,13 @@ import torch
 from bench.training import DataArgs
 from bench.training.data import TripletDataset, open_scenes
 from methods.volumefusion.losses import stage1_loss
+from methods.volumefusion.config import VolumeFusionConfig
 from methods.volumefusion.stage1 import ARCH_FIELDS, Stage1Net
 
 
 class Stage1Task:
     name = "volumefusion-stage1"
+    config_cls = VolumeFusionConfig  # its stage1 and train sections
     # config fields a checkpoint must share with the config it is resumed or used with
     arch_fields = {"stage1": ARCH_FIELDS}
     # best.pt: the lowest validation AbsRel on the GT overlap mask (depth accuracy decides

@@ -9,6 +9,7 @@ from bench.training import DataArgs
 from bench.training.data import open_scenes
 from bench.training.frozen_cache import FrozenFrameCache, frozen
 from bench.training.volume_data import VolumeDataset, bare_model, batch_grid, model_dtype, unbatch
+from methods.volumefusion.config import VolumeFusionConfig
 from methods.volumefusion.model import VolumeFusionNet, volumefusion_loss
 from methods.volumefusion.volumefusion import VolumeFusion
 
@@ -40,6 +41,7 @@ class Stage2Task:
     and cached (FrozenFrameCache), which halves a CPU step."""
 
     name = "volumefusion"
+    config_cls = VolumeFusionConfig
     arch_fields = VolumeFusion.arch_fields  # what a checkpoint must match, one definition
 
     def __init__(self):

@@ -163,6 +163,7 @@ class Stage1TSDF(LearnedMethod):
     description = "VolumeFusion stage-1 masked MVS depth (learned), fused by TSDF integration at 4 cm"
 
     task = STAGE1_TASK
+    training_tasks = {STAGE1_TASK: "bench.training.stage1_task:Stage1Task"}
     arch_fields = {"stage1": ARCH_FIELDS}
     config_cls = Stage1TSDFConfig
 
@@ -195,9 +196,9 @@ class Stage1TSDF(LearnedMethod):
 
     @staticmethod
     def _no_checkpoint(path: Path) -> str:
-        return (f"no checkpoint: {path} is absent; train one with `reconbench train --method volumefusion-stage1 "
-                f"--config volumefusion/cpu.yaml --dataset synthetic --out ckpt/stage1` (then copy ckpt/stage1/best.pt "
-                f"there) or pass --checkpoint")
+        return (f"no checkpoint: {path} is absent; train one with `reconbench train --config "
+                f"recipes/vf_stage1_cpu.yaml --out ckpt/stage1` (then copy ckpt/stage1/finetune/best.pt there) "
+                f"or pass --checkpoint")
 
     @classmethod
     def availability(cls, device: str = "cpu") -> tuple[bool, str]:

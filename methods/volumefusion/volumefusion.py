@@ -92,6 +92,7 @@ class VolumeFusion(LearnedMethod):
     name = "volumefusion"
     description = "VolumeFusion (ICCV 2021): stage-1 MVS with overlap mask, PosedConv volumetric fusion to a TSDF"
     task = "volumefusion"
+    training_tasks = {"volumefusion": "bench.training.stage2_task:Stage2Task"}
     arch_fields = {"stage1": STAGE1_FIELDS, "stage2": STAGE2_FIELDS}  # a checkpoint must match these
     variant_names = tuple(v for v in VARIANTS if v)
     config_cls = VolumeFusionConfig

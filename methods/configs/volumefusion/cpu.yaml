@@ -19,4 +19,4 @@ stage2:
   chunk_overlap: 16
 train:
   epochs: 20               # paper 100
-  lr: 1.0e-3               # paper 1e-4 (smaller batches, shorter schedule); the shipped stage-2 models used 3e-3
+  lr: 1.0e-3               # paper 1e-4 (smaller batches, shorter schedule); how each shipped model was trained: recipes/

@@ -1,0 +1,118 @@
+"""Recipes: every shipped checkpoint's training as a file that `reconbench train` runs."""
+import dataclasses
+import json
+
+import pytest
+
+from bench.training import get_task, training_tasks
+from bench.training.recipes import load_recipe, stage_config
+from methods.checkpoint import load_checkpoint
+from methods.config import ConfigError, shipped_config_names
+from methods.learned import CHECKPOINT_DIR
+from methods.volumefusion.config import translate_saved
+
+RECIPES = [n for n in shipped_config_names() if n.startswith("recipes/")]
+CHECKPOINTS = sorted(p.name for p in CHECKPOINT_DIR.glob("*.pt"))
+
+# The fields of a shipped config that may differ from what its recipe produces, and why
+# they cannot matter: train.init of a stage that starts from the stage before names where
+# that stage's best.pt was when it was trained (copied to methods/checkpoints/), the recipe
+# names where it trains it (OUT/<stage>/best.pt): the same weights. Older checkpoints'
+# stage1.fusion_* are vf-stage1-tsdf's inference settings, not training ones
+# (methods.volumefusion.config.translate_saved drops them).
+CANNOT_MATTER = {"train.init"}
+
+
+def leaves(d, prefix=""):
+    for k, v in d.items():
+        if isinstance(v, dict):
+            yield from leaves(v, f"{prefix}{k}.")
+        else:
+            yield f"{prefix}{k}", list(v) if isinstance(v, tuple) else v
+
+
+def test_every_shipped_checkpoint_has_one_recipe_and_every_recipe_one_checkpoint():
+    made = sorted(load_recipe(n).checkpoint for n in RECIPES)
+    assert made == CHECKPOINTS
+
+
+@pytest.mark.parametrize("name", RECIPES)
+def test_a_shipped_checkpoint_was_trained_with_what_its_recipe_produces(name, tmp_path):
+    recipe = load_recipe(name)
+    task = get_task(recipe.task)
+    saved = load_checkpoint(CHECKPOINT_DIR / recipe.checkpoint, task=recipe.task)["config"]
+    last = recipe.stages[-1]
+    produced = dataclasses.asdict(stage_config(recipe, last, task.config_cls, tmp_path / "out"))
+    want = dict(leaves(translate_saved(saved)))
+    got = dict(leaves(json.loads(json.dumps(produced))))
+    differ = {k: (want.get(k), got.get(k)) for k in set(want) | set(got) if want.get(k) != got.get(k)}
+    assert set(differ) <= CANNOT_MATTER, f"{name}: {differ}"
+    if last.init_from:  # the one difference: where the stage before left its weights
+        assert got["train.init"] == str(tmp_path / "out" / last.init_from / "best.pt")
+        assert want["train.init"].startswith("methods/checkpoints/")
+    else:
+        assert "train.init" not in differ
+
+
+def test_the_shipped_yaml_next_to_a_checkpoint_is_the_config_inside_it():
+    import yaml
+
+    for ckpt in CHECKPOINTS:
+        inside = load_checkpoint(CHECKPOINT_DIR / ckpt)["config"]
+        beside = yaml.safe_load((CHECKPOINT_DIR / ckpt.replace(".pt", "_config.yaml")).read_text())
+        assert inside == beside, ckpt
+
+
+def test_training_tasks_come_from_the_methods_that_declare_them():
+    from methods.base import available_methods
+
+    declared = {t: n for n, cls in available_methods().items() for t in getattr(cls, "training_tasks", {})}
+    assert declared == {"volumefusion-stage1": "vf-stage1-tsdf", "volumefusion": "volumefusion", "atlas": "atlas"}
+    assert set(training_tasks()) == set(declared)
+
+
+def test_a_plug_in_method_brings_its_own_training_task(monkeypatch):
+    import bench.training as training
+    from bench.training.stage1_task import Stage1Task
+
+    class Mine:
+        training_tasks = {"mine": "bench.training.stage1_task:Stage1Task"}
+
+    monkeypatch.setattr("methods.base.available_methods", lambda: {"mine": Mine})
+    assert isinstance(training.get_task("mine"), Stage1Task)
+    with pytest.raises(KeyError, match="unknown training task 'atlas'; known: mine"):
+        training.get_task("atlas")
+
+
+def test_a_bad_recipe_is_a_one_line_error_naming_the_file(tmp_path):
+    bad = tmp_path / "r.yaml"
+    bad.write_text("task: volumefusion\nstages:\n  - name: a\n    init_from: b\n")
+    with pytest.raises(ConfigError, match=f"{bad}: stage 1: init_from 'b' is not an earlier stage"):
+        load_recipe(bad)
+    bad.write_text("task: volumefusion\nstages:\n  - name: a\n    config: {train: {epochs: many}}\n")
+    recipe = load_recipe(bad)
+    with pytest.raises(ConfigError, match=f"{bad}: stage a.*train.epochs: expected int"):
+        stage_config(recipe, recipe.stages[0], get_task("volumefusion").config_cls, tmp_path)
+
+
+def test_train_runs_every_stage_of_a_recipe_in_order_each_from_the_one_before(tmp_path):
+    from bench.cli import main
+    from methods.checkpoint import load_checkpoint
+
+    tiny = ["stage1.image_height=32", "stage1.image_width=48", "stage1.feature_channels=4", "stage1.depth_planes=8",
+            "stage1.hourglass_channels=4", "stage1.hourglass_stacks=1", "train.epochs=1", "train.val_samples=0",
+            "train.warmup_steps=0"]
+    args = ["train", "--config", "recipes/vf_stage1_cpu.yaml", "--dataset", "synthetic-memory", "--scenes", "1",
+            "--max-frames", "4", "--threads", "1", "--no-progress", "--out", str(tmp_path)]
+    for item in tiny:
+        args += ["--set", item]
+    assert main(args) == 0
+    stages = [s.name for s in load_recipe("recipes/vf_stage1_cpu.yaml").stages]
+    for before, stage in zip([None] + stages, stages):
+        cfg = load_checkpoint(tmp_path / stage / "best.pt")["config"]
+        assert cfg["train"]["init"] == ("" if before is None else str(tmp_path / before / "best.pt"))
+    # each stage's own settings, under the command line's
+    first = load_checkpoint(tmp_path / stages[0] / "best.pt")["config"]["train"]
+    last = load_checkpoint(tmp_path / stages[-1] / "best.pt")["config"]["train"]
+    assert (first["lr"], first["lr_schedule"], last["lr"], last["lr_schedule"]) == (1e-3, "halve", 2e-4, "cosine")
+    assert main(["train", "--config", "recipes/vf_stage1_cpu.yaml", "--method", "atlas", "--out", str(tmp_path)]) == 2
