@@ -74,3 +74,18 @@ def test_cli_refuses_a_variants_checkpoint_under_the_plain_name(tmp_path, capsys
     assert code == 2
     err = capsys.readouterr().err
     assert "was trained as volumefusion:conv3d" in err and "run it with --methods volumefusion:conv3d" in err
+
+
+def test_docs_harness_lists_every_option_of_run():
+    import argparse
+    import re
+    from pathlib import Path
+
+    from bench.cli import build_parser
+
+    sub = next(a for a in build_parser()._actions if isinstance(a, argparse._SubParsersAction)).choices["run"]
+    options = {o for a in sub._actions for o in a.option_strings if o.startswith("--") and o != "--help"}
+    table = (Path(__file__).resolve().parents[1] / "docs" / "harness.md").read_text().split("Options of `run`:")[1]
+    table = table.split("\n\n", 2)[1]
+    listed = set(re.findall(r"`(--[a-z-]+)", table))
+    assert options - listed == set(), f"docs/harness.md's options table lacks {sorted(options - listed)}"
