@@ -2,8 +2,6 @@
 ../shared/data/7scenes-sample."""
 from __future__ import annotations
 
-from pathlib import Path
-
 import numpy as np
 import pytest
 from PIL import Image
@@ -11,26 +9,7 @@ from scipy.spatial import cKDTree
 
 from bench.datasets import DatasetError, open_dataset
 from geometry.camera import backproject_depth
-
-HW = (480, 640)
-
-
-def write_sequence(root: Path, scene_id: str, n: int = 3, color_ext: str = ".color.png") -> Path:
-    """frame-%06d.{color.png,depth.png,pose.txt}; depth 1.5 m with a 65535 (invalid) block."""
-    d = root / scene_id
-    d.mkdir(parents=True)
-    for i in range(n):
-        stem = d / f"frame-{i:06d}"
-        Image.fromarray(np.full((*HW, 3), 30 * i, np.uint8)).save(f"{stem}{color_ext}")
-        depth = np.full(HW, 1500, np.uint16)
-        depth[100:120, 200:260] = 65535
-        depth[0, :] = 0
-        Image.fromarray(depth).save(f"{stem}.depth.png")
-        T = np.eye(4)
-        T[:3, 3] = [0.0, 0.0, 0.2 * i]
-        np.savetxt(f"{stem}.pose.txt", T, delimiter="\t")  # 7-Scenes uses tabs
-    return d
-
+from helpers import SEVEN_SCENES_HW as HW, write_sequence
 
 def test_depth_65535_is_invalid_and_becomes_zero(tmp_path):
     write_sequence(tmp_path, "chess/seq-01")

@@ -14,63 +14,8 @@ from PIL import Image
 from bench.datasets import DatasetError, DatasetWarning, open_dataset
 from bench.datasets.splits import read_scene_list, shipped_split_path
 from geometry.camera import backproject_depth
-
-# one eighth of ScanNet's sizes: colour 968x1296 -> 121x162, depth 480x640 -> 60x80
-COLOR_HW, DEPTH_HW = (121, 162), (60, 80)
-K_COLOR = np.array([[146.27, 0, 80.1], [0, 146.5, 60.3], [0, 0, 1]])
-K_DEPTH = np.array([[71.45, 0, 39.6], [0, 71.5, 29.8], [0, 0, 1]])
-PLANE_Z_MM = 2000  # every depth pixel sees a fronto-parallel plane 2 m away
-N_FRAMES, BAD_FRAME = 6, 3
-
-
-def _write_matrix(path: Path, M: np.ndarray) -> None:
-    path.parent.mkdir(parents=True, exist_ok=True)
-    with open(path, "w") as f:  # as SensorData.py writes them: %f, one row a line
-        for row in M:
-            f.write(" ".join(f"{v:f}" for v in row) + "\n")
-
-
-def _color(i: int) -> np.ndarray:
-    h, w = COLOR_HW
-    v, u = np.mgrid[0:h, 0:w]
-    return np.stack([u * 255 // w, v * 255 // h, np.full_like(u, 40 * i)], -1).astype(np.uint8)
-
-
-def _pose(i: int) -> np.ndarray:
-    T = np.eye(4)
-    T[:3, 3] = [0.1 * i, -0.05 * i, 0.5]
-    return T
-
-
-def write_scannet_scene(base: Path, name: str = "scene0000_00", n: int = N_FRAMES, bad: int | None = BAD_FRAME,
-                        mesh: bool = True, meta: bool = True) -> Path:
-    """A scene in the SensReader export layout: a -inf pose at `bad`, depth holes (0) in
-    the top-left corner, colour and depth at different sizes and intrinsics."""
-    d = base / name
-    for sub in ("color", "depth", "pose", "intrinsic"):
-        (d / sub).mkdir(parents=True, exist_ok=True)
-    for i in range(n):
-        Image.fromarray(_color(i)).save(d / "color" / f"{i}.jpg", quality=95)
-        depth = np.full(DEPTH_HW, PLANE_Z_MM, np.uint16)
-        depth[:10, :20] = 0  # a hole
-        Image.fromarray(depth).save(d / "depth" / f"{i}.png")
-        pose = np.full((4, 4), -np.inf) if i == bad else _pose(i)
-        _write_matrix(d / "pose" / f"{i}.txt", pose)
-    for kind, K in (("color", K_COLOR), ("depth", K_DEPTH)):
-        M = np.eye(4)
-        M[:3, :3] = K
-        _write_matrix(d / "intrinsic" / f"intrinsic_{kind}.txt", M)
-        _write_matrix(d / "intrinsic" / f"extrinsic_{kind}.txt", np.eye(4))
-    if meta:
-        (d / f"{name}.txt").write_text(
-            f"axisAlignment = 1 0 0 0.5 0 1 0 0 0 0 1 0 0 0 0 1\ncolorHeight = {COLOR_HW[0]}\n"
-            f"colorWidth = {COLOR_HW[1]}\ndepthHeight = {DEPTH_HW[0]}\ndepthWidth = {DEPTH_HW[1]}\n"
-            f"numColorFrames = {n}\nnumDepthFrames = {n}\nsceneType = Bedroom / Hotel\n"
-        )
-    if mesh:
-        trimesh.creation.box(extents=(2, 3, 1)).export(d / f"{name}_vh_clean_2.ply")
-    return d
-
+from helpers import (BAD_FRAME, COLOR_HW, DEPTH_HW, K_COLOR, K_DEPTH, N_FRAMES, PLANE_Z_MM, scannet_color,
+                     scannet_pose, write_matrix, write_scannet_scene)
 
 @pytest.fixture
 def scannet_root(tmp_path):
@@ -99,8 +44,8 @@ def test_colour_and_depth_keep_their_own_sizes_and_intrinsics(scannet_root):
     f = scene.load_frame("2")
     assert f.color.shape == (*COLOR_HW, 3) and f.color.dtype == np.uint8
     assert f.depth.shape == DEPTH_HW and f.depth.dtype == np.float32
-    assert np.abs(f.color.astype(int) - _color(2)).mean() < 3  # JPEG, quality 95
-    np.testing.assert_allclose(f.cam_to_world, _pose(2))
+    assert np.abs(f.color.astype(int) - scannet_color(2)).mean() < 3  # JPEG, quality 95
+    np.testing.assert_allclose(f.cam_to_world, scannet_pose(2))
 
 
 def test_depth_is_metres_with_holes_at_zero_and_backprojects_onto_the_plane(scannet_root):
@@ -110,7 +55,7 @@ def test_depth_is_metres_with_holes_at_zero_and_backprojects_onto_the_plane(scan
     assert np.allclose(f.depth[10:], PLANE_Z_MM / 1000.0)
     pts = backproject_depth(f.depth, f.K_depth, f.cam_to_world)
     assert len(pts) == DEPTH_HW[0] * DEPTH_HW[1] - 200
-    np.testing.assert_allclose(pts[:, 2], _pose(1)[2, 3] + 2.0, atol=1e-6)  # world z of the plane
+    np.testing.assert_allclose(pts[:, 2], scannet_pose(1)[2, 3] + 2.0, atol=1e-6)  # world z of the plane
 
 
 def test_stride_counts_over_the_recording_then_drops_bad_poses_and_caps_frames(scannet_root):
@@ -120,7 +65,7 @@ def test_stride_counts_over_the_recording_then_drops_bad_poses_and_caps_frames(s
         assert s.frame_ids == ["0"]  # frames 0 and 3; 3 has a -inf pose
         s = open_dataset("scannet", scannet_root, stride=2, max_frames=2).load_scene("scene0000_00")
         assert s.frame_ids == ["0", "2"]
-        np.testing.assert_allclose(s.poses[1], _pose(2))
+        np.testing.assert_allclose(s.poses[1], scannet_pose(2))
 
 
 def test_gt_mesh_loads_lazily_from_vh_clean_2(scannet_root):
@@ -190,7 +135,7 @@ def test_missing_intrinsics_is_one_clear_error(scannet_root):
 
 
 def test_a_pose_file_with_three_rows_names_the_file(scannet_root):
-    _write_matrix(scannet_root / "scans/scene0000_01/pose/1.txt", np.eye(4)[:3])
+    write_matrix(scannet_root / "scans/scene0000_01/pose/1.txt", np.eye(4)[:3])
     _err(scannet_root, r"ScanNetReader: scene0000_01/pose/1.txt has 3 rows of 4 numbers, expected 4x4")
 
 
@@ -220,7 +165,7 @@ def test_a_corrupt_colour_image_names_the_file(scannet_root):
 def test_all_poses_invalid_is_an_error_not_an_empty_scene(tmp_path):
     d = write_scannet_scene(tmp_path / "scans", "scene0000_01", n=2, bad=None, mesh=False)
     for i in range(2):
-        _write_matrix(d / "pose" / f"{i}.txt", np.full((4, 4), -np.inf))
+        write_matrix(d / "pose" / f"{i}.txt", np.full((4, 4), -np.inf))
     _err(tmp_path, "has no frame with a finite pose")
 
 
@@ -302,7 +247,7 @@ def test_a_half_written_hidden_scene_folder_is_not_a_scene(scannet_root):
 def _turned_pose(i: int) -> np.ndarray:
     from scipy.spatial.transform import Rotation
 
-    T = _pose(i)
+    T = scannet_pose(i)
     T[:3, :3] = Rotation.from_rotvec([0.3 + 0.1 * i, -0.7, 0.2 * i]).as_matrix()
     return T
 
@@ -310,7 +255,7 @@ def _turned_pose(i: int) -> np.ndarray:
 def test_poses_printed_with_six_decimals_are_handed_on_as_exact_rotations(tmp_path):
     d = write_scannet_scene(tmp_path / "scans", "scene0000_01", n=3, bad=None, mesh=False)
     for i in range(3):
-        _write_matrix(d / "pose" / f"{i}.txt", _turned_pose(i))  # %f, as ScanNet: R R^T off I by ~1e-6
+        write_matrix(d / "pose" / f"{i}.txt", _turned_pose(i))  # %f, as ScanNet: R R^T off I by ~1e-6
     printed = np.loadtxt(d / "pose" / "1.txt")
     R = printed[:3, :3]
     assert np.abs(R @ R.T - np.eye(3)).max() > 1e-8  # the file itself is not orthonormal
@@ -331,7 +276,7 @@ def test_poses_printed_with_six_decimals_are_handed_on_as_exact_rotations(tmp_pa
     (np.array([[1, 0, 0, 0], [0, 1, 0, 0], [0, 0, 1, 0], [0, 0, 0.5, 1.0]]), "bottom row is 0 0 0.5 1"),
 ])
 def test_a_pose_that_is_not_rigid_is_an_error_naming_the_file(scannet_root, pose, why):
-    _write_matrix(scannet_root / "scans/scene0000_01/pose/1.txt", pose)
+    write_matrix(scannet_root / "scans/scene0000_01/pose/1.txt", pose)
     _err(scannet_root, rf"ScanNetReader: scene0000_01/pose/1.txt is not a rigid camera pose: .*{why}")
 
 
@@ -345,11 +290,11 @@ def test_a_principal_point_outside_the_image_is_an_error_naming_the_file(scannet
     M = np.eye(4)
     M[:3, :3] = K_DEPTH
     M[0, 2] = -5000.0
-    _write_matrix(scannet_root / "scans/scene0000_01/intrinsic/intrinsic_depth.txt", M)
+    write_matrix(scannet_root / "scans/scene0000_01/intrinsic/intrinsic_depth.txt", M)
     _err(scannet_root, r"scene0000_01/intrinsic/intrinsic_depth.txt puts the principal point at \(cx, cy\) = "
                        r"\(-5000, 29.8\), outside the 60x80 \(HxW\) images")
 
 
 def test_zero_intrinsics_are_an_error_naming_the_file(scannet_root):
-    _write_matrix(scannet_root / "scans/scene0000_01/intrinsic/intrinsic_color.txt", np.zeros((4, 4)))
+    write_matrix(scannet_root / "scans/scene0000_01/intrinsic/intrinsic_color.txt", np.zeros((4, 4)))
     _err(scannet_root, r"scene0000_01/intrinsic/intrinsic_color.txt is not a pinhole intrinsic matrix")

@@ -1,7 +1,7 @@
 """The one --device reaches the GT preparation and the atlas protocol's re-fusion
 (no CUDA needed: both are replaced by recorders)."""
 from bench.runner import run_benchmark
-from test_runner import GTMesh, PlaneDataset
+from helpers import GTMesh, PlaneDataset
 
 
 def test_the_run_device_reaches_gt_preparation_and_the_atlas_trim(tmp_path, monkeypatch):

@@ -115,7 +115,7 @@ def test_a_nan_mesh_plug_in_is_not_the_best_row_of_the_leaderboard(tmp_path, mon
 
     import methods.base as base
     from bench.cli import main
-    from test_datasets_scannet import write_scannet_scene
+    from helpers import write_scannet_scene
 
     class _EP:
         def __init__(self, obj):

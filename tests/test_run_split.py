@@ -10,8 +10,7 @@ import pytest
 
 from bench.cli import main
 from bench.datasets import DatasetError, DatasetWarning, open_dataset
-from test_datasets_7scenes import write_sequence
-from test_datasets_scannet import write_scannet_scene
+from helpers import write_scannet_scene, write_sequence
 
 
 def _scannet(root, *names):

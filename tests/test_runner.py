@@ -9,7 +9,8 @@ from bench.cli import main
 from bench.evaluate import EvalConfig
 from bench.results import method_dir_name, read_depth_png, write_depth_png
 from bench.runner import PeakMemory, parse_shard, run_benchmark, shard_scenes
-from methods.base import Method, Reconstruction
+from helpers import GTMesh, PlaneDataset
+from methods.base import Reconstruction
 
 
 @pytest.fixture(scope="module")
@@ -159,25 +160,6 @@ class TinyDataset:
         return self.scenes[name]
 
 
-class GTMesh(Method):
-    """Returns the GT mesh itself (a perfect reconstruction); counts its calls; raises on
-    the scenes named in `fail_on`."""
-
-    name = "gt-mesh"
-    description = "test method"
-    calls = 0
-
-    def __init__(self, variant=None, device="cpu", checkpoint=None, config=None, fail_on=()):
-        super().__init__(variant, device, checkpoint, config if config is not None else {"version": 1})
-        self.fail_on = set(fail_on)
-
-    def reconstruct(self, scene, progress=False):
-        GTMesh.calls += 1
-        if scene.name in self.fail_on:
-            raise RuntimeError(f"cannot handle {scene.name}\nsecond line")
-        return Reconstruction(mesh=scene.mesh())
-
-
 @pytest.fixture(scope="module")
 def tiny():
     return TinyDataset()
@@ -287,30 +269,6 @@ def test_cli_run_exit_code_says_a_scene_failed(quick_data, tmp_path, monkeypatch
     assert list(failed["scene"]) == ["synth_test_0001"]
     assert "cannot handle synth_test_0001" in (tmp_path / "report.md").read_text()
     assert "skipped cuda-only: needs CUDA" in (tmp_path / "report.md").read_text()
-
-
-class PlaneDataset:
-    """One scene: five cameras facing the plane z = 2 m (60 x 80 depth)."""
-
-    name = "plane"
-    scene_names = ["plane"]
-
-    def load_scene(self, name):
-        import trimesh
-
-        from geometry.render import MeshRenderer
-        from geometry.types import Frame, Scene
-
-        K = np.array([[80.0, 0, 39.5], [0, 80.0, 29.5], [0, 0, 1]])
-        plane = trimesh.Trimesh([[-5, -5, 2], [5, -5, 2], [5, 5, 2], [-5, 5, 2]], [[0, 1, 2], [0, 2, 3]])
-        r = MeshRenderer(plane)
-        frames, poses = {}, []
-        for i in range(5):
-            T = np.eye(4)
-            T[0, 3] = 0.1 * i
-            frames[str(i)] = Frame(str(i), np.zeros((60, 80, 3), np.uint8), r.depth(K, T, (60, 80)), K, K, T)
-            poses.append(T)
-        return Scene("plane", list(frames), frames.__getitem__, np.stack(poses), (60, 80), (60, 80), K, K, gt_mesh=plane)
 
 
 class ShiftedDepth(GTMesh):

@@ -17,7 +17,7 @@ import pytest
 from bench.evaluate import EvalConfig
 from bench.runner import run_benchmark
 from methods.base import DepthPrediction, Reconstruction
-from test_runner import GTMesh, PlaneDataset
+from helpers import GTMesh, PlaneDataset
 
 SHARED_PIXELS = 4 * 30 * 60
 

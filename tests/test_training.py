@@ -10,12 +10,9 @@ from methods.config import load_config
 from bench.training import DataArgs, TrainTask, get_task
 from bench.training.loop import Trainer, lr_at_epoch
 from methods.checkpoint import CheckpointError, load_checkpoint
+from helpers import TINY_STAGE1 as TINY
 from methods.volumefusion.config import VolumeFusionConfig
 
-TINY = [
-    "stage1.image_height=32", "stage1.image_width=48", "stage1.feature_channels=4", "stage1.depth_planes=8",
-    "stage1.hourglass_channels=4", "stage1.hourglass_stacks=1", "train.epochs=3",
-]
 DATA = DataArgs(dataset="synthetic-memory", scenes=1, max_frames=4)  # 2 triplets per split
 
 

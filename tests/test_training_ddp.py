@@ -6,7 +6,7 @@ import sys
 
 import pytest
 
-from tests.test_training import TINY
+from helpers import TINY_STAGE1 as TINY
 
 pytest.importorskip("torch.distributed")
 
