@@ -1,6 +1,6 @@
 """What "empty mesh" means, once for every package: no mesh, or one without faces.
 
-A method with no surface may return either (methods.planesweep and methods.colmap return
+A method with no surface may return either (methods.planesweep_tsdf and methods.colmap return
 None, the learned methods the marching-cubes mesh, faceless when nothing crossed 0); the
 evaluation, the metrics and the renderers treat both alike through `is_empty_mesh`.
 """

@@ -33,7 +33,7 @@ from methods.base import DepthPrediction, Method, Reconstruction
 from methods.colmap_dense import drop_far_depth, fuse, load_mesh, patchmatch_into_workspace, planesweep_into_workspace, poisson
 from methods.colmap_io import Workspace, read_dense_map
 from methods.isolate import run_isolated, stage
-from methods.stereo.plane_sweep import StereoConfig
+from methods.stereo.zncc import StereoConfig
 
 
 @dataclass

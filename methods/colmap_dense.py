@@ -16,7 +16,7 @@ from geometry.types import Scene
 from methods.colmap_io import Workspace, read_dense_map, write_dense_map
 from methods.isolate import stage
 from methods.stereo.multiview import scene_depth_maps
-from methods.stereo.plane_sweep import depth_normals
+from methods.stereo.zncc import depth_normals
 
 if typing.TYPE_CHECKING:
     from methods.colmap import ColmapConfig

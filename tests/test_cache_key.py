@@ -27,10 +27,13 @@ def method_keys(root: Path) -> dict:
 
 
 def copy_sources(dst: Path) -> None:
-    """The project's packages (their .py and YAML files; the shipped checkpoints linked)."""
+    """The project's packages (their .py and YAML files; the shipped checkpoints linked),
+    and the checkout's own package metadata where it has one (its entry points)."""
     for pkg in PACKAGES:
         shutil.copytree(REPO / pkg, dst / pkg, ignore=shutil.ignore_patterns("__pycache__", "checkpoints"))
     (dst / "methods" / "checkpoints").symlink_to(REPO / "methods" / "checkpoints")
+    if (REPO / "reconbench.egg-info").is_dir():
+        shutil.copytree(REPO / "reconbench.egg-info", dst / "reconbench.egg-info")
 
 
 def test_editing_a_field_default_of_vf_stage1_tsdf_moves_its_key_only(tmp_path):

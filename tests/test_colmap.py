@@ -21,7 +21,7 @@ from methods.colmap import (
 )
 from methods.colmap_dense import fuse_and_mesh
 from methods.colmap_io import Workspace, read_dense_map, write_dense_map
-from methods.stereo.plane_sweep import depth_normals
+from methods.stereo.zncc import depth_normals
 
 pytest.importorskip("pycolmap")
 pycolmap = _pycolmap()  # quiet logging

@@ -166,7 +166,7 @@ def test_end_frames_use_the_two_nearest_neighbours():
 def test_under_bf16_autocast_cameras_and_sample_grids_stay_fp32():
     # bf16 keeps 8 bits of mantissa: pixel 60 would be sampled up to 0.25 px off, about the
     # parallax stage 1 has to see (docs/models.md, `perf parallax`)
-    from geometry.plane_sweep import warp_to_planes
+    from geometry.depth_planes import warp_to_planes
 
     u = torch.arange(64, dtype=torch.float32).expand(1, 1, 48, 64)  # a ramp: value = u
     K = torch.tensor([[50.0, 0, 31.5], [0, 50.0, 23.5], [0, 0, 1]])

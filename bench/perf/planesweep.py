@@ -28,7 +28,7 @@ def main(args) -> int:
     import torch
 
     from bench.synthetic import make_scene
-    from methods.stereo.plane_sweep import StereoConfig, consistency_count, select_neighbours, sweep_reference, to_gray
+    from methods.stereo.zncc import StereoConfig, consistency_count, select_neighbours, sweep_reference, to_gray
 
     torch.set_num_threads(args.threads)
     cfg = StereoConfig(height=args.height, width=args.width, num_planes=args.planes)

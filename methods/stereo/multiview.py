@@ -9,7 +9,7 @@ import torch
 from tqdm import tqdm
 
 from geometry.types import Scene
-from methods.stereo.plane_sweep import (
+from methods.stereo.zncc import (
     StereoConfig,
     consistency_count,
     select_neighbours,

@@ -1,14 +1,14 @@
 """Stage-1 plane-sweep cost volume (Sec. 3.1): the reference features concatenated with
 each neighbour's features warped onto the reference camera's depth planes.
 
-The planes and the homography warp are `geometry.plane_sweep`'s (one formula in one
+The planes and the homography warp are `geometry.depth_planes`'s (one formula in one
 place): plane d = 1..D at depth z_min * D / d, index 0 the farthest.
 """
 from __future__ import annotations
 
 import torch
 
-from geometry.plane_sweep import warp_to_planes
+from geometry.depth_planes import warp_to_planes
 
 
 def build_cost_volume(

@@ -12,7 +12,7 @@ import torch
 import torch.nn as nn
 
 from geometry.camera import scale_K_torch
-from geometry.plane_sweep import plane_depths
+from geometry.depth_planes import plane_depths
 from methods.volumefusion.config import Stage1Config
 from methods.precision import geometry_dtype
 from methods.volumefusion.cost_volume import build_cost_volume

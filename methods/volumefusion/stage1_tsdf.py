@@ -30,7 +30,7 @@ from methods.base import DepthPrediction, Reconstruction
 from methods.checkpoint import load_model_state
 from methods.learned import LearnedMethod, default_checkpoint
 from methods.precision import autocast
-from methods.stereo.plane_sweep import StereoConfig, consistency_count
+from methods.stereo.zncc import StereoConfig, consistency_count
 from methods.volumefusion.config import Stage1Config, VolumeFusionConfig, translate_saved
 from methods.volumefusion.stage1 import ARCH_FIELDS, Stage1Net, neighbour_indices
 

@@ -5,9 +5,9 @@ import torch
 from scipy.ndimage import map_coordinates
 
 from geometry.camera import resize_image
-from geometry.plane_sweep import plane_index_to_depth
-from methods.planesweep import PlaneSweepTSDF, PlaneSweepTSDFConfig
-from methods.stereo.plane_sweep import (
+from geometry.depth_planes import plane_index_to_depth
+from methods.planesweep_tsdf import PlaneSweepTSDF, PlaneSweepTSDFConfig
+from methods.stereo.zncc import (
     StereoConfig,
     aggregate_scores,
     consistency_count,

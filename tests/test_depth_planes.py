@@ -1,9 +1,9 @@
-"""geometry/plane_sweep.py: the inverse-depth planes and the homography warp."""
+"""geometry/depth_planes.py: the inverse-depth planes and the homography warp."""
 import numpy as np
 import torch
 
 from geometry.camera import invert_pose, project_points
-from geometry.plane_sweep import (
+from geometry.depth_planes import (
     depth_to_plane_index,
     plane_depths,
     plane_index_to_depth,

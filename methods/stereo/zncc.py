@@ -1,7 +1,9 @@
-"""Classical multi-view plane-sweep stereo (ZNCC), in PyTorch on any device.
+"""ZNCC plane-sweep stereo of one reference frame, and the checks of its depth (the
+neighbours' consistency, normals), in PyTorch on any device; methods.stereo.multiview
+runs it over a scene.
 
 Per reference frame: its neighbours (chosen by baseline and view angle from the poses
-alone) are warped onto the depth planes of `geometry.plane_sweep` (the hypotheses of
+alone) are warped onto the depth planes of `geometry.depth_planes` (the hypotheses of
 VolumeFusion's stage 1, z_min * D / d), a windowed zero-mean normalised cross-correlation
 (ZNCC, box filters) scores each plane per neighbour, the scores are aggregated over
 neighbours (mean or mean of the best k), the best plane wins (winner-take-all) and a
@@ -19,7 +21,7 @@ import torch
 import torch.nn.functional as F
 
 from geometry.camera import camera_to_pixels, pixels_to_camera
-from geometry.plane_sweep import plane_depths, plane_index_to_depth, warp_to_planes
+from geometry.depth_planes import plane_depths, plane_index_to_depth, warp_to_planes
 
 
 @dataclass

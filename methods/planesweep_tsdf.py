@@ -19,7 +19,7 @@ from geometry.render import MeshRenderer
 from geometry.types import Scene, TSDFVolume
 from methods.base import DepthPrediction, Method, Reconstruction
 from methods.stereo.multiview import scene_depth_maps
-from methods.stereo.plane_sweep import StereoConfig
+from methods.stereo.zncc import StereoConfig
 
 
 def stereo_fusion() -> FusionConfig:

@@ -1,4 +1,5 @@
-"""Plane-sweep hypotheses and homography warping, shared by every plane-sweep stereo.
+"""The depth planes of plane-sweep stereo (uniform in inverse depth) and the homography
+warp onto them, shared by every plane-sweep stereo.
 
 VolumeFusion's stage 1 and the classical `planesweep-tsdf` use the same fronto-parallel
 planes, uniform in inverse depth: plane d (d = 1..D) lies at depth z_min * D / d
