@@ -9,22 +9,15 @@ import torch
 
 from geometry.camera import scale_intrinsics
 from geometry.render import MeshRenderer, distance_to_mesh
-from methods.colmap import (
-    Colmap,
-    _pycolmap,
-    ColmapConfig,
-    K_from_colmap,
-    colmap_camera_params,
-    sparse_with_known_poses,
-    stereo_kind,
-    write_images,
-)
-from methods.colmap_dense import fuse_and_mesh
-from methods.colmap_io import Workspace, read_dense_map, write_dense_map
+from methods.colmap import Colmap, ColmapConfig
+from methods.colmap.config import stereo_kind
+from methods.colmap.dense import fuse_and_mesh
+from methods.colmap.io import Workspace, import_pycolmap, read_dense_map, write_dense_map
+from methods.colmap.sparse import K_from_colmap, colmap_camera_params, sparse_with_known_poses, write_images
 from methods.stereo.zncc import depth_normals
 
 pytest.importorskip("pycolmap")
-pycolmap = _pycolmap()  # quiet logging
+pycolmap = import_pycolmap()  # quiet logging
 
 
 def test_dense_map_bin_round_trip_is_exact(tmp_path, rng):
@@ -169,7 +162,7 @@ def test_colmap_reconstructs_a_tiny_synthetic_room(tiny_synthetic_scene, tmp_pat
 
 
 def _segfault_in_poisson(root, cfg):
-    from methods.isolate import stage
+    from methods.colmap.isolate import stage
 
     stage("poisson_meshing")
     os.kill(os.getpid(), signal.SIGSEGV)
@@ -193,26 +186,26 @@ def _no_stereo(*args, **kwargs):
 
 def test_a_segfault_in_poisson_meshing_is_the_scenes_failed_row_naming_stage_and_signal(tmp_path, monkeypatch):
     # the stages run in a spawned child: a signal there ends the child, not this process
-    import methods.colmap as colmap
+    import methods.colmap.method as colmap
     from bench.evaluate import EvalConfig
     from bench.runner import run_scene
 
-    monkeypatch.setattr(colmap, "_sparse_stage", _sparse_ok)
+    monkeypatch.setattr(colmap, "sparse_stage", _sparse_ok)
     monkeypatch.setattr(colmap, "planesweep_into_workspace", _no_stereo)
-    monkeypatch.setattr(colmap, "_fusion_stage", _fusion_5000)
-    monkeypatch.setattr(colmap, "_poisson_stage", _segfault_in_poisson)
+    monkeypatch.setattr(colmap, "fusion_stage", _fusion_5000)
+    monkeypatch.setattr(colmap, "poisson_stage", _segfault_in_poisson)
     row = run_scene(Colmap(), _blank_scene(), "synthetic", tmp_path, EvalConfig())
     assert row["status"] == "failed"
     assert "colmap: poisson_meshing died with SIGSEGV" in row["error"]
 
 
 def test_a_cloud_too_small_to_mesh_is_refused_before_poisson(monkeypatch):
-    import methods.colmap as colmap
+    import methods.colmap.method as colmap
 
-    monkeypatch.setattr(colmap, "_sparse_stage", _sparse_ok)
+    monkeypatch.setattr(colmap, "sparse_stage", _sparse_ok)
     monkeypatch.setattr(colmap, "planesweep_into_workspace", _no_stereo)
-    monkeypatch.setattr(colmap, "_fusion_stage", _fusion_7)
-    monkeypatch.setattr(colmap, "_poisson_stage", _segfault_in_poisson)  # would kill this process inline
+    monkeypatch.setattr(colmap, "fusion_stage", _fusion_7)
+    monkeypatch.setattr(colmap, "poisson_stage", _segfault_in_poisson)  # would kill this process inline
     rec = Colmap(overrides=["isolate=false"]).reconstruct(_blank_scene())
     assert rec.mesh is None
     assert "kept 7 points (< poisson_min_points 1000)" in rec.info["reason"] and "Poisson not run" in rec.info["reason"]
@@ -221,7 +214,7 @@ def test_a_cloud_too_small_to_mesh_is_refused_before_poisson(monkeypatch):
 def test_plane_sweep_normals_agree_within_colmaps_fusion_tolerance_despite_depth_noise():
     # COLMAP's fusion drops a pixel whose normal differs from the fused point's by more
     # than max_normal_error: normals of a plane seen with 1 % depth noise must be close
-    from methods.colmap_dense import window_normals
+    from methods.colmap.dense import window_normals
 
     h, w = 120, 160
     K = np.array([[144.0, 0, 79.5], [0, 144.0, 59.5], [0, 0, 1]])

@@ -38,7 +38,7 @@ def test_checkpoints_tsdfs_and_dense_maps_share_the_mode(tmp_path):
 
     from geometry.types import TSDFVolume
     from methods.checkpoint import load_checkpoint, save_checkpoint
-    from methods.colmap_io import read_dense_map, write_dense_map
+    from methods.colmap.io import read_dense_map, write_dense_map
 
     ck = save_checkpoint(tmp_path / "c.pt", task="t", config={"a": 1}, model={"w": torch.ones(2)})
     assert load_checkpoint(ck, task="t")["config"] == {"a": 1}

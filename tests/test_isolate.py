@@ -5,7 +5,7 @@ import signal
 import numpy as np
 import pytest
 
-from methods.isolate import NativeCrash, run_isolated, stage
+from methods.colmap.isolate import NativeCrash, run_isolated, stage
 
 
 def segfault_in_poisson(*args):

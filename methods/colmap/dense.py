@@ -1,25 +1,24 @@
-"""The dense half of the colmap method (methods.colmap): depth and normal maps into COLMAP's
+"""The dense stages of the colmap method (methods.colmap): depth and normal maps into COLMAP's
 workspace (COLMAP's PatchMatch on CUDA builds, else this package's plane sweep written in
 COLMAP's .bin format), Atlas's 5 m rule, then COLMAP's `stereo_fusion` and
 `poisson_meshing`. Every function takes the workspace and a ColmapConfig; the pycolmap
-calls run wherever the caller runs them (methods.colmap: in a child process).
+calls run wherever the caller runs them (methods.colmap.method: in a child process; the
+`*_stage` functions are those calls as they run there: module-level, plain arguments).
 """
 from __future__ import annotations
 
-import typing
+from pathlib import Path
 
 import numpy as np
 import torch
 
 from geometry.mesh import is_empty_mesh
 from geometry.types import Scene
-from methods.colmap_io import Workspace, read_dense_map, write_dense_map
-from methods.isolate import stage
+from methods.colmap.config import ColmapConfig
+from methods.colmap.io import Workspace, import_pycolmap, read_dense_map, write_dense_map
+from methods.colmap.isolate import stage
 from methods.stereo.multiview import scene_depth_maps
 from methods.stereo.zncc import depth_normals
-
-if typing.TYPE_CHECKING:
-    from methods.colmap import ColmapConfig
 
 
 def window_normals(depth_m: np.ndarray, K: np.ndarray, window: int) -> np.ndarray:
@@ -120,3 +119,27 @@ def fuse_and_mesh(pycolmap, ws: Workspace, cfg: ColmapConfig):
         return n, None
     poisson(pycolmap, ws, cfg)
     return n, load_mesh(ws)
+
+
+def patchmatch_stage(root: str, cfg: ColmapConfig) -> dict:  # pragma: no cover - CUDA only
+    stage("patch_match_stereo")
+    return patchmatch_into_workspace(import_pycolmap(), Workspace(Path(root)), cfg)
+
+
+def fusion_stage(root: str, cfg: ColmapConfig) -> tuple[int, dict]:
+    """stereo_fusion; returns (fused points, {image name: (PINHOLE params, height, width)})
+    of the dense model, which the depth maps' K come from."""
+    pycolmap = import_pycolmap()
+    ws = Workspace(Path(root))
+    n = fuse(pycolmap, ws, cfg)
+    stage("read dense model")
+    dense = pycolmap.Reconstruction(ws.dense / "sparse")
+    cameras = {}
+    for image in dense.images.values():
+        cam = dense.camera(image.camera_id)
+        cameras[image.name] = ([float(p) for p in cam.params], int(cam.height), int(cam.width))
+    return n, cameras
+
+
+def poisson_stage(root: str, cfg: ColmapConfig) -> None:
+    poisson(import_pycolmap(), Workspace(Path(root)), cfg)

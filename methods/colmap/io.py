@@ -1,4 +1,5 @@
-"""COLMAP's dense workspace on disk: the `.bin` depth / normal map format and the layout.
+"""pycolmap and COLMAP's dense workspace on disk: the import of pycolmap, the `.bin` depth /
+normal map format and the layout.
 
 A dense map file is a text header `width&height&channels&` followed by float32 values in
 column-major order of a (width, height, channels) array, i.e. channel by channel, each an
@@ -26,6 +27,16 @@ from pathlib import Path
 import numpy as np
 
 from geometry.files import atomic_write_bytes
+
+
+def import_pycolmap():
+    """pycolmap, logging warnings and errors only; a clear error where it is absent."""
+    try:
+        import pycolmap
+    except ImportError as e:  # pragma: no cover - a dependency of the package
+        raise ImportError(f"the colmap method needs pycolmap (`pip install pycolmap`, or pycolmap-cuda12): {e}") from e
+    pycolmap.logging.minloglevel = 2  # warnings and errors only
+    return pycolmap
 
 
 def write_dense_map(path: str | os.PathLike, array: np.ndarray) -> None:
