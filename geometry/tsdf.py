@@ -1,4 +1,5 @@
-"""TSDF integration of depth maps (Open3D VoxelBlockGrid) and meshing by marching cubes.
+"""TSDF integration of depth maps (Open3D VoxelBlockGrid) and meshing by marching cubes:
+the steps geometry.fusion puts together under one FusionConfig.
 
 The grid is dense over given bounds: every block inside them is allocated, so voxels in
 observed free space get -1 (Atlas's convention), which the supplement's L1 needs; a
@@ -170,27 +171,6 @@ class TSDFIntegrator:
         tsdf[i[:, 0], i[:, 1], i[:, 2]] = -t[seen]
         weight[i[:, 0], i[:, 1], i[:, 2]] = w[seen]
         return TSDFVolume(origin, self.voxel_size, tsdf, weight)
-
-
-def fuse_depth_maps(
-    frames: Iterable[tuple[np.ndarray, np.ndarray, np.ndarray]],
-    voxel_size: float,
-    trunc_voxels: float = 3.0,
-    depth_max: float = 3.0,
-    bounds: np.ndarray | None = None,
-    device: str = "cpu",
-    bounds_margin: float = 0.1,
-) -> TSDFVolume:
-    """Fuse (depth_m, K, cam_to_world) triples into a dense TSDFVolume.
-
-    Without bounds they come from the depth points (0.5 / 99.5 % quantiles + margin)."""
-    frames = list(frames)
-    if bounds is None:
-        bounds = bounds_from_depths(frames, depth_max, margin=bounds_margin)
-    integrator = TSDFIntegrator(bounds, voxel_size, trunc_voxels, depth_max, device)
-    for depth_m, K, cam_to_world in frames:
-        integrator.integrate(depth_m, K, cam_to_world)
-    return integrator.volume()
 
 
 def filter_weight(volume: TSDFVolume, min_weight: float) -> TSDFVolume:

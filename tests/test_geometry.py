@@ -15,7 +15,8 @@ from geometry.camera import (
     transform_points_torch,
 )
 from geometry.render import MeshRenderer, distance_to_mesh, render_depth
-from geometry.tsdf import filter_weight, fuse_depth_maps, tsdf_to_mesh
+from geometry.fusion import FusionConfig, fuse_tsdf, fuse_tsdfs, fuse_to_mesh
+from geometry.tsdf import filter_weight, tsdf_to_mesh
 from geometry.types import TSDFVolume
 
 K = np.array([[100.0, 0, 79.5], [0, 100.0, 59.5], [0, 0, 1]])
@@ -113,7 +114,7 @@ def test_tsdf_fusion_of_a_plane_lies_within_1cm_at_4cm_voxels():
     plane = plane_mesh(2.0)
     frames = [(render_depth(plane, K, np.eye(4), (120, 160)), K, np.eye(4))]
     bounds = np.array([[-1.5, -1.0, 0.5], [1.5, 1.0, 2.5]])
-    vol = fuse_depth_maps(frames, voxel_size=0.04, depth_max=5.0, bounds=bounds)
+    vol = fuse_tsdf(frames, FusionConfig(voxel_size=0.04, depth_max=5.0), bounds)
     mesh = tsdf_to_mesh(vol)
     assert len(mesh.vertices) > 100
     assert np.abs(mesh.vertices[:, 2] - 2.0).max() < 0.01
@@ -132,11 +133,13 @@ def test_a_floater_seen_by_one_frame_goes_with_min_weight_and_the_plane_seen_by_
     holed = plane.copy()
     holed[40:80, 60:100] = 0.0  # which the other frame does not see (no depth there)
     bounds = np.array([[-1.5, -1.0, 0.5], [1.5, 1.0, 2.5]])
-    vol = fuse_depth_maps([(holed, K, np.eye(4)), (floater, K, np.eye(4))], voxel_size=0.04, depth_max=5.0,
-                          bounds=bounds)
+    frames = [(holed, K, np.eye(4)), (floater, K, np.eye(4))]
+    vol = fuse_tsdf(frames, FusionConfig(voxel_size=0.04, depth_max=5.0), bounds)
     assert (np.abs(tsdf_to_mesh(vol).vertices[:, 2] - 1.0) < 0.05).any()
     kept = filter_weight(vol, 1.5)
-    z = tsdf_to_mesh(kept).vertices[:, 2]
+    filtered, mesh = fuse_to_mesh(frames, FusionConfig(voxel_size=0.04, depth_max=5.0, min_weight=1.5), bounds)
+    assert np.array_equal(filtered.tsdf, kept.tsdf)  # fusion's own weight filter is filter_weight
+    z = mesh.vertices[:, 2]
     assert len(z) > 100 and np.abs(z - 2.0).max() < 0.01  # the floater is gone, the wall remains
     low = vol.weight < 1.5
     assert low.any() and np.all(kept.tsdf[low] == 1.0) and not kept.observed[low].any()
@@ -144,10 +147,24 @@ def test_a_floater_seen_by_one_frame_goes_with_min_weight_and_the_plane_seen_by_
     assert filter_weight(vol, 0.0) is vol
 
 
+def test_fusion_at_several_voxel_sizes_shares_its_bounds_and_equals_each_fused_alone():
+    plane = plane_mesh(2.0)
+    frames = [(render_depth(plane, K, np.eye(4), (120, 160)), K, np.eye(4))]
+    bounds = np.array([[-1.5, -1.0, 0.5], [1.5, 1.0, 2.5]])
+    cfg = FusionConfig(depth_max=5.0)
+    both = fuse_tsdfs(frames, cfg, bounds, (0.04, 0.08))
+    assert sorted(both) == [0.04, 0.08]
+    for v, vol in both.items():
+        alone = fuse_tsdf(frames, FusionConfig(voxel_size=v, depth_max=5.0), bounds)
+        assert vol.voxel_size == v and np.array_equal(vol.tsdf, alone.tsdf) and np.array_equal(vol.origin, alone.origin)
+    with pytest.raises(ValueError, match="voxel_size, trunc_voxels and depth_max must be > 0"):
+        FusionConfig(voxel_size=0.0)
+
+
 def test_tsdf_fusion_of_a_box_room_lies_within_1cm_of_the_truth():
     box = trimesh.creation.box(extents=[4, 2.5, 3]).subdivide().subdivide()
     box.invert()  # seen from inside
-    vol = fuse_depth_maps(_box_views(box), voxel_size=0.04, depth_max=5.0)
+    vol = fuse_tsdf(_box_views(box), FusionConfig(voxel_size=0.04, depth_max=5.0))
     mesh = tsdf_to_mesh(vol)
     dist = distance_to_mesh(box, mesh.vertices)
     assert np.median(dist) < 0.01 and np.percentile(dist, 99) < 0.02
@@ -221,11 +238,11 @@ def test_tsdf_mesh_has_no_hole_where_three_frames_saw_the_wall():
         T[:3, 3] = [-0.5, 0.3, 0.2]
         frames.append((renderer.depth(K, T, (120, 160)), K, T))
     depth_max = 3.0
-    mesh = tsdf_to_mesh(fuse_depth_maps(frames, voxel_size=0.04, depth_max=depth_max), extend=1)
+    _, mesh = fuse_to_mesh(frames, FusionConfig(voxel_size=0.04, depth_max=depth_max, mesh_extend=1))
     again = MeshRenderer(mesh)
     refused = [(again.depth(K_, T, depth.shape), K_, T) for depth, K_, T in frames]
     bounds = np.stack([mesh.bounds[0] - 0.1, mesh.bounds[1] + 0.1])
-    trimmed = tsdf_to_mesh(fuse_depth_maps(refused, voxel_size=0.04, depth_max=10.0, bounds=bounds), extend=1)
+    _, trimmed = fuse_to_mesh(refused, FusionConfig(voxel_size=0.04, depth_max=10.0, mesh_extend=1), bounds)
     pts, _ = trimesh.sample.sample_surface(room, 40000, seed=0)
     seen = pts[_views_seeing(pts, frames, depth_max) >= 3]
     assert len(seen) > 500
