@@ -116,3 +116,21 @@ def test_train_runs_every_stage_of_a_recipe_in_order_each_from_the_one_before(tm
     last = load_checkpoint(tmp_path / stages[-1] / "best.pt")["config"]["train"]
     assert (first["lr"], first["lr_schedule"], last["lr"], last["lr_schedule"]) == (1e-3, "halve", 2e-4, "cosine")
     assert main(["train", "--config", "recipes/vf_stage1_cpu.yaml", "--method", "atlas", "--out", str(tmp_path)]) == 2
+
+
+def test_max_steps_smokes_every_stage_and_a_stage_without_the_one_before_is_a_clear_error(tmp_path, capsys):
+    from bench.cli import main
+
+    tiny = ["stage1.image_height=32", "stage1.image_width=48", "stage1.feature_channels=4", "stage1.depth_planes=8",
+            "stage1.hourglass_channels=4", "stage1.hourglass_stacks=1", "train.val_samples=0"]
+    args = ["train", "--config", "recipes/vf_stage1_cpu.yaml", "--dataset", "synthetic-memory", "--scenes", "1",
+            "--max-frames", "4", "--threads", "1", "--no-progress"]
+    for item in tiny:
+        args += ["--set", item]
+    assert main(args + ["--max-steps", "1", "--out", str(tmp_path / "smoke")]) == 0  # one step a stage
+    for stage in ("s96x128", "s192x256", "finetune"):
+        assert load_checkpoint(tmp_path / "smoke" / stage / "last.pt")["step"] == 1
+    capsys.readouterr()
+    assert main(args + ["--stage", "finetune", "--out", str(tmp_path / "fresh")]) == 2
+    assert f"starts from {tmp_path / 'fresh' / 's192x256' / 'best.pt'}, which is absent: run stage s192x256 first" in \
+        " ".join(capsys.readouterr().err.split())

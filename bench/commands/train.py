@@ -93,6 +93,9 @@ def main(args) -> int:
         else:
             out = recipe.stage_out(args.out, stage)
             cfg, data = stage_config(recipe, stage, task.config_cls, args.out, overrides), _data_args(args, stage.data)
+            if stage.init_from and not Path(cfg.train.init).is_file():
+                raise FileNotFoundError(f"{recipe.path}: stage {stage.name} starts from {cfg.train.init}, which is "
+                                        f"absent: run stage {stage.init_from} first (same --out)")
             print(f"{recipe.path}: stage {stage.name} -> {out}")
         trainer = Trainer(task, cfg, data, out, device=args.device, resume=args.resume, max_steps=args.max_steps,
                           progress=not args.no_progress)
