@@ -111,6 +111,9 @@ def test_train_runs_every_stage_of_a_recipe_in_order_each_from_the_one_before(tm
     for before, stage in zip([None] + stages, stages):
         cfg = load_checkpoint(tmp_path / stage / "best.pt")["config"]
         assert cfg["train"]["init"] == ("" if before is None else str(tmp_path / before / "best.pt"))
+    # the command line's data (1 room, 4 frames: 2 triplets, 2 steps an epoch) over the first
+    # stage's own (40 rooms, 30 frames)
+    assert load_checkpoint(tmp_path / stages[0] / "last.pt")["step"] == 2
     # each stage's own settings, under the command line's
     first = load_checkpoint(tmp_path / stages[0] / "best.pt")["config"]["train"]
     last = load_checkpoint(tmp_path / stages[-1] / "best.pt")["config"]["train"]

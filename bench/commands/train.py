@@ -43,14 +43,13 @@ def add_arguments(p) -> None:
 
 def _data_args(args, recipe_data: dict):
     """DataArgs from the command line; a recipe stage's `data` fills what the command line
-    leaves at its default."""
+    leaves at DataArgs's default (the options' defaults are DataArgs's)."""
     from bench.training import DataArgs
 
     given = {"dataset": args.dataset, "root": args.root, "split_train": args.split_train, "split_val": args.split_val,
              "scenes": args.scenes, "max_frames": args.max_frames}
-    defaults = {"dataset": "synthetic", "root": None, "split_train": "train", "split_val": "val", "scenes": 0,
-                "max_frames": 0}
-    values = {k: (recipe_data.get(k, v) if v == defaults[k] else v) for k, v in given.items()}
+    default = DataArgs()
+    values = {k: (recipe_data.get(k, v) if v == getattr(default, k) else v) for k, v in given.items()}
     return DataArgs(**values, data_dir=args.data_dir, extra={"quick": True} if args.quick else {})
 
 
