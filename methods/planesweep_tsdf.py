@@ -1,7 +1,7 @@
 """`planesweep-tsdf`: classical plane-sweep stereo (ZNCC) fused by TSDF integration.
 
 Per reference frame a plane sweep over the stage-1 hypotheses (methods.stereo), the
-depth maps fused into a 4 cm TSDF with a 3-voxel truncation (geometry.tsdf), and marching
+depth maps fused into a 4 cm TSDF with a 3-voxel truncation (geometry.fusion), and marching
 cubes. The depth maps it returns for the 2D metrics are the filtered stereo depth maps
 themselves (`depth_output: stereo`, the default: like vf-stage1-tsdf's masked depths and
 COLMAP's fused maps, and the harness scores the depth rendered from the mesh for every

@@ -113,3 +113,12 @@ def test_the_fusion_check_drops_a_depth_no_neighbour_confirms_and_keeps_the_plan
     assert np.all(kept[1][interior] == 2.0)
     off = stage1_tsdf.confirmed_depths(preds, dataclasses.replace(cfg, min_consistent=0))
     assert off[2] is preds[2]["masked_depth"]
+
+
+def test_an_unknown_legacy_fusion_field_of_a_checkpoint_is_a_one_line_error_naming_it():
+    from methods.config import ConfigError
+
+    with pytest.raises(ConfigError, match=r"old\.pt: stage1 has unknown fusion field\(s\) \['fusion_spin'\]"):
+        stage1_tsdf.saved_stage1_tsdf_config({"stage1": {"fusion_spin": 1}}, "old.pt")
+    cfg = stage1_tsdf.saved_stage1_tsdf_config({"stage1": {"fusion_check_offsets": [-1, 1]}}, "old.pt")
+    assert cfg.check.offsets == (-1, 1) and cfg.stage1 == Stage1Config()
