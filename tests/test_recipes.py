@@ -6,6 +6,7 @@ import pytest
 
 from bench.training import get_task, training_tasks
 from bench.training.recipes import load_recipe, stage_config
+from helpers import TINY_STAGE1
 from methods.checkpoint import load_checkpoint
 from methods.config import ConfigError, shipped_config_names
 from methods.learned import CHECKPOINT_DIR
@@ -99,9 +100,7 @@ def test_train_runs_every_stage_of_a_recipe_in_order_each_from_the_one_before(tm
     from bench.cli import main
     from methods.checkpoint import load_checkpoint
 
-    tiny = ["stage1.image_height=32", "stage1.image_width=48", "stage1.feature_channels=4", "stage1.depth_planes=8",
-            "stage1.hourglass_channels=4", "stage1.hourglass_stacks=1", "train.epochs=1", "train.val_samples=0",
-            "train.warmup_steps=0"]
+    tiny = TINY_STAGE1 + ["train.epochs=1", "train.val_samples=0", "train.warmup_steps=0"]
     args = ["train", "--config", "recipes/vf_stage1_cpu.yaml", "--dataset", "synthetic-memory", "--scenes", "1",
             "--max-frames", "4", "--threads", "1", "--no-progress", "--out", str(tmp_path)]
     for item in tiny:
@@ -124,8 +123,7 @@ def test_train_runs_every_stage_of_a_recipe_in_order_each_from_the_one_before(tm
 def test_max_steps_smokes_every_stage_and_a_stage_without_the_one_before_is_a_clear_error(tmp_path, capsys):
     from bench.cli import main
 
-    tiny = ["stage1.image_height=32", "stage1.image_width=48", "stage1.feature_channels=4", "stage1.depth_planes=8",
-            "stage1.hourglass_channels=4", "stage1.hourglass_stacks=1", "train.val_samples=0"]
+    tiny = TINY_STAGE1 + ["train.val_samples=0"]
     args = ["train", "--config", "recipes/vf_stage1_cpu.yaml", "--dataset", "synthetic-memory", "--scenes", "1",
             "--max-frames", "4", "--threads", "1", "--no-progress"]
     for item in tiny:
