@@ -20,8 +20,12 @@ CHECKPOINTS = sorted(p.name for p in CHECKPOINT_DIR.glob("*.pt"))
 # that stage's best.pt was when it was trained (copied to methods/checkpoints/), the recipe
 # names where it trains it (OUT/<stage>/best.pt): the same weights. Older checkpoints'
 # stage1.fusion_* are vf-stage1-tsdf's inference settings, not training ones
-# (methods.volumefusion.config.translate_saved drops them).
+# (methods.volumefusion.config.translate_saved drops them). stage1.neighbour_selection and
+# stage1.neighbour_rule choose stage 1's neighbours at inference (added after these were
+# trained; their training triplets were consecutive key frames either way), so a checkpoint
+# saved before them lacks them.
 CANNOT_MATTER = {"train.init"}
+INFERENCE_ONLY = ("stage1.neighbour_selection", "stage1.neighbour_rule.")
 
 
 def leaves(d, prefix=""):
@@ -46,7 +50,8 @@ def test_a_shipped_checkpoint_was_trained_with_what_its_recipe_produces(name, tm
     produced = dataclasses.asdict(stage_config(recipe, last, task.config_cls, tmp_path / "out"))
     want = dict(leaves(translate_saved(saved)))
     got = dict(leaves(json.loads(json.dumps(produced))))
-    differ = {k: (want.get(k), got.get(k)) for k in set(want) | set(got) if want.get(k) != got.get(k)}
+    differ = {k: (want.get(k), got.get(k)) for k in set(want) | set(got)
+              if want.get(k) != got.get(k) and not (k not in want and k.startswith(INFERENCE_ONLY))}
     assert set(differ) <= CANNOT_MATTER, f"{name}: {differ}"
     if last.init_from:  # the one difference: where the stage before left its weights
         assert got["train.init"] == str(tmp_path / "out" / last.init_from / "best.pt")
