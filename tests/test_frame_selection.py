@@ -159,3 +159,17 @@ def test_redkitchen_splits_hold_out_a_contiguous_block_of_real_frames(shared_dir
     assert len(val) == 200 and val.frame_ids[0] == "000000" and val.frame_ids[-1] == "000199"
     ids = [int(f) for f in scene.frame_ids]
     assert min(ids) >= 250 and len(scene.reference) == 750  # no frame of (or next to) the held-out block
+
+
+def test_pose_triplets_make_every_frame_a_reference_at_the_trained_baseline():
+    from bench.training.data import TripletDataset
+
+    scene = MemoryDataset().load_scene("room")
+    cfg = Stage1Config(image_height=HW[0], image_width=HW[1])
+    by_index = TripletDataset([scene], cfg)
+    by_pose = TripletDataset([scene], cfg, neighbours="pose")
+    assert len(by_index) == 28 and by_index.items[4] == (0, 5, [4, 6])  # frames 0 and 29 lack n-1 / n+1
+    assert len(by_pose) == 30 and by_pose.items[5] == (0, 5, [11, 12]) and by_pose.items[20] == (0, 20, [18, 22])
+    sample = by_pose[5]
+    base = torch.linalg.norm(sample["ref_to_src"][:, :3, 3], dim=-1)
+    assert ((base > 0.05) & (base < 0.2)).all()

@@ -273,3 +273,17 @@ def test_training_crops_change_every_epoch_and_validation_crops_never():
     val.set_epoch(1)
     assert not all(torch.equal(x, train[i]["grid_origin"]) for i, x in enumerate(a))
     assert torch.equal(v, val[0]["grid_origin"])
+
+
+def test_a_mixed_source_joins_its_train_and_val_scenes_and_repeats_its_training_ones():
+    from bench.training import DataArgs
+    from bench.training.data import training_scenes
+
+    data = DataArgs.from_mapping({"dataset": "synthetic-memory", "scenes": 1, "max_frames": 3,
+                                  "mix": [{"dataset": "synthetic-memory", "scenes": 2, "max_frames": 4, "repeat": 2}]})
+    train = training_scenes(data, "train", (24, 32))
+    val = training_scenes(data, "val", (24, 32))
+    assert [len(s) for s in train] == [3, 4, 4, 4, 4] and [len(s) for s in val] == [3, 4, 4]
+    assert train[1] is train[3]  # repeated, not re-read
+    with pytest.raises(ValueError, match="unknown data key"):
+        DataArgs.from_mapping({"mix": [{"datasett": "x"}]})

@@ -50,7 +50,9 @@ def _data_args(args, recipe_data: dict):
              "scenes": args.scenes, "max_frames": args.max_frames}
     default = DataArgs()
     values = {k: (recipe_data.get(k, v) if v == getattr(default, k) else v) for k, v in given.items()}
-    return DataArgs(**values, data_dir=args.data_dir, extra={"quick": True} if args.quick else {})
+    from_recipe = DataArgs.from_mapping({k: v for k, v in recipe_data.items() if k in ("mix", "repeat")})
+    return DataArgs(**values, data_dir=args.data_dir, extra={"quick": True} if args.quick else {},
+                    mix=from_recipe.mix, repeat=from_recipe.repeat)
 
 
 def main(args) -> int:

@@ -44,7 +44,10 @@ class DataArgs:
     split_val: split names; data_dir: where generated synthetic data lives (None = the
     package default); scenes: how many scenes per split (0 = all); max_frames: frames per
     scene (0 = all); extra: free-form options of a task; "quick": True selects the
-    synthetic benchmark's quick variant.
+    synthetic benchmark's quick variant. mix: more sources (each a DataArgs, e.g. real
+    sequences beside the synthetic rooms) whose train and val scenes join this one's;
+    repeat: this source's training scenes appear this many times (a small real source
+    beside many synthetic rooms).
     """
 
     dataset: str = "synthetic"
@@ -55,6 +58,23 @@ class DataArgs:
     scenes: int = 0
     max_frames: int = 0
     extra: dict = field(default_factory=dict)
+    mix: list["DataArgs"] = field(default_factory=list)
+    repeat: int = 1
+
+    @classmethod
+    def from_mapping(cls, values: dict, where: str = "data") -> "DataArgs":
+        """A DataArgs from a recipe's `data` mapping (its `mix` a list of such mappings)."""
+        import dataclasses
+
+        known = {f.name for f in dataclasses.fields(cls)} - {"extra"}
+        bad = sorted(set(values) - known)
+        if bad:
+            raise ValueError(f"{where}: unknown data key(s) {bad}; known: {sorted(known)}")
+        mix = [cls.from_mapping(m, f"{where}.mix[{i}]") for i, m in enumerate(values.get("mix") or [])]
+        out = cls(**{**values, "mix": mix})
+        if out.repeat < 1:
+            raise ValueError(f"{where}: repeat must be >= 1, got {out.repeat}")
+        return out
 
 
 @runtime_checkable

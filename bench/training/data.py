@@ -1,8 +1,12 @@
-"""Training data: scenes of a dataset split, and the stage-1 triplet dataset over them.
+"""Training data: scenes of a dataset split (and of the sources mixed in), and the
+stage-1 triplet dataset over them.
 
 Triplets are (n-1, n, n+1) of consecutive frames of a scene (more generally n + each of
-`Stage1Config.neighbours`); the frame spacing is the dataset's key-frame spacing (the
-reader's stride). Only references whose neighbours all exist are used for training.
+`Stage1Config.neighbours`; `train.triplet_neighbours: index`), the frame spacing being the
+dataset's key-frame spacing, and only references whose neighbours all exist are used; or
+(`pose`) every frame with the neighbours stage-1 inference chooses by pose
+(`stage1.scene_neighbours`), which gives a sequence at any frame rate (a real 30 Hz
+recording) triplets at the trained baseline.
 """
 from __future__ import annotations
 
@@ -13,6 +17,7 @@ from torch.utils.data import Dataset
 from bench.training import DataArgs
 from geometry.camera import reproject_depth, scale_intrinsics
 from geometry.types import Scene
+from methods.volumefusion.stage1 import scene_neighbours
 
 # "synthetic-memory": procedural rooms rendered in memory (no files; smoke tests, overfit
 # runs). Train rooms use seeds 0, 1, ...; validation rooms seeds from this offset.
@@ -44,6 +49,18 @@ def open_scenes(data: DataArgs, split: str, hw: tuple[int, int]) -> list[Scene]:
     if data.scenes:
         names = names[: data.scenes]
     return [ds.load_scene(name) for name in names]
+
+
+def training_scenes(data: DataArgs, part: str, hw: tuple[int, int]) -> list[Scene]:
+    """The scenes of `part` ("train" or "val") of `data` and of every source it mixes in
+    (`DataArgs.mix`), each source's training scenes `repeat` times."""
+    if part not in ("train", "val"):
+        raise ValueError(f"part must be train or val, got {part!r}")
+    out = []
+    for source in [data, *data.mix]:
+        scenes = open_scenes(source, source.split_train if part == "train" else source.split_val, hw)
+        out += scenes * (source.repeat if part == "train" else 1)
+    return out
 
 
 def ref_to_src_transforms(ref_cam_to_world: np.ndarray, src_cam_to_world: list[np.ndarray]) -> np.ndarray:
@@ -109,7 +126,7 @@ class TripletDataset(Dataset):
     item, drawn from (seed, epoch, item), so a resumed run draws what a straight one does
     (the training loop calls `set_epoch`)."""
 
-    def __init__(self, scenes: list[Scene], cfg, augment: bool = False, seed: int = 0):
+    def __init__(self, scenes: list[Scene], cfg, augment: bool = False, seed: int = 0, neighbours: str = "index"):
         self.scenes = scenes
         self.cfg = cfg
         self.augment = augment
@@ -118,6 +135,11 @@ class TripletDataset(Dataset):
         offsets = list(cfg.neighbours)
         self.items: list[tuple[int, int, list[int]]] = []
         for si, scene in enumerate(scenes):
+            if neighbours == "pose":  # every frame a reference, its neighbours as inference picks them
+                if len(scene) > len(offsets):
+                    chosen = scene_neighbours(scene.poses, scene.K_color, scene.color_hw, cfg)
+                    self.items += [(si, n, nbrs) for n, nbrs in enumerate(chosen)]
+                continue
             for n in range(len(scene)):
                 nbrs = [n + o for o in offsets]
                 if all(0 <= i < len(scene) for i in nbrs):

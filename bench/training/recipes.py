@@ -12,7 +12,8 @@ reader sees the whole history in one place):
     stages:
       - name: s96x128                  # OUT/<name>/ when the recipe has several stages, else OUT/
         base: volumefusion/cpu.yaml    # the config file the stage starts from (a shipped name or a path)
-        data: {scenes: 40, max_frames: 30}   # DataArgs fields (what `--scenes`, `--max-frames` set)
+        data: {scenes: 40, max_frames: 30}   # DataArgs fields (what `--scenes`, `--max-frames` set;
+                                       # `mix: [{dataset: 7scenes, root: ..., split_train: ...}]` adds sources)
         init_from: s96x128             # optional: train.init = that earlier stage's best.pt
         config: {train: {epochs: 4}}   # merged over base (the `--set` chain of the command line)
 
@@ -28,7 +29,7 @@ from methods.config import ConfigError, load_config, merge_config, read_config_f
 
 RECIPE_KEYS = {"task", "checkpoint", "extends", "config", "stages"}
 STAGE_KEYS = {"name", "base", "data", "init_from", "config"}
-DATA_KEYS = {"dataset", "root", "split_train", "split_val", "scenes", "max_frames"}
+DATA_KEYS = {"dataset", "root", "split_train", "split_val", "scenes", "max_frames", "mix", "repeat"}
 
 
 @dataclass

@@ -5,7 +5,7 @@ from __future__ import annotations
 import torch
 
 from bench.training import DataArgs
-from bench.training.data import TripletDataset, open_scenes
+from bench.training.data import TripletDataset, training_scenes
 from methods.volumefusion.losses import stage1_loss
 from methods.volumefusion.config import VolumeFusionConfig
 from methods.volumefusion.stage1 import ARCH_FIELDS, Stage1Net
@@ -25,9 +25,10 @@ class Stage1Task:
 
     def build_datasets(self, cfg, data: DataArgs):
         hw = (cfg.stage1.image_height, cfg.stage1.image_width)
-        train = TripletDataset(open_scenes(data, data.split_train, hw), cfg.stage1, augment=cfg.train.augment,
-                              seed=cfg.train.seed)
-        val = TripletDataset(open_scenes(data, data.split_val, hw), cfg.stage1)
+        how = cfg.train.triplet_neighbours
+        train = TripletDataset(training_scenes(data, "train", hw), cfg.stage1, augment=cfg.train.augment,
+                               seed=cfg.train.seed, neighbours=how)
+        val = TripletDataset(training_scenes(data, "val", hw), cfg.stage1, neighbours=how)
         if len(train) == 0:
             raise ValueError(f"{data.dataset} split {data.split_train}: no reference frame with both neighbours")
         return train, val

@@ -6,7 +6,7 @@ from __future__ import annotations
 import torch
 
 from bench.training import DataArgs
-from bench.training.data import open_scenes
+from bench.training.data import training_scenes
 from bench.training.frozen_cache import FrozenFrameCache, frozen
 from bench.training.volume_data import VolumeDataset, bare_model, batch_grid, model_dtype, unbatch
 from methods.volumefusion.config import VolumeFusionConfig
@@ -22,10 +22,10 @@ STAGE1_KEYS = ("features", "K_feat", "depth", "mask_prob", "masked_depth")  # wh
 
 def volume_datasets(cfg, data: DataArgs, cache: FrozenFrameCache | None = None):
     hw = (cfg.stage1.image_height, cfg.stage1.image_width)
-    train_scenes = open_scenes(data, data.split_train, hw)
+    train_scenes = training_scenes(data, "train", hw)
     if not train_scenes:
         raise ValueError(f"{data.dataset} split {data.split_train}: no scenes to train on")
-    val_scenes = open_scenes(data, data.split_val, hw)
+    val_scenes = training_scenes(data, "val", hw)
     per_scene = int(data.extra.get("samples_per_scene", SAMPLES_PER_SCENE))
     datasets = (
         VolumeDataset(train_scenes, cfg, per_scene, new_crops_each_epoch=True),

@@ -99,6 +99,9 @@ class TrainConfig:
     frames_per_scene: int = 0  # 0 = all frames
     init: str = ""  # warm start: a checkpoint whose matching tensors initialise the model (e.g. stage 1); "" = none
     freeze: tuple[str, ...] = ()  # child modules kept as initialised, e.g. [stage1] (ours: stage 2 on a fixed stage 1)
+    # ours: stage-1 triplets: index (n + stage1.neighbours over key frames, the shipped models) |
+    # pose (every frame, neighbours as inference chooses them: real sequences at any frame rate)
+    triplet_neighbours: str = "index"
 
     def __post_init__(self):
         import math
@@ -124,6 +127,8 @@ class TrainConfig:
             bad(f"lr_schedule must be one of {', '.join(LR_SCHEDULES)}, got {self.lr_schedule!r}")
         if self.precision not in PRECISIONS:
             bad(f"precision must be one of {', '.join(PRECISIONS)}, got {self.precision!r}")
+        if self.triplet_neighbours not in NEIGHBOUR_SELECTIONS:
+            bad(f"triplet_neighbours must be one of {', '.join(NEIGHBOUR_SELECTIONS)}, got {self.triplet_neighbours!r}")
         for name in ("warmup_steps", "val_samples", "num_workers", "train_scenes", "frames_per_scene"):
             if getattr(self, name) < 0:
                 bad(f"{name} must be >= 0, got {getattr(self, name)}")
