@@ -1,10 +1,10 @@
 """Scoring one Reconstruction against one Scene, by calling `metrics` (never by copies).
 
 - 2D: the method's own depths, resampled to the GT depth camera, against the GT depth
-  (columns depth_abs_rel, depth_abs_diff, depth_sq_rel, depth_rmse, ...); and, for every
+  (columns own_abs_rel, own_abs_diff, own_sq_rel, own_rmse, ...); and, for every
   method with a mesh, depth rendered from that mesh at the GT depth camera, the same
   metrics prefixed `mesh_` (the paper's "after fusion" depth). `depth_from` says which of
-  the two the leaderboard's 2D columns show ("method", "mesh" or "none"): the
+  the two the leaderboard's 2D columns show ("own", "mesh" or "none"): the
   Reconstruction's `depth_from` when it sets one, else its own depths when it returned
   any, else the mesh-rendered ones. Both stay in the row under their own names.
 - 3D: `metrics.mesh.mesh_metrics` of the mesh against the scene's GT mesh, with the
@@ -31,7 +31,7 @@ from geometry.camera import reproject_depth
 from geometry.render import MeshRenderer
 from geometry.tsdf import TSDFIntegrator
 from geometry.types import Scene, TSDFVolume
-from reports.layout import DEPTH_COLUMN_PREFIX
+from metrics.table import DEPTH_PREFIX, OWN
 
 
 @dataclass
@@ -137,12 +137,13 @@ def check_reconstruction(recon, scene: Scene) -> str | None:
     the scene has, each an H x W map (at least MIN_DEPTH_SIDE a side) that is finite and
     non-negative, with a 3x3 K whose principal point lies in the map and whose field of
     view is within MAX_FOV_RATIO of the scene's depth camera. TSDF: finite values, a
-    positive voxel size, a weight of the same shape. depth_from: None, method or mesh.
+    positive voxel size, a weight of the same shape. depth_from: None, own or mesh
+    ('method', its name before it had one word, is read as own).
     """
     if not all(hasattr(recon, a) for a in ("mesh", "depths", "tsdf", "depth_from")):
         return f"method returned {type(recon).__name__}, not a Reconstruction"
-    if recon.depth_from not in (None, "method", "mesh"):
-        return f"method returned depth_from {recon.depth_from!r}, expected 'method' or 'mesh'"
+    if recon.depth_from not in (None, OWN, "method", "mesh"):
+        return f"method returned depth_from {recon.depth_from!r}, expected {OWN!r} or 'mesh'"
     if recon.mesh is not None:
         why = _check_mesh(recon.mesh)
         if why:
@@ -234,9 +235,8 @@ def evaluate(recon, scene: Scene, cfg: EvalConfig = EvalConfig(), device: str = 
 
     eval_idx = set(eval_frame_indices(scene, cfg))
     # frames stream through: only per-frame rows are kept, never a scene's depth maps
-    source = recon.depth_from or ("method" if recon.depths else ("mesh" if has_mesh else "none"))
-    if source not in ("method", "mesh", "none"):
-        raise ValueError(f"Reconstruction.depth_from {source!r}: expected 'method' or 'mesh'")
+    source = {"method": OWN}.get(recon.depth_from, recon.depth_from) or (
+        OWN if recon.depths else ("mesh" if has_mesh else "none"))
     if source == "mesh" and not has_mesh:
         source = "none"  # an empty mesh: already the scene's failure
     own_rows, mesh_rows, cameras = [], [], []
@@ -265,19 +265,19 @@ def evaluate(recon, scene: Scene, cfg: EvalConfig = EvalConfig(), device: str = 
                 own[fid] = reproject_depth(p.depth_m, p.K, frame.K_depth, frame.depth.shape)
                 n_own += 1
             own_rows += evaluate_depth_maps(own, gt, cfg.convention, cfg.max_depth)[1]
-            if save_depth is not None and own and source == "method":
+            if save_depth is not None and own and source == OWN:
                 save_depth(fid, own[fid])
         if save_depth is not None and rendered is not None and source == "mesh":
             save_depth(fid, rendered)
 
     m = ev.metrics
     if own_rows:
-        m.update(_prefixed(scene_depth(own_rows), DEPTH_COLUMN_PREFIX["method"]))
-        ev.frames.extend(dict(r, source="method") for r in own_rows)
+        m.update(_prefixed(scene_depth(own_rows), DEPTH_PREFIX[OWN]))
+        ev.frames.extend(dict(r, source=OWN) for r in own_rows)
         if n_own < len(own_rows):
             ev.notes.append(f"method predicted depth for {n_own} of {len(own_rows)} evaluated frames (the rest score as empty)")
     if mesh_rows:
-        m.update(_prefixed(scene_depth(mesh_rows), DEPTH_COLUMN_PREFIX["mesh"]))
+        m.update(_prefixed(scene_depth(mesh_rows), DEPTH_PREFIX["mesh"]))
         ev.frames.extend(dict(r, source="mesh") for r in mesh_rows)
     m["depth_from"] = source
     m["frames_evaluated"] = len(cameras)

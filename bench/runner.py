@@ -24,6 +24,7 @@ from bench.cache_key import cache_key, method_key, scene_fingerprint
 from bench.evaluate import EvalConfig, eval_frame_indices, evaluate
 from bench.datasets.base import safe_scene_name
 from bench.results import SceneResult, gt_cache_dir, preview_is_current, read_json, save_preview
+from reports.row import FAILED, OK, SceneRow
 
 PREVIEW_FRAMES = 3  # frames of each scene kept for the reports' pictures
 
@@ -109,8 +110,18 @@ def _first_line(e: BaseException) -> str:
     return f"{type(e).__name__}: {msg[0] if msg else ''}".rstrip(": ")
 
 
+def make_row(dataset_name: str, scene_name: str, method_name: str, eval_cfg: EvalConfig, *, label: str | None = None,
+             row_extra: dict | None = None, columns: dict | None = None, **fields) -> dict:
+    """The one place a result row is made (reports.row.SceneRow, stored flat): identity,
+    settings, status, resources (fields) and the evaluation's metric columns."""
+    row = SceneRow(dataset=dataset_name, scene=scene_name, method=method_name, label=label or method_name,
+                   protocol=eval_cfg.protocol, convention=eval_cfg.convention, columns=dict(columns or {}),
+                   **(row_extra or {}), **fields)
+    return row.to_dict()
+
+
 def _failed_row(base: dict, message: str) -> dict:
-    return dict(base, status="failed", error=message)
+    return dict(base, status=FAILED, error=message)
 
 
 def _prepare_gt(scene, out: Path, dataset_name: str, voxel_size: float, notes: list[str], device: str = "cpu"):
@@ -150,9 +161,8 @@ def run_scene(method, scene, dataset_name: str, out: Path, eval_cfg: EvalConfig,
     something that is not a Reconstruction): returns the row."""
     res = SceneResult(out, method.display_name, scene.name)
     res.clear()
-    base = {"dataset": dataset_name, "scene": scene.name, "method": method.display_name, "label": method.display_name,
-            "protocol": eval_cfg.protocol, "convention": eval_cfg.convention, "device": method.device,
-            "frames": len(scene), **(row_extra or {}), "notes": "; ".join(notes)}
+    base = make_row(dataset_name, scene.name, method.display_name, eval_cfg, row_extra=row_extra,
+                    device=method.device, frames=len(scene), notes="; ".join(notes))
     key = key if key is not None else cache_key(method, dataset_name, eval_cfg)
     extra = {}
     try:
@@ -181,9 +191,11 @@ def run_scene(method, scene, dataset_name: str, out: Path, eval_cfg: EvalConfig,
         row = _failed_row(base, f"evaluation failed: {_first_line(e)}")
         res.save_row(row, key, {"traceback": traceback.format_exc()})
         return row
-    row = dict(base, **ev.metrics, status="ok", error="", notes="; ".join([*ev.notes, *notes]))
+    row = make_row(dataset_name, scene.name, method.display_name, eval_cfg, label=base["label"], row_extra=row_extra,
+                   columns=ev.metrics, device=method.device, frames=len(scene), seconds=seconds, peak_mb=mem.peak_mb,
+                   gpu_peak_mb=mem.gpu_peak_mb, status=OK, notes="; ".join([*ev.notes, *notes]))
     if ev.failure:
-        row.update(status="failed", error=ev.failure)
+        row.update(status=FAILED, error=ev.failure)
     extra["info"] = recon.info
     res.save_row(row, key, extra)
     return row
@@ -254,7 +266,7 @@ def run_benchmark(dataset, methods: list, out: str | os.PathLike, eval_cfg: Eval
                             key=keys[id(m)], row_extra=row_extra, device=device)
             summary.rows.append(row)
             summary.ran += 1
-            summary.failed += row["status"] != "ok"
+            summary.failed += row["status"] != OK
         _update_shared_depth(out, dataset.name, scene, eval_cfg)
     return summary
 
@@ -273,9 +285,8 @@ def _update_shared_depth(out: Path, dataset_name: str, scene, eval_cfg: EvalConf
 def _fail_all(summary: RunSummary, methods, dataset_name: str, name: str, out: Path, eval_cfg: EvalConfig,
               row_extra: dict, message: str, fingerprint, gt_voxel_size: float, mkeys: dict, frames=None) -> None:
     for m in methods:
-        row = _failed_row({"dataset": dataset_name, "scene": name, "method": m.display_name, "label": m.display_name,
-                           "protocol": eval_cfg.protocol, "convention": eval_cfg.convention, "frames": frames,
-                           **row_extra}, message)
+        row = _failed_row(make_row(dataset_name, name, m.display_name, eval_cfg, row_extra=row_extra, frames=frames),
+                          message)
         res = SceneResult(out, m.display_name, name)
         res.clear()
         res.save_row(row, cache_key(m, dataset_name, eval_cfg, fingerprint, gt_voxel_size, mkeys[id(m)]),

@@ -3,7 +3,7 @@
 A method's own AbsRel is averaged over the pixels it predicts: a filtered plane sweep is
 scored on a third of the GT pixels, a dense network on most of them, so their AbsRel
 columns are not over the same pixels. After every method has run on a scene, this pass
-takes the methods whose 2D columns score their own depth maps (`depth_from` = method)
+takes the methods whose 2D columns score their own depth maps (`depth_from` = own)
 and whose row on the scene is ok, and scores each of them again on the shared pixels:
 those where the GT is valid (0 < gt < max_depth) and every one of those methods has a
 depth. The depths are the stored ones (OUT/<method>/<scene>/depth/<frame>.png: the own
@@ -27,6 +27,7 @@ from pathlib import Path
 import numpy as np
 
 from bench.evaluate import EvalConfig, eval_frame_indices
+from metrics.table import OWN
 from bench.results import depth_png, read_depth_png, read_json, write_json
 from reports.layout import METRICS_FILE, RESERVED, shared_depth_path
 
@@ -40,7 +41,7 @@ def metrics_digest(path: str | Path) -> str:
 
 def participants(out: str | Path, dataset_name: str, scene_name: str, convention: str) -> dict[str, Path]:
     """method -> its result folder, for the ok rows of `scene_name` in `dataset_name` with
-    `convention` whose 2D columns score the method's own depth (depth_from 'method')."""
+    `convention` whose 2D columns score the method's own depth (depth_from 'own')."""
     found = {}
     for method_dir in sorted(p for p in Path(out).iterdir() if p.is_dir() and p.name not in RESERVED):
         f = method_dir / scene_name / METRICS_FILE
@@ -50,7 +51,7 @@ def participants(out: str | Path, dataset_name: str, scene_name: str, convention
             row = read_json(f).get("row", {})
         except ValueError:
             continue
-        if (row.get("status") == "ok" and row.get("depth_from") == "method" and row.get("dataset") == dataset_name
+        if (row.get("status") == "ok" and row.get("depth_from") == OWN and row.get("dataset") == dataset_name
                 and row.get("convention") == convention and "method" in row):
             found[row["method"]] = f.parent
     return found

@@ -50,8 +50,8 @@ class Reconstruction:
     tsdf: TSDFVolume in Atlas's convention; label: how the row is named in a leaderboard
     when it differs from the method name (e.g. 'colmap (planesweep)'); info: free-form
     facts worth recording (which stereo ran, how many points, warnings); depth_from: what
-    the leaderboard's 2D columns score, "method" (its depths) or "mesh" (depth rendered
-    from its mesh; its depths are then still scored, as the row's depth_* columns, e.g.
+    the leaderboard's 2D columns score, "own" (its depths) or "mesh" (depth rendered
+    from its mesh; its depths are then still scored, as the row's own_* columns, e.g.
     VolumeFusion's stage-1 depth before fusion); None: its depths when it has any.
     """
 

@@ -15,11 +15,11 @@ from typing import Mapping
 import numpy as np
 
 from metrics.aggregate import pooled_mean, scene_mean
+from metrics.table import DELTA_BASE, OWN, depth_values, keys  # noqa: F401 - DELTA_BASE re-exported
 
 CONVENTIONS = ("supplement", "atlas")
-# ratio thresholds of the delta accuracies: delta < 1.25 ** k, k = 1, 2, 3 (as in Atlas)
-DELTA_BASE = 1.25
-DEPTH_KEYS = ("abs_rel", "abs_diff", "sq_rel", "rmse", "log_rmse", "delta1", "delta2", "delta3")
+# the per-pixel error terms of metrics.table (completeness is a count, not a formula)
+DEPTH_KEYS = tuple(k for k in keys("2d") if k != "completeness")
 
 
 def _as_depth(name: str, depth) -> np.ndarray:
@@ -66,19 +66,7 @@ def depth_metrics(pred_m, gt_m, convention: str = "supplement", max_depth: float
         out.update({k: float("nan") for k in DEPTH_KEYS})
         return out
     z, zp = gt[mask], pred[mask]
-    diff = np.abs(z - zp)
-    denom = zp if convention == "supplement" else z
-    ratio = np.maximum(z / zp, zp / z)
-    out.update(
-        abs_rel=float(np.mean(diff / denom)),
-        abs_diff=float(np.mean(diff)),
-        sq_rel=float(np.mean(diff**2 / denom)),
-        rmse=float(np.sqrt(np.mean(diff**2))),
-        log_rmse=float(np.sqrt(np.mean((np.log(z) - np.log(zp)) ** 2))),
-        delta1=float(np.mean(ratio < DELTA_BASE)),
-        delta2=float(np.mean(ratio < DELTA_BASE**2)),
-        delta3=float(np.mean(ratio < DELTA_BASE**3)),
-    )
+    out.update(depth_values(z, zp, zp if convention == "supplement" else z))  # the formulas of metrics.table
     return out
 
 
@@ -130,7 +118,7 @@ def evaluate_depth_sources(
     ("after fusion"; render with geometry.render.MeshRenderer). Returns
     {"own": (scene, rows), "mesh": (scene, rows)} for the sources given."""
     out = {}
-    for name, preds in (("own", own), ("mesh", from_mesh)):
+    for name, preds in ((OWN, own), ("mesh", from_mesh)):
         if preds is not None:
             out[name] = evaluate_depth_maps(preds, gt_by_frame, convention, max_depth)
     return out

@@ -27,9 +27,10 @@ import trimesh
 
 from geometry.mesh import is_empty_mesh
 from metrics.points import as_points, mutual_nearest_distances, sample_surface, voxel_down_sample
+from metrics.table import keys, point_values
 from metrics.visibility import check_cameras, trim_by_refusion, visible_mask
 
-MESH_KEYS = ("acc", "comp", "prec", "recall", "fscore", "chamfer")
+MESH_KEYS = keys("3d")  # acc, comp, prec, recall, fscore, chamfer (metrics.table)
 
 
 def _empty_prediction(n_gt: int) -> dict:
@@ -53,17 +54,12 @@ def point_metrics(pred_points, gt_points, threshold: float = 0.05, max_distance:
         return _empty_prediction(len(gt))
     # predicted -> GT: accuracy, precision; GT -> predicted: completeness, recall
     d_pred, d_gt = mutual_nearest_distances(pred, gt)
-    prec = float(np.mean(d_pred < threshold))
-    recall = float(np.mean(d_gt < threshold))
     if max_distance is not None:
+        if threshold >= max_distance:
+            raise ValueError(f"point_metrics: threshold {threshold} m is not below the distance cap {max_distance} m")
         d_pred = np.minimum(d_pred, max_distance)
         d_gt = np.minimum(d_gt, max_distance)
-    acc, comp = float(np.mean(d_pred)), float(np.mean(d_gt))
-    fscore = 2 * prec * recall / (prec + recall) if prec + recall > 0 else 0.0
-    return dict(
-        acc=acc, comp=comp, prec=prec, recall=recall, fscore=fscore,
-        chamfer=(acc + comp) / 2, n_pred=len(pred), n_gt=len(gt),
-    )
+    return dict(point_values(d_pred, d_gt, threshold), n_pred=len(pred), n_gt=len(gt))  # formulas: metrics.table
 
 
 @dataclass(frozen=True)

@@ -10,6 +10,7 @@ import numpy as np
 from PIL import Image
 
 from geometry.files import atomic_write, atomic_write_text  # noqa: F401 - the one atomic write, re-exported
+from metrics.table import OWN
 from reports.layout import iter_metrics_files, shared_depth_path
 
 
@@ -63,19 +64,26 @@ def read_json(path: str | os.PathLike, data: bytes | None = None) -> dict:
 
 
 def upgrade_row(row: dict) -> dict:
-    """A row as this version names its columns. Rows written before `depth_from` (they
-    have `depth_source`) held the own depth's figures unprefixed (abs_rel, ..., n_valid);
-    they become depth_abs_rel, ..., so that an old results folder reports the same
-    numbers as before, not the mesh's. n_gt stays: the mesh metrics overwrote it there."""
-    if "depth_source" not in row or "depth_from" in row:
-        return row
-    from metrics.depth import DEPTH_KEYS
+    """A row as this version names its columns, so that an old results folder reports the
+    same numbers as before:
+    - rows written before `depth_from` (they have `depth_source`) held the own depth's
+      figures unprefixed (abs_rel, ..., n_valid); n_gt stays: the mesh metrics overwrote it there;
+    - rows written before the own depth had one word (depth_from 'method', columns
+      depth_abs_rel, ...) become depth_from 'own', own_abs_rel, ...
+    """
+    from metrics.table import DEPTH_PREFIX, OWN, keys
 
-    own = [*DEPTH_KEYS, "completeness"]
-    renamed = set(own) | {f"{k}_pooled" for k in own} | {"n_valid", "n_frames"}
-    out = {(f"depth_{k}" if k in renamed else k): v for k, v in row.items() if k != "depth_source"}
-    out["depth_from"] = row["depth_source"]
-    return out
+    own = [*keys("2d")]
+    stems = set(own) | {f"{k}_pooled" for k in own} | {"n_valid", "n_frames"}
+    if "depth_source" in row and "depth_from" not in row:
+        source = row["depth_source"]
+        row = {(f"depth_{k}" if k in stems else k): v for k, v in row.items() if k != "depth_source"}
+        row["depth_from"] = source
+    if row.get("depth_from") == "method" or any(k.startswith("depth_") and k[6:] in stems for k in row):
+        row = {(DEPTH_PREFIX[OWN] + k[6:] if k.startswith("depth_") and k[6:] in stems else k): v for k, v in row.items()}
+        if row.get("depth_from") == "method":
+            row["depth_from"] = OWN
+    return row
 
 
 SHARED_COLUMNS = ("shared_abs_rel", "shared_pixels", "shared_methods")
@@ -85,7 +93,7 @@ def _attach_shared(out, rows: list[tuple[dict, str]]) -> None:
     """Give the rows of one results folder (row, sha1 of its metrics.json) their
     shared-pixel depth columns from OUT/shared/<dataset>/<scene>/ (bench.shared_depth),
     where that file is current: made from exactly the ok own-depth rows (depth_from
-    'method', its convention) the folder holds for that scene, as they are now."""
+    'own', its convention) the folder holds for that scene, as they are now."""
     by_scene: dict[tuple, list[tuple[dict, str]]] = {}
     for row, digest in rows:
         by_scene.setdefault((row.get("dataset"), row["scene"]), []).append((row, digest))
@@ -98,7 +106,7 @@ def _attach_shared(out, rows: list[tuple[dict, str]]) -> None:
         except ValueError:
             continue
         convention = doc.get("eval", {}).get("convention")
-        own = {r["method"]: (r, d) for r, d in group if r.get("status") == "ok" and r.get("depth_from") == "method"
+        own = {r["method"]: (r, d) for r, d in group if r.get("status") == "ok" and r.get("depth_from") == OWN
                and r.get("convention") == convention}
         inputs = doc.get("inputs", {})
         if set(own) != set(inputs) or any(own[m][1] != inputs[m] for m in own):

@@ -51,10 +51,10 @@ SHARED_DEPTH_FILE = "shared_depth.json"
 # folders under OUT that hold no method's results
 RESERVED = {PREVIEWS, PLOTS, GT_CACHE, SHARED}
 
-# a row's 2D columns: `depth_from` ("method", "mesh" or "none") names the depth the
-# leaderboard shows; the columns of each depth carry its prefix (depth_abs_rel: the
+# a row's 2D columns: `depth_from` ("own", "mesh" or "none") names the depth the
+# leaderboard shows; the columns of each depth carry its prefix (own_abs_rel: the
 # method's own depth maps, mesh_abs_rel: depth rendered from its mesh), both kept
-DEPTH_COLUMN_PREFIX = {"method": "depth_", "mesh": "mesh_"}
+from metrics.table import DEPTH_PREFIX as DEPTH_COLUMN_PREFIX  # noqa: E402,F401 - declared once, in metrics.table
 
 CAMERAS_FILE = "cameras.json"
 GT_DEPTH_DIR = "gt_depth"

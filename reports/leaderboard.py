@@ -13,27 +13,17 @@ from __future__ import annotations
 import numpy as np
 import pandas as pd
 
-from reports.layout import DEPTH_COLUMN_PREFIX, LEADERBOARD_CSV, LEADERBOARD_MD, SCENES_CSV
+from metrics.table import DEPTH_PREFIX, OWN, keys, metrics_of
+from reports.layout import LEADERBOARD_CSV, LEADERBOARD_MD, SCENES_CSV
 
-# (header, row key, higher is better) in the paper's order (Table 1)
-COLUMNS = [
-    ("AbsRel", "abs_rel", False),
-    ("Cov", "completeness", True),  # share of GT pixels the scored depth covers: AbsRel is over those
-    ("AbsDiff", "abs_diff", False),
-    ("SqRel", "sq_rel", False),
-    ("RMSE", "rmse", False),
-    ("L1", "l1", False),
-    ("Acc", "acc", False),
-    ("Comp", "comp", False),
-    ("Prec", "prec", True),
-    ("Recall", "recall", True),
-    ("F-score", "fscore", True),
-]
+# (header, row key, higher is better) of the metrics the leaderboard shows (metrics.table, paper's order)
+COLUMNS = [(m.header, m.key, m.higher_is_better) for m in metrics_of(table="leaderboard") if m.kind != "resource"]
+RESOURCES = metrics_of(kind="resource", table="leaderboard")  # s/scene (mean), peak MB (max)
 # the leaderboard's 2D columns: each row's figure of the depth its `depth_from` names
-BOARD_DEPTH_KEYS = ("abs_rel", "completeness", "abs_diff", "sq_rel", "rmse")
+BOARD_DEPTH_KEYS = keys("2d", "leaderboard")
 # per scene: AbsRel on the pixels that every method scoring its own depth covers, their count
 SHARED_KEYS = ("shared_abs_rel", "shared_pixels", "shared_methods")
-CI_KEYS = ("fscore", "abs_rel")  # the bootstrap interval goes with these
+CI_KEYS = keys(table="ci")  # the bootstrap interval goes with these
 BOOTSTRAP_SAMPLES = 2000
 CI_LEVEL = 0.95
 GROUP = ["dataset", "protocol", "convention"]
@@ -55,10 +45,10 @@ def scene_frame(rows: list[dict]) -> pd.DataFrame:
         if col not in df:
             df[col] = "" if col != "depth_from" else "none"
     df[["dataset", "protocol", "convention"]] = df[["dataset", "protocol", "convention"]].fillna("")
-    depth_cols = [f"{p}{k}" for p in DEPTH_COLUMN_PREFIX.values() for k in BOARD_DEPTH_KEYS]
-    keys = [c[1] for c in COLUMNS if c[1] not in BOARD_DEPTH_KEYS] + depth_cols + list(SHARED_KEYS) + \
-        ["seconds", "peak_mb", "split_scenes"]
-    for key in keys:
+    depth_cols = [f"{p}{k}" for p in DEPTH_PREFIX.values() for k in BOARD_DEPTH_KEYS]
+    numeric = [c[1] for c in COLUMNS if c[1] not in BOARD_DEPTH_KEYS] + depth_cols + list(SHARED_KEYS) + \
+        list(keys("resource")) + ["split_scenes"]
+    for key in numeric:
         if key not in df:
             df[key] = np.nan
         df[key] = pd.to_numeric(df[key], errors="coerce")
@@ -67,10 +57,10 @@ def scene_frame(rows: list[dict]) -> pd.DataFrame:
 
 def scored_depth(df: pd.DataFrame, key: str) -> pd.Series:
     """Per scene row, the 2D figure `key` (abs_rel, ...) of the depth its `depth_from`
-    names: depth_<key> (its own depth maps) for 'method', else mesh_<key> (rendered
+    names: own_<key> (its own depth maps) for 'own', else mesh_<key> (rendered
     from its mesh). A report picks the column; the row keeps both."""
-    own, mesh = (df.get(f"{DEPTH_COLUMN_PREFIX[d]}{key}", np.nan) for d in ("method", "mesh"))
-    use_own = df["depth_from"].fillna("none") == "method"
+    own, mesh = (df.get(f"{DEPTH_PREFIX[d]}{key}", np.nan) for d in (OWN, "mesh"))
+    use_own = df["depth_from"].fillna("none") == OWN
     return pd.Series(np.where(use_own, own, mesh), index=df.index, dtype=np.float64)
 
 
@@ -129,10 +119,16 @@ def leaderboard_frame(df: pd.DataFrame) -> pd.DataFrame:
         shared = ok["shared_abs_rel"].replace([np.inf, -np.inf], np.nan)
         r["shared_abs_rel"] = float(shared.mean()) if shared.notna().any() else float("nan")
         r["shared_pixels"] = int(ok.loc[shared.notna(), "shared_pixels"].sum()) if shared.notna().any() else 0
-        r["seconds_per_scene"] = float(ok["seconds"].mean()) if ok["seconds"].notna().any() else float("nan")
-        r["peak_mb"] = float(ok["peak_mb"].max()) if ok["peak_mb"].notna().any() else float("nan")
+        for res in RESOURCES:
+            vals = ok[res.key]
+            r[_board_key(res)] = float(getattr(vals, res.aggregate)()) if vals.notna().any() else float("nan")
         out.append(r)
     return pd.DataFrame(out)
+
+
+def _board_key(metric) -> str:
+    # leaderboard.csv's names of the resource columns (seconds is a mean per scene)
+    return "seconds_per_scene" if metric.key == "seconds" else metric.key
 
 
 def _fmt(v: float, digits: int = 3) -> str:
@@ -167,7 +163,7 @@ def markdown_tables(board: pd.DataFrame) -> str:
             vals = ranked[key].replace([np.inf, -np.inf], np.nan)
             if vals.notna().any():
                 best[key] = vals.max() if higher else vals.min()
-        header = ["method"] + [h for h, _, _ in COLUMNS] + ["depth from", "scenes", "s/scene", "peak MB"]
+        header = ["method"] + [h for h, _, _ in COLUMNS] + ["depth from", "scenes"] + [m.header for m in RESOURCES]
         lines = ["| " + " | ".join(header) + " |", "|" + "---|" * len(header)]
         for i, r in g.iterrows():
             ranks = bool(complete[i])
@@ -176,12 +172,12 @@ def markdown_tables(board: pd.DataFrame) -> str:
             for _, key, _ in COLUMNS:
                 c = _fmt(r[key])
                 cells.append(f"**{c}**" if ranks and key in best and r[key] == best[key] else c)
-            cells += [md_cell(r["depth_from"]), r["scenes"] + ("" if ranks else f" {PARTIAL_MARK}"),
-                      _fmt(r["seconds_per_scene"], 1), _fmt(r["peak_mb"], 0)]
+            cells += [md_cell(r["depth_from"]), r["scenes"] + ("" if ranks else f" {PARTIAL_MARK}")]
+            cells += [_fmt(r[_board_key(m)], 1 if m.unit == "s" else 0) for m in RESOURCES]
             lines.append("| " + " | ".join(cells) + " |")
         parts.append("\n".join(lines) + "\n")
     parts.append(
-        "`depth from`: the 2D columns score the method's own depth maps (`method`) or depth rendered from its "
+        "`depth from`: the 2D columns score the method's own depth maps (`own`) or depth rendered from its "
         "mesh at the GT cameras (`mesh`, the paper's depth after fusion); `Cov` is the share of valid GT pixels "
         "that depth covers, the pixels AbsRel and the other 2D columns are averaged over (a filtered stereo "
         "depth covers fewer than a dense one). Means over the scenes that ran "

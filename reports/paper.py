@@ -14,7 +14,7 @@ from dataclasses import dataclass
 import numpy as np
 import pandas as pd
 
-from reports.layout import DEPTH_COLUMN_PREFIX
+from metrics.table import DEPTH_PREFIX, OWN, keys, metrics_of
 from reports.leaderboard import column, scene_frame
 
 # --------------------------------------------------------------------------- the paper's figures
@@ -38,9 +38,8 @@ ORACLE = "gt-tsdf"  # GT depth fused: the ceiling of the protocol, shown under t
 VARIANTS = ["volumefusion:conv3d", "volumefusion:rot-interp", "volumefusion:no-mask", "volumefusion:no-depth"]
 PAPER_METHODS = MAIN_METHODS + VARIANTS + [ORACLE]
 
-HEADERS = {"abs_rel": "AbsRel", "abs_diff": "AbsDiff", "sq_rel": "SqRel", "rmse": "RMSE", "l1": "L1",
-           "acc": "Acc", "comp": "Comp", "fscore": "F-score"}
-HIGHER_IS_BETTER = {"fscore"}
+HEADERS = {m.key: m.header for m in metrics_of(table="paper")}  # Table 1's columns (metrics.table)
+HIGHER_IS_BETTER = {m.key for m in metrics_of(table="paper") if m.higher_is_better}
 
 
 @dataclass(frozen=True)
@@ -83,7 +82,7 @@ ABLATIONS = (
     ), "The paper's own tables disagree on w/o depth: RMSE .236 / L1 .159 in the main text, .245 / .160 here."),
 )
 MARK_HEADERS = ("Depth fusion", "Conv", "PosedConv", "Overlap")
-PAPER_DEPTH_KEYS = ("abs_rel", "abs_diff", "sq_rel", "rmse")  # the paper's 2D columns (Table 1)
+PAPER_DEPTH_KEYS = keys("2d", "paper")  # the paper's 2D columns (Table 1)
 
 
 @dataclass(frozen=True)
@@ -118,10 +117,10 @@ def method_scores(rows: list[dict]) -> pd.DataFrame:
     keep = ["method", "scene", "label", "depth_from"]
     scores = pd.DataFrame({**{c: df[c] for c in keep}, **{k: column(df, k) for k in HEADERS}})
     vf = df[df["method"] == "volumefusion"]
-    own = [f"{DEPTH_COLUMN_PREFIX['method']}{k}" for k in PAPER_DEPTH_KEYS]
+    own = [f"{DEPTH_PREFIX[OWN]}{k}" for k in PAPER_DEPTH_KEYS]
     if len(vf) and all(c in vf for c in own) and vf[own].notna().any().any():
         before = pd.DataFrame({"method": "volumefusion@before", "scene": vf["scene"],
-                               "label": "VolumeFusion stage-1 depth Z~ (before fusion)", "depth_from": "method",
+                               "label": "VolumeFusion stage-1 depth Z~ (before fusion)", "depth_from": OWN,
                                **{k: vf[c] for k, c in zip(PAPER_DEPTH_KEYS, own)},
                                **{k: np.nan for k in HEADERS if k not in PAPER_DEPTH_KEYS}})
         scores = pd.concat([scores, before], ignore_index=True)
@@ -135,7 +134,7 @@ def _means(scores: pd.DataFrame) -> dict[str, dict]:
         vals["label"] = str(g["label"].dropna().iloc[0]) if g["label"].notna().any() else method
         vals["scenes"] = len(g)
         sources = set(g["depth_from"].dropna())
-        vals["depth_from"] = {"method": "own depth", "mesh": "mesh"}.get(sources.pop(), "?") if len(sources) == 1 else "mixed"
+        vals["depth_from"] = {OWN: "own depth", "mesh": "mesh"}.get(sources.pop(), "?") if len(sources) == 1 else "mixed"
         out[method] = vals
     return out
 

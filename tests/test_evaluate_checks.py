@@ -92,7 +92,7 @@ def test_garbage_from_a_method_is_a_failed_row_that_says_why(kind, tmp_path):
     assert row["status"] == "failed"
     assert row["error"].startswith("method returned")
     assert __import__("re").search(GARBAGE[kind][1], row["error"]), row["error"]
-    for col in ("fscore", "depth_rmse", "depth_abs_rel", "mesh_rmse", "acc"):
+    for col in ("fscore", "own_rmse", "own_abs_rel", "mesh_rmse", "acc"):
         assert col not in row  # nothing was scored
 
 

@@ -25,7 +25,7 @@ def _rows():
                  "mesh_abs_rel": ar, "mesh_abs_diff": ar * 2, "mesh_sq_rel": ar / 2, "mesh_rmse": rmse,
                  "l1": l1, "fscore": f, "acc": 0.05, "comp": 0.1}
             if method == "volumefusion":  # stage-1 depth before fusion: worse than after
-                r.update(depth_abs_rel=ar * 2, depth_abs_diff=ar * 4, depth_sq_rel=ar, depth_rmse=rmse * 2)
+                r.update(own_abs_rel=ar * 2, own_abs_diff=ar * 4, own_sq_rel=ar, own_rmse=rmse * 2)
             rows.append(r)
     return rows
 

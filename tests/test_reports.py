@@ -25,11 +25,11 @@ def store(out, rows):
 
 
 ROWS = [
-    # a method with its own depth maps: the leaderboard reads depth_abs_rel, not mesh_abs_rel
-    row("own", "s0", depth_abs_rel=0.10, depth_abs_diff=0.2, depth_sq_rel=0.01, depth_rmse=0.3, mesh_abs_rel=0.5,
-        mesh_abs_diff=0.9, mesh_sq_rel=0.9, mesh_rmse=0.9, depth_from="method", fscore=0.5, prec=0.6, recall=0.4, acc=0.1, comp=0.2, l1=0.3),
-    row("own", "s1", depth_abs_rel=0.20, depth_abs_diff=0.2, depth_sq_rel=0.01, depth_rmse=0.3, mesh_abs_rel=0.5,
-        mesh_abs_diff=0.9, mesh_sq_rel=0.9, mesh_rmse=0.9, depth_from="method", fscore=0.7, prec=0.8, recall=0.6, acc=0.1, comp=0.2, l1=0.3,
+    # a method with its own depth maps: the leaderboard reads own_abs_rel, not mesh_abs_rel
+    row("own", "s0", own_abs_rel=0.10, own_abs_diff=0.2, own_sq_rel=0.01, own_rmse=0.3, mesh_abs_rel=0.5,
+        mesh_abs_diff=0.9, mesh_sq_rel=0.9, mesh_rmse=0.9, depth_from="own", fscore=0.5, prec=0.6, recall=0.4, acc=0.1, comp=0.2, l1=0.3),
+    row("own", "s1", own_abs_rel=0.20, own_abs_diff=0.2, own_sq_rel=0.01, own_rmse=0.3, mesh_abs_rel=0.5,
+        mesh_abs_diff=0.9, mesh_sq_rel=0.9, mesh_rmse=0.9, depth_from="own", fscore=0.7, prec=0.8, recall=0.6, acc=0.1, comp=0.2, l1=0.3,
         seconds=4.0, peak_mb=300.0),
     # a mesh-only method: its 2D columns come from the mesh-rendered depth
     row("meshy", "s0", mesh_abs_rel=0.04, mesh_abs_diff=0.1, mesh_sq_rel=0.005, mesh_rmse=0.2, depth_from="mesh",
@@ -41,7 +41,7 @@ ROWS = [
 def test_leaderboard_picks_the_depth_source_and_averages_ok_scenes():
     board = leaderboard_frame(scene_frame(ROWS)).set_index("method")
     assert board.loc["own", "abs_rel"] == pytest.approx(0.15)  # own depth, mean over 2 scenes
-    assert board.loc["own", "depth_from"] == "method"
+    assert board.loc["own", "depth_from"] == "own"
     assert board.loc["meshy", "abs_rel"] == pytest.approx(0.04)  # from the mesh
     assert board.loc["meshy", "depth_from"] == "mesh"
     assert board.loc["meshy", "scenes"] == "1/2" and board.loc["meshy", "fscore"] == pytest.approx(0.9)
@@ -80,7 +80,7 @@ def test_report_rebuilds_everything_from_stored_rows(tmp_path):
     # the report reads rows, it never recomputes: an edited row changes the table
     f = tmp_path / "own" / "s0" / "metrics.json"
     data = json.loads(f.read_text())
-    data["row"]["depth_abs_rel"] = 0.30
+    data["row"]["own_abs_rel"] = 0.30
     f.write_text(json.dumps(data))
     assert main(["report", str(tmp_path)]) == 0
     assert "| own | **0.250** |" in (tmp_path / "leaderboard.md").read_text()
@@ -180,8 +180,20 @@ def test_rows_written_before_depth_from_report_their_own_depth_as_before(tmp_pat
               depth_source="method", fscore=0.5)
     store(tmp_path, [old])
     (r,) = load_rows(tmp_path)
-    assert (r["depth_from"], r["depth_abs_rel"], r["depth_completeness"]) == ("method", 0.10, 0.3)
-    assert (r["depth_abs_rel_pooled"], r["depth_n_valid"], r["mesh_abs_rel"]) == (0.11, 7, 0.5)
+    assert (r["depth_from"], r["own_abs_rel"], r["own_completeness"]) == ("own", 0.10, 0.3)
+    assert (r["own_abs_rel_pooled"], r["own_n_valid"], r["mesh_abs_rel"]) == (0.11, 7, 0.5)
     assert "abs_rel" not in r and "depth_source" not in r
     board = leaderboard_frame(scene_frame([r])).set_index("method")
-    assert board.loc["old", "abs_rel"] == pytest.approx(0.10) and board.loc["old", "depth_from"] == "method"
+    assert board.loc["old", "abs_rel"] == pytest.approx(0.10) and board.loc["old", "depth_from"] == "own"
+
+
+def test_rows_written_when_the_own_depth_was_called_method_report_the_same_numbers(tmp_path):
+    """An old metrics.json: depth_from 'method', the own depth's figures as depth_abs_rel, ..."""
+    old = row("old", "s0", depth_abs_rel=0.10, depth_completeness=0.3, depth_abs_rel_pooled=0.11, mesh_abs_rel=0.5,
+              depth_from="method", fscore=0.5)
+    store(tmp_path, [old])
+    (r,) = load_rows(tmp_path)
+    assert (r["depth_from"], r["own_abs_rel"], r["own_completeness"], r["own_abs_rel_pooled"]) == ("own", 0.10, 0.3, 0.11)
+    assert not any(k.startswith("depth_") and k != "depth_from" for k in r)
+    board = leaderboard_frame(scene_frame([r])).set_index("method")
+    assert board.loc["old", "abs_rel"] == pytest.approx(0.10) and board.loc["old", "completeness"] == pytest.approx(0.3)

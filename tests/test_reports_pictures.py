@@ -59,8 +59,8 @@ def results(out):
         write_mesh(res.dir / "mesh.ply", mesh)
         write_depth_png(res.dir / "depth" / "0.png", gt_depth + 0.1 * i)
         row = dict(dataset="tiny", scene="s0", method=name, label=name, protocol="atlas", convention="supplement",
-                   status="ok", error="", fscore=0.9 - 0.3 * i, depth_abs_rel=0.01 + 0.05 * i, prec=0.9, recall=0.9,
-                   depth_from="method", seconds=1.0, peak_mb=10.0)
+                   status="ok", error="", fscore=0.9 - 0.3 * i, own_abs_rel=0.01 + 0.05 * i, prec=0.9, recall=0.9,
+                   depth_from="own", seconds=1.0, peak_mb=10.0)
         res.save_row(row, {"config_hash": "x", "eval": {"threshold": THRESHOLD}})
     return meshes
 

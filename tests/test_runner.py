@@ -329,17 +329,17 @@ class ShiftedDepth(GTMesh):
 
 def test_own_depth_is_resampled_to_the_gt_camera_and_scored_there(tmp_path):
     r = run_benchmark(PlaneDataset(), [ShiftedDepth()], tmp_path, progress=False).rows[0]
-    assert r["status"] == "ok" and r["depth_from"] == "method"
-    assert r["depth_abs_diff"] == pytest.approx(0.03, abs=1e-5)
-    assert r["depth_abs_rel"] == pytest.approx(0.03 / 2.03, rel=1e-4)  # supplement: over the prediction
-    assert r["depth_completeness"] == pytest.approx(4 / 5)  # the frame without a prediction scores as empty
+    assert r["status"] == "ok" and r["depth_from"] == "own"
+    assert r["own_abs_diff"] == pytest.approx(0.03, abs=1e-5)
+    assert r["own_abs_rel"] == pytest.approx(0.03 / 2.03, rel=1e-4)  # supplement: over the prediction
+    assert r["own_completeness"] == pytest.approx(4 / 5)  # the frame without a prediction scores as empty
     assert "predicted depth for 4 of 5" in r["notes"]
     assert np.isnan(r.get("fscore", np.nan))  # no mesh: no 3D metrics
     stored = read_depth_png(tmp_path / "shifted-depth" / "plane" / "depth" / "0.png")
     assert stored.shape == (60, 80) and np.allclose(stored, 2.03)
     atlas = run_benchmark(PlaneDataset(), [ShiftedDepth()], tmp_path / "a", EvalConfig(convention="atlas"),
                           progress=False).rows[0]
-    assert atlas["depth_abs_rel"] == pytest.approx(0.03 / 2.0, rel=1e-4)  # Atlas: over the GT
+    assert atlas["own_abs_rel"] == pytest.approx(0.03 / 2.0, rel=1e-4)  # Atlas: over the GT
 
 
 class MeshAndDepthBefore(GTMesh):
@@ -360,10 +360,10 @@ def test_depth_from_mesh_scores_the_mesh_and_keeps_the_depth_before_fusion(tmp_p
 
     r = run_benchmark(PlaneDataset(), [MeshAndDepthBefore()], tmp_path, progress=False).rows[0]
     assert r["status"] == "ok" and r["depth_from"] == "mesh"
-    assert r["depth_abs_diff"] == pytest.approx(0.03, abs=1e-5)  # the depth before fusion, kept in the row
+    assert r["own_abs_diff"] == pytest.approx(0.03, abs=1e-5)  # the depth before fusion, kept in the row
     assert r["mesh_abs_diff"] < 1e-3  # the mesh is the plane
     df = scene_frame([r])  # scenes.csv: the row's columns under the row's names
-    assert df["depth_abs_diff"].iloc[0] == r["depth_abs_diff"] and df["mesh_abs_diff"].iloc[0] == r["mesh_abs_diff"]
+    assert df["own_abs_diff"].iloc[0] == r["own_abs_diff"] and df["mesh_abs_diff"].iloc[0] == r["mesh_abs_diff"]
     assert "abs_diff" not in df
     assert leaderboard_frame(df)["abs_diff"].iloc[0] == pytest.approx(r["mesh_abs_diff"])  # the board shows the mesh's
     stored = read_depth_png(tmp_path / "mesh-and-before" / "plane" / "depth" / "0.png")

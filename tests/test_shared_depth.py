@@ -49,9 +49,9 @@ def test_shared_abs_rel_is_scored_on_the_pixels_every_own_depth_method_covers(tm
     from reports.leaderboard import write_leaderboard
 
     rows = {r["method"]: r for r in run_benchmark(PlaneDataset(), _methods(), tmp_path, progress=False).rows}
-    assert {m: r["depth_from"] for m, r in rows.items()} == {"wide": "method", "top": "method", "gt-mesh": "mesh"}
+    assert {m: r["depth_from"] for m, r in rows.items()} == {"wide": "own", "top": "own", "gt-mesh": "mesh"}
     # wide's own AbsRel is over its whole coverage: both halves, every frame
-    assert rows["wide"]["depth_abs_rel"] == pytest.approx((0.02 / 2.02 + 0.04 / 2.04) / 2, rel=1e-6)
+    assert rows["wide"]["own_abs_rel"] == pytest.approx((0.02 / 2.02 + 0.04 / 2.04) / 2, rel=1e-6)
 
     doc = json.loads((tmp_path / "shared" / "plane" / "plane" / "shared_depth.json").read_text())
     assert set(doc["methods"]) == {"wide", "top"}
