@@ -37,6 +37,11 @@ class GTConfig:
     # margin (m) around those quantiles: 0.25 m holds the 4 cm truncation band (0.12 m)
     # behind the outermost surfaces twice over, and the 0.5 % of points clipped by the quantiles
     bounds_margin: float = 0.25
+    # tsdf_to_mesh(extend=) of the GT mesh of a dataset without one: the GT TSDF is fused from
+    # exact depth, so its rims go on one voxel, as the oracle meshes the very same volume
+    # (gt-tsdf mesh_extend; ours). At 0 every surface stopped one cell before its observed
+    # end, and the oracle's precision on the 7-Scenes sample was .922 (.983 at 1)
+    mesh_extend: int = 1
 
 
 def voxel_tag(voxel_size: float) -> str:
@@ -160,7 +165,7 @@ def attach_gt(
         if path.exists() and path.stat().st_mtime >= stamp.stat().st_mtime:
             scene.gt_mesh = trimesh.load(path, process=False)
         else:
-            scene.gt_mesh = tsdf_to_mesh(scene.gt_tsdf)
+            scene.gt_mesh = tsdf_to_mesh(scene.gt_tsdf, extend=cfg.mesh_extend)
             blob = scene.gt_mesh.export(file_type="ply")
             atomic_write(path, lambda f: f.write(blob))
     return scene

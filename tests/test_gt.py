@@ -84,8 +84,14 @@ def test_attach_gt_meshes_the_tsdf_only_when_the_dataset_has_no_mesh(prepared):
     attach_gt(no_mesh, cache)
     assert no_mesh.gt_tsdf.voxel_size == 0.04
     np.testing.assert_array_equal(no_mesh.gt_tsdf.tsdf, volumes[0.04].tsdf)
-    assert len(no_mesh.gt_mesh.faces) == len(tsdf_to_mesh(volumes[0.04]).faces)
+    assert len(no_mesh.gt_mesh.faces) == len(tsdf_to_mesh(volumes[0.04], extend=1).faces)
     assert (cache / scene.name / "mesh_04cm.ply").exists()
+    # the oracle fuses the same depth into the same volume and meshes it the same way: its
+    # mesh is the reference, so its precision is the protocol's own ceiling
+    from methods.base import load_method
+
+    oracle = load_method("gt-tsdf").reconstruct(no_mesh).mesh
+    assert sorted(map(tuple, np.round(oracle.vertices, 6))) == sorted(map(tuple, np.round(no_mesh.gt_mesh.vertices, 6)))
     with_mesh = dataclasses.replace(scene, gt_mesh=None, gt_tsdf=None)
     attach_gt(with_mesh, cache, voxel_size=0.08)
     assert with_mesh.gt_tsdf.voxel_size == 0.08 and with_mesh.gt_mesh is None  # the dataset's mesh, loaded on use
