@@ -15,6 +15,7 @@ COMMANDS: dict[str, tuple[str, str]] = {
     "perf": ("bench.commands.perf", "speed and memory benchmarks"),
     "run": ("bench.commands.run", "run methods on a dataset's scenes and print the leaderboard"),
     "paper": ("bench.commands.paper", "the paper's main and ablation tables beside its ScanNet figures, one report"),
+    "score": ("bench.commands.score", "score outside results (meshes, point clouds, depth maps) as ordinary rows"),
     "report": ("bench.commands.report", "rebuild leaderboards, plots and report.md from stored results"),
     "check-metrics": ("bench.commands.check_metrics", "run the analytic metric cases against a metric function"),
     "train": ("bench.commands.train", "train a learned method (VolumeFusion stage 1, ...); DDP under torchrun"),

@@ -28,7 +28,8 @@ import numpy as np
 from tqdm.auto import tqdm
 
 from geometry.camera import reproject_depth
-from geometry.render import MeshRenderer
+from geometry.mesh import is_empty_surface, is_point_cloud
+from geometry.render import surface_renderer
 from geometry.tsdf import TSDFIntegrator
 from geometry.types import Scene, TSDFVolume
 from metrics.table import DEPTH_PREFIX, OWN
@@ -40,6 +41,8 @@ class EvalConfig:
     convention: str = "supplement"  # supplement (AbsRel/SqRel over the prediction, as printed) | atlas (over GT)
     max_depth: float = 10.0  # metres; GT depth beyond it is not scored (Atlas's evaluation)
     threshold: float = 0.05  # metres, Prec/Recall distance threshold, supplement B
+    # metres: the threshold curve (prec/recall/fscore_<t>cm), as Tanks and Temples and ETH3D publish it (ours)
+    thresholds: tuple = (0.01, 0.02, 0.05, 0.10, 0.20)
     frame_stride: int = 1  # score every k-th frame in 2D (1 = every frame as loaded)
     l1_trunc_voxels: float = 3.0  # truncation when fusing a mesh-only method on the GT grid (as the GT, Atlas)
     l1_depth_max: float = 3.0  # metres, depth range of that fusion (as the GT TSDF, bench.gt.GTConfig, Atlas)
@@ -50,6 +53,9 @@ class EvalConfig:
             raise ValueError(f"protocol must be 'atlas' or 'culled', got {self.protocol!r}")
         if self.convention not in ("supplement", "atlas"):
             raise ValueError(f"convention must be 'supplement' or 'atlas', got {self.convention!r}")
+        self.thresholds = tuple(sorted({float(t) for t in self.thresholds}))
+        if any(not (0 < t < 1.0) for t in self.thresholds):
+            raise ValueError(f"thresholds must lie in (0, 1) m, got {list(self.thresholds)}")
         if self.frame_stride < 1:
             raise ValueError(f"frame_stride must be >= 1, got {self.frame_stride}")
 
@@ -57,16 +63,18 @@ class EvalConfig:
 @dataclass
 class Evaluation:
     """metrics: the row's metric columns; frames: per-frame depth rows; notes: what a
-    reader of the row should know; failure: why the scene counts as failed (or None)."""
+    reader of the row should know; failure: why the scene counts as failed (or None);
+    empty: why it scored as an empty reconstruction (or None)."""
 
     metrics: dict = field(default_factory=dict)
     frames: list[dict] = field(default_factory=list)
     notes: list[str] = field(default_factory=list)
     failure: str | None = None
+    empty: str | None = None
 
 
 def _is_empty(mesh) -> bool:
-    return mesh is None or len(getattr(mesh, "faces", [])) == 0
+    return is_empty_surface(mesh)  # a point cloud with points is a surface here (reconbench score)
 
 
 MIN_DEPTH_SIDE = 4  # pixels; a smaller depth map is not a camera's image
@@ -81,16 +89,18 @@ def _listing(items, n: int = 3) -> str:
 def _check_mesh(mesh) -> str | None:
     try:
         verts = np.asarray(mesh.vertices)
-        faces = np.asarray(mesh.faces)
+        faces = np.zeros((0, 3), np.int64) if is_point_cloud(mesh) else np.asarray(mesh.faces)
     except Exception as e:  # noqa: BLE001 - whatever a method handed back as a mesh
         return f"its mesh ({type(mesh).__name__}) has no readable vertices/faces ({type(e).__name__}: {e})"
-    if len(faces) == 0:
-        return None  # empty: evaluate's own failure
+    if len(faces) == 0 and not is_point_cloud(mesh):
+        return None  # empty: scored as empty by evaluate
     if verts.ndim != 2 or verts.shape[1] != 3 or not np.issubdtype(verts.dtype, np.number):
         return f"its mesh's vertices are {verts.dtype} of shape {verts.shape}, expected N x 3 numbers"
     bad = ~np.isfinite(verts).all(axis=1)
     if bad.any():
         return f"its mesh has {int(bad.sum())} of {len(verts)} vertices with a non-finite coordinate (NaN or inf)"
+    if is_point_cloud(mesh):
+        return None
     if faces.ndim != 2 or faces.shape[1] != 3 or not np.issubdtype(faces.dtype, np.integer):
         return f"its mesh's faces are {faces.dtype} of shape {faces.shape}, expected F x 3 vertex indices"
     out = (faces < 0) | (faces >= len(verts))
@@ -219,15 +229,18 @@ def evaluate(recon, scene: Scene, cfg: EvalConfig = EvalConfig(), device: str = 
         return ev
     mesh = recon.mesh
     has_mesh = not _is_empty(mesh)
-    if mesh is not None and not has_mesh:
-        ev.failure = "method returned an empty mesh"
+    # the one policy for what is missing: scored as an empty reconstruction, never dropped
     if mesh is None and not recon.depths and recon.tsdf is None:
-        ev.failure = "method returned nothing (no mesh, depth or TSDF)"
+        ev.empty = "no output (no mesh, depth or TSDF)"
+    elif mesh is not None and not has_mesh:
+        ev.empty = "empty mesh"
+    elif mesh is None:
+        ev.empty = "no mesh"
 
     gt_tsdf = scene.gt_tsdf
     use_tsdf = recon.tsdf is not None and gt_tsdf is not None and np.isclose(recon.tsdf.voxel_size, gt_tsdf.voxel_size)
     fuse_mesh = gt_tsdf is not None and has_mesh and not use_tsdf
-    renderer = MeshRenderer(mesh) if has_mesh else None
+    renderer = surface_renderer(mesh) if has_mesh else None
     integrator = (
         TSDFIntegrator(grid_bounds(gt_tsdf), gt_tsdf.voxel_size, cfg.l1_trunc_voxels, cfg.l1_depth_max, device)
         if fuse_mesh else None
@@ -237,8 +250,8 @@ def evaluate(recon, scene: Scene, cfg: EvalConfig = EvalConfig(), device: str = 
     # frames stream through: only per-frame rows are kept, never a scene's depth maps
     source = {"method": OWN}.get(recon.depth_from, recon.depth_from) or (
         OWN if recon.depths else ("mesh" if has_mesh else "none"))
-    if source == "mesh" and not has_mesh:
-        source = "none"  # an empty mesh: already the scene's failure
+    # no surface and no own depth: the mesh's depth is empty (Cov 0), as the policy says
+    empty_depth = not has_mesh and source != OWN
     own_rows, mesh_rows, cameras = [], [], []
     n_own = 0
     for i, frame in enumerate(tqdm(scene, total=len(scene), desc=f"evaluate {scene.name}", leave=False, disable=not progress)):
@@ -248,8 +261,9 @@ def evaluate(recon, scene: Scene, cfg: EvalConfig = EvalConfig(), device: str = 
         if frame.depth is None:
             raise ValueError(f"scene {scene.name} frame {frame.frame_id} has no GT depth: cannot score it")
         pose = frame.cam_to_world
-        rendered = renderer.depth(frame.K_depth, pose, frame.depth.shape) if renderer is not None else None
-        if integrator is not None:
+        rendered = renderer.depth(frame.K_depth, pose, frame.depth.shape) if renderer is not None else (
+            np.zeros(frame.depth.shape, np.float32) if empty_depth else None)
+        if integrator is not None and renderer is not None:
             integrator.integrate(rendered, frame.K_depth, pose)
         if not evaluated:
             continue
@@ -285,9 +299,11 @@ def evaluate(recon, scene: Scene, cfg: EvalConfig = EvalConfig(), device: str = 
     gt_mesh = scene.mesh()
     if gt_mesh is None:
         ev.notes.append("dataset has no GT mesh: no 3D metrics")
-    elif mesh is not None:
-        m.update(mesh_metrics(mesh, gt_mesh, protocol=cfg.protocol, cameras=cameras, threshold=cfg.threshold, seed=cfg.seed,
-                              device=device))
+    else:  # no mesh, an empty one, or one no camera sees: the protocol's empty scores
+        m.update(mesh_metrics(mesh if has_mesh else None, gt_mesh, protocol=cfg.protocol, cameras=cameras,
+                              threshold=cfg.threshold, seed=cfg.seed, device=device, curve=cfg.thresholds))
+        if m["n_pred"] == 0 and ev.empty is None:
+            ev.empty = "no point of its mesh survives the protocol"
 
     if gt_tsdf is None:
         ev.notes.append("no GT TSDF: no L1")
@@ -299,8 +315,10 @@ def evaluate(recon, scene: Scene, cfg: EvalConfig = EvalConfig(), device: str = 
         m["l1"] = tsdf_l1(integrator.volume(), gt_tsdf)
         m["l1_source"] = "mesh-fused"
         ev.notes.append("L1 from its mesh: no TSDF at the GT voxel size, so its rendered depth was fused on the GT grid")
+    elif recon.tsdf is None:  # nothing to compare: an empty volume, every voxel unobserved
+        m["l1"] = tsdf_l1(TSDFVolume(gt_tsdf.origin, gt_tsdf.voxel_size, np.ones(gt_tsdf.shape, np.float32)), gt_tsdf)
+        m["l1_source"] = "empty"
     else:
         m["l1_source"] = "none"
-        if recon.tsdf is not None:
-            ev.notes.append(f"TSDF at {recon.tsdf.voxel_size} m, GT at {gt_tsdf.voxel_size} m and no mesh: no L1")
+        ev.notes.append(f"TSDF at {recon.tsdf.voxel_size} m, GT at {gt_tsdf.voxel_size} m and no mesh: no L1")
     return ev

@@ -5,14 +5,15 @@ A scene whose metrics.json holds an ok row made with the same cache key is skipp
 rerun resumes after a crash. The key covers everything that changes a row
 (bench.cache_key: the method's config and code, the frames, the evaluation settings).
 A method raising on a scene (or calling sys.exit), returning something that is not a
-Reconstruction or an empty mesh, and a scene or GT mesh that cannot be read, each become
-that scene's failed row with its message; the run goes on.
+Reconstruction or garbage (NaN vertices, ...), and a scene or GT mesh that cannot be read,
+each become that scene's failed row with its message, scored as an empty reconstruction
+so that it counts in means; the run goes on. An empty reconstruction (no output, an empty
+mesh, no mesh) is an ok row scored as empty, with `empty` saying why.
 """
 from __future__ import annotations
 
 import os
 import sys
-import threading
 import time
 import traceback
 from dataclasses import dataclass, field
@@ -22,60 +23,12 @@ from tqdm.auto import tqdm
 
 from bench.cache_key import cache_key, method_key, scene_fingerprint
 from bench.evaluate import EvalConfig, eval_frame_indices, evaluate
+from bench.memory import PeakMemory  # noqa: F401 - re-exported (bench.perf)
 from bench.datasets.base import safe_scene_name
 from bench.results import SceneResult, gt_cache_dir, preview_is_current, read_json, save_preview
 from reports.row import FAILED, OK, SceneRow
 
 PREVIEW_FRAMES = 3  # frames of each scene kept for the reports' pictures
-
-
-class PeakMemory:
-    """Peak resident memory growth (MB) of this process while the block runs, sampled from
-    /proc/self/statm by a thread (resource.getrusage only knows the lifetime peak); on
-    CUDA also torch's peak allocated GPU memory."""
-
-    def __init__(self, device: str = "cpu", interval_s: float = 0.01):
-        self.device = device
-        self.interval_s = interval_s
-        self.peak_mb = float("nan")
-        self.gpu_peak_mb = float("nan")
-        self._page = os.sysconf("SC_PAGE_SIZE") if hasattr(os, "sysconf") else 4096
-
-    def _rss_mb(self) -> float:
-        try:
-            with open("/proc/self/statm") as f:
-                return int(f.read().split()[1]) * self._page / 2**20
-        except (OSError, ValueError, IndexError):
-            import resource
-
-            return resource.getrusage(resource.RUSAGE_SELF).ru_maxrss / 1024  # KiB on Linux
-
-    def _sample(self):
-        while not self._stop.wait(self.interval_s):
-            self._max = max(self._max, self._rss_mb())
-
-    def __enter__(self):
-        self._base = self._rss_mb()
-        self._max = self._base
-        self._stop = threading.Event()
-        self._thread = threading.Thread(target=self._sample, daemon=True)
-        self._thread.start()
-        if self.device.startswith("cuda"):
-            import torch
-
-            torch.cuda.reset_peak_memory_stats(self.device)
-        return self
-
-    def __exit__(self, *exc):
-        self._stop.set()
-        self._thread.join()
-        self._max = max(self._max, self._rss_mb())
-        self.peak_mb = self._max - self._base
-        if self.device.startswith("cuda"):
-            import torch
-
-            self.gpu_peak_mb = torch.cuda.max_memory_allocated(self.device) / 2**20
-        return False
 
 
 @dataclass
@@ -120,8 +73,24 @@ def make_row(dataset_name: str, scene_name: str, method_name: str, eval_cfg: Eva
     return row.to_dict()
 
 
-def _failed_row(base: dict, message: str) -> dict:
-    return dict(base, status=FAILED, error=message)
+def _failed_row(base: dict, message: str, columns: dict | None = None) -> dict:
+    """A failed row: it keeps its reason and counts in means as an empty reconstruction
+    (`columns`: _empty_columns), never dropped."""
+    return dict(base, **{k: v for k, v in (columns or {}).items() if k not in base}, status=FAILED, error=message)
+
+
+def _empty_columns(eval_cfg: EvalConfig, scene=None, device: str = "cpu") -> dict:
+    """The columns of an empty reconstruction: scored on `scene` where it can be read
+    (2D coverage 0, L1 of an unobserved volume, the protocol's empty 3D scores), else the
+    protocol's empty 3D scores alone."""
+    if scene is not None:
+        try:
+            return evaluate(_reconstruction_type()(), scene, eval_cfg, device=device).metrics
+        except Exception:  # noqa: BLE001 - e.g. a frame that cannot be read: what the protocol alone says
+            pass
+    from metrics.mesh import empty_scores
+
+    return dict(empty_scores(eval_cfg.protocol, curve=eval_cfg.thresholds), depth_from="none")
 
 
 def _prepare_gt(scene, out: Path, dataset_name: str, voxel_size: float, notes: list[str], device: str = "cpu"):
@@ -172,12 +141,13 @@ def run_scene(method, scene, dataset_name: str, out: Path, eval_cfg: EvalConfig,
             seconds = time.perf_counter() - t0
     except (Exception, SystemExit) as e:  # noqa: BLE001 - a method's failure is recorded, the run goes on
         msg = f"method called sys.exit({e.code!r})" if isinstance(e, SystemExit) else _first_line(e)
-        row = _failed_row(base, msg)
+        row = _failed_row(base, msg, _empty_columns(eval_cfg, scene, device or method.device))
         res.save_row(row, key, {"traceback": traceback.format_exc()})
         return row
     base.update(seconds=seconds, peak_mb=mem.peak_mb, gpu_peak_mb=mem.gpu_peak_mb)
     if not isinstance(recon, _reconstruction_type()):
-        row = _failed_row(base, f"method returned {type(recon).__name__}, not a Reconstruction")
+        row = _failed_row(base, f"method returned {type(recon).__name__}, not a Reconstruction",
+                          _empty_columns(eval_cfg, scene, device or method.device))
         res.save_row(row, key)
         return row
     if recon.label:
@@ -188,17 +158,39 @@ def run_scene(method, scene, dataset_name: str, out: Path, eval_cfg: EvalConfig,
         res.save_reconstruction(recon)
         res.save_frames(ev.frames)
     except Exception as e:  # noqa: BLE001 - e.g. a malformed Reconstruction
-        row = _failed_row(base, f"evaluation failed: {_first_line(e)}")
-        res.save_row(row, key, {"traceback": traceback.format_exc()})
+        tb = traceback.format_exc()
+        row = _failed_row(base, f"evaluation failed: {_first_line(e)}", _empty_columns(eval_cfg, scene, device or method.device))
+        res.save_row(row, key, {"traceback": tb})
         return row
-    row = make_row(dataset_name, scene.name, method.display_name, eval_cfg, label=base["label"], row_extra=row_extra,
-                   columns=ev.metrics, device=method.device, frames=len(scene), seconds=seconds, peak_mb=mem.peak_mb,
-                   gpu_peak_mb=mem.gpu_peak_mb, status=OK, notes="; ".join([*ev.notes, *notes]))
-    if ev.failure:
-        row.update(status=FAILED, error=ev.failure)
+    fields = dict(seconds=seconds, peak_mb=mem.peak_mb, gpu_peak_mb=mem.gpu_peak_mb, label=base["label"])
+    if getattr(method, "external", False):  # outside results (bench.external): nothing ran here
+        fields = _external_fields(method, recon, ev)
+    row = make_row(dataset_name, scene.name, method.display_name, eval_cfg, row_extra=row_extra, columns=ev.metrics,
+                   device=method.device, frames=len(scene), status=OK, empty=ev.empty or "",
+                   notes="; ".join([*ev.notes, *notes]), **fields)
+    if ev.failure:  # garbage (NaN vertices, ...): failed, counted as empty
+        row = _failed_row({k: v for k, v in row.items() if k not in ev.metrics}, ev.failure,
+                          _empty_columns(eval_cfg, scene, device or method.device))
     extra["info"] = recon.info
     res.save_row(row, key, extra)
     return row
+
+
+def _external_fields(method, recon, ev) -> dict:
+    """An external row: marked so, no resources (nothing ran here), `empty` naming the
+    missing files, notes on its files and on how a point cloud was scored."""
+    from bench.external import align_columns, external_notes
+    from geometry.mesh import is_point_cloud
+
+    missing = (recon.info or {}).get("missing")
+    if missing:
+        ev.empty = f"missing: {missing}"
+    ev.notes += external_notes(recon)
+    ev.metrics.update(align_columns(recon))
+    if is_point_cloud(recon.mesh):
+        ev.notes.append("point cloud: culled protocol scores its points, atlas protocol splats them into the "
+                        "cameras and re-fuses that depth, 2D columns score the splatted depth")
+    return dict(label=f"{method.display_name} (external)", external=True)
 
 
 def _save_preview(out: Path, dataset_name: str, name: str, scene, eval_cfg: EvalConfig, fingerprint: dict,
@@ -286,7 +278,7 @@ def _fail_all(summary: RunSummary, methods, dataset_name: str, name: str, out: P
               row_extra: dict, message: str, fingerprint, gt_voxel_size: float, mkeys: dict, frames=None) -> None:
     for m in methods:
         row = _failed_row(make_row(dataset_name, name, m.display_name, eval_cfg, row_extra=row_extra, frames=frames),
-                          message)
+                          message, _empty_columns(eval_cfg))
         res = SceneResult(out, m.display_name, name)
         res.clear()
         res.save_row(row, cache_key(m, dataset_name, eval_cfg, fingerprint, gt_voxel_size, mkeys[id(m)]),

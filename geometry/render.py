@@ -53,6 +53,39 @@ class MeshRenderer:
         return np.where(np.isfinite(t), t, 0).astype(np.float32)
 
 
+class PointRenderer:
+    """z-depth of a point cloud at any camera: every point splatted into the pixel it
+    projects to, the nearest kept (a z-buffer; pixel centres at integers as in
+    geometry.camera). Holes stay 0: a point is one pixel."""
+
+    def __init__(self, points: np.ndarray):
+        self.points = np.asarray(points, dtype=np.float64).reshape(-1, 3)
+        self.empty = len(self.points) == 0
+
+    def depth(self, K: np.ndarray, cam_to_world: np.ndarray, hw: tuple[int, int]) -> np.ndarray:
+        h, w = hw
+        out = np.full(h * w, np.inf)
+        if not self.empty:
+            world_to_cam = invert_pose(cam_to_world)
+            p = self.points @ world_to_cam[:3, :3].T + world_to_cam[:3, 3]
+            z = p[:, 2]
+            front = z > 1e-6
+            uvw = p[front] @ np.asarray(K, dtype=np.float64).T
+            u = np.rint(uvw[:, 0] / uvw[:, 2]).astype(np.int64)
+            v = np.rint(uvw[:, 1] / uvw[:, 2]).astype(np.int64)
+            inside = (u >= 0) & (u < w) & (v >= 0) & (v < h)
+            np.minimum.at(out, v[inside] * w + u[inside], z[front][inside])
+        return np.where(np.isfinite(out), out, 0).reshape(h, w).astype(np.float32)
+
+
+def surface_renderer(surface):
+    """A renderer with `.depth(K, cam_to_world, hw)` for a mesh or a point cloud
+    (geometry.mesh.is_point_cloud)."""
+    from geometry.mesh import is_point_cloud
+
+    return PointRenderer(surface.vertices) if is_point_cloud(surface) else MeshRenderer(surface)
+
+
 def render_depth(mesh: trimesh.Trimesh, K: np.ndarray, cam_to_world: np.ndarray, hw: tuple[int, int]) -> np.ndarray:
     """One-off depth rendering; use MeshRenderer for many cameras."""
     return MeshRenderer(mesh).depth(K, cam_to_world, hw)

@@ -12,9 +12,17 @@ under a named protocol first:
   sees are dropped from both sets (outside every frustum, or more than
   `occlusion_margin` behind the GT surface); distances capped at 1 m in the means.
 
+A point cloud as the prediction (trimesh.PointCloud, an outside result): the culled
+protocol takes its points as the samples (culled as samples are); the atlas protocol
+splats them into every camera (geometry.render.PointRenderer) and re-fuses that depth as
+it re-fuses a mesh's rendered depth, so both protocols apply to it.
+
 Distances are Euclidean, in metres. chamfer = (acc + comp) / 2.
-An empty or missing prediction scores acc = comp = chamfer = inf, prec = recall =
-fscore = 0, never an exception.
+An empty or missing prediction (or one of which no point survives the protocol) scores
+prec = recall = fscore = 0 and acc = comp = chamfer at the protocol's `empty_distance`
+(1 m: the culled protocol's cap, TransformerFusion's score of a missing scene), so that
+it counts in means; `point_metrics` alone, which has no protocol, gives inf. Never an
+exception.
 """
 from __future__ import annotations
 
@@ -25,9 +33,9 @@ from typing import Sequence
 import numpy as np
 import trimesh
 
-from geometry.mesh import is_empty_mesh
+from geometry.mesh import is_empty_mesh, is_empty_surface, is_point_cloud
 from metrics.points import as_points, mutual_nearest_distances, sample_surface, voxel_down_sample
-from metrics.table import keys, point_values
+from metrics.table import curve_keys, keys, point_values
 from metrics.visibility import check_cameras, trim_by_refusion, visible_mask
 
 MESH_KEYS = keys("3d")  # acc, comp, prec, recall, fscore, chamfer (metrics.table)
@@ -37,29 +45,32 @@ def _empty_prediction(n_gt: int) -> dict:
     return dict(acc=np.inf, comp=np.inf, prec=0.0, recall=0.0, fscore=0.0, chamfer=np.inf, n_pred=0, n_gt=n_gt)
 
 
-def point_metrics(pred_points, gt_points, threshold: float = 0.05, max_distance: float | None = None) -> dict:
+def point_metrics(pred_points, gt_points, threshold: float = 0.05, max_distance: float | None = None,
+                  curve=()) -> dict:
     """Metrics of predicted points (N x 3) against GT points (M x 3), metres.
 
     acc: mean distance of predicted points to the nearest GT point; comp: GT to
     prediction; prec / recall: share of predicted / GT points nearer than `threshold`
     (0.05 m, supplement B) to the other set; fscore = 2 P R / (P + R);
     chamfer = (acc + comp) / 2. `max_distance` caps distances in acc and comp (the
-    culled protocol uses 1 m). Also n_pred, n_gt.
+    culled protocol uses 1 m). `curve`: thresholds (m) at which prec, recall and fscore
+    are also given, as prec_2cm, ... (metrics.table.curve_key). Also n_pred, n_gt.
     """
     pred = as_points("point_metrics: pred_points", pred_points)
     gt = as_points("point_metrics: gt_points", gt_points)
     if len(gt) == 0:
         raise ValueError("point_metrics: the ground truth has no points")
     if len(pred) == 0:
-        return _empty_prediction(len(gt))
+        return dict(_empty_prediction(len(gt)), **{k: 0.0 for k in curve_keys(curve)})
     # predicted -> GT: accuracy, precision; GT -> predicted: completeness, recall
     d_pred, d_gt = mutual_nearest_distances(pred, gt)
     if max_distance is not None:
-        if threshold >= max_distance:
-            raise ValueError(f"point_metrics: threshold {threshold} m is not below the distance cap {max_distance} m")
+        if max((threshold, *curve)) >= max_distance:
+            raise ValueError(f"point_metrics: threshold {max((threshold, *curve))} m is not below the distance cap "
+                             f"{max_distance} m")
         d_pred = np.minimum(d_pred, max_distance)
         d_gt = np.minimum(d_gt, max_distance)
-    return dict(point_values(d_pred, d_gt, threshold), n_pred=len(pred), n_gt=len(gt))  # formulas: metrics.table
+    return dict(point_values(d_pred, d_gt, threshold, curve), n_pred=len(pred), n_gt=len(gt))  # formulas: metrics.table
 
 
 @dataclass(frozen=True)
@@ -74,6 +85,7 @@ class AtlasProtocol:
     down_sample: float = 0.02  # voxel down-sampling of both vertex sets (eval_mesh down_sample=.02)
     threshold: float = 0.05  # precision / recall distance (eval_mesh threshold=.05; supplement B)
     trim: bool = True  # False skips the re-fusion (raw predicted vertices)
+    empty_distance: float = 1.0  # acc / comp of an empty prediction (as the culled cap; ours, Atlas has none)
 
 
 @dataclass(frozen=True)
@@ -88,8 +100,21 @@ class CulledProtocol:
     occlusion_margin: float = 0.1  # a point up to 10 cm behind the GT surface still counts as seen (ours)
     cull_gt: bool = True  # drop GT points that no camera sees as well
 
+    @property
+    def empty_distance(self) -> float:  # acc / comp of an empty prediction: the cap
+        return self.max_distance
+
 
 PROTOCOLS = {"atlas": AtlasProtocol, "culled": CulledProtocol}
+
+
+def empty_scores(protocol="atlas", n_gt: int = 0, curve=()) -> dict:
+    """The scores of an empty reconstruction under a protocol (a name or an instance):
+    prec = recall = fscore = 0 (also on the threshold curve), acc = comp = chamfer at
+    its empty_distance. A missing scene, a crash and an empty mesh all score this."""
+    cap = make_protocol(protocol).empty_distance
+    return dict(acc=cap, comp=cap, prec=0.0, recall=0.0, fscore=0.0, chamfer=cap, n_pred=0, n_gt=n_gt,
+                **{k: 0.0 for k in curve_keys(curve)})
 
 
 def make_protocol(protocol="atlas", **options):
@@ -117,7 +142,7 @@ def atlas_points(pred_mesh, gt_mesh, cameras, protocol: AtlasProtocol, device: s
     prediction (re-fused on `device`: cpu, cuda, cuda:N) and of the GT mesh, both voxel
     down-sampled (N x 3, M x 3)."""
     gt = voxel_down_sample(np.asarray(gt_mesh.vertices, dtype=np.float64), protocol.down_sample)
-    if is_empty_mesh(pred_mesh):
+    if is_empty_surface(pred_mesh):
         return np.zeros((0, 3)), gt
     if protocol.trim:
         pred_mesh = trim_by_refusion(
@@ -135,7 +160,10 @@ def culled_points(pred_mesh, gt_mesh, cameras, protocol: CulledProtocol, seed: i
     gt = sample_surface(gt_mesh, protocol.n_points, seed=seed + 1)
     if protocol.cull_gt:
         gt = gt[visible_mask(gt, cams, gt_mesh, protocol.depth_max, protocol.occlusion_margin)]
-    pred = sample_surface(pred_mesh, protocol.n_points, seed=seed) if not is_empty_mesh(pred_mesh) else np.zeros((0, 3))
+    if is_point_cloud(pred_mesh):  # an outside point cloud: its points are the samples
+        pred = np.asarray(pred_mesh.vertices, dtype=np.float64)
+    else:
+        pred = sample_surface(pred_mesh, protocol.n_points, seed=seed) if not is_empty_mesh(pred_mesh) else np.zeros((0, 3))
     keep = visible_mask(pred, cams, gt_mesh, protocol.depth_max, protocol.occlusion_margin)
     return pred[keep], gt, int((~keep).sum())
 
@@ -148,6 +176,7 @@ def mesh_metrics(
     threshold: float | None = None,
     seed: int = 0,
     device: str = "cpu",
+    curve=(),
     **options,
 ) -> dict:
     """Acc, Comp, Prec, Recall, F-score, Chamfer of a predicted mesh under a protocol.
@@ -158,6 +187,7 @@ def mesh_metrics(
     atlas one without trimming, trim=False, does not). threshold: None keeps the
     protocol's 5 cm. seed: the surface sampling of the culled protocol. device: where
     the atlas protocol's re-fusion runs (cpu, cuda, cuda:N; the culled one needs none).
+    curve: thresholds (m) of the threshold curve (prec_2cm, recall_2cm, fscore_2cm, ...).
     Returns the MESH_KEYS plus n_pred, n_gt (points compared) and protocol.
     """
     proto = make_protocol(protocol, **options)
@@ -167,15 +197,16 @@ def mesh_metrics(
     if _has_no_vertices(gt_mesh) or (proto.name == "culled" and is_empty_mesh(gt_mesh)):
         raise ValueError("mesh_metrics: the GT mesh is empty")
     if isinstance(proto, AtlasProtocol):
-        if proto.trim and not is_empty_mesh(pred_mesh):
+        if proto.trim and not is_empty_surface(pred_mesh):
             check_cameras(cameras, "mesh_metrics(protocol='atlas')")
         pred, gt = atlas_points(pred_mesh, gt_mesh, cameras, proto, device)
-        out = point_metrics(pred, gt, proto.threshold)
+        out = point_metrics(pred, gt, proto.threshold, curve=curve) if len(pred) else empty_scores(proto, len(gt), curve)
     else:
         pred, gt, dropped = culled_points(pred_mesh, gt_mesh, cameras, proto, seed)
         if len(gt) == 0:
             raise ValueError("mesh_metrics(protocol='culled'): no camera sees any point of the GT mesh")
-        out = point_metrics(pred, gt, proto.threshold, max_distance=proto.max_distance)
+        out = point_metrics(pred, gt, proto.threshold, max_distance=proto.max_distance, curve=curve) if len(pred) \
+            else empty_scores(proto, len(gt), curve)
         out["n_pred_dropped"] = dropped
     out["protocol"] = proto.name
     return out

@@ -88,7 +88,7 @@ METRICS: tuple[Metric, ...] = (
     Metric("seconds", "s/scene", "s", False, "resource", (LB,), doc="wall time of reconstruct"),
     Metric("peak_mb", "peak MB", "MB", False, "resource", (LB,), aggregate="max",
            doc="high-water mark of resident memory during reconstruct"),
-    Metric("gpu_peak_mb", "GPU MB", "MB", False, "resource", (), aggregate="max",
+    Metric("gpu_peak_mb", "GPU MB", "MB", False, "resource", (LB,), aggregate="max",
            doc="torch's peak allocated GPU memory during reconstruct"),
 )
 BY_KEY = {m.key: m for m in METRICS}

@@ -15,8 +15,8 @@ import numpy as np
 import trimesh
 
 from geometry.camera import invert_pose, project_points
-from geometry.mesh import is_empty_mesh
-from geometry.render import MeshRenderer
+from geometry.mesh import is_empty_surface
+from geometry.render import MeshRenderer, surface_renderer
 from geometry.tsdf import fuse_depth_maps, tsdf_to_mesh
 
 Camera = tuple  # (K (3, 3), cam_to_world (4, 4), (H, W))
@@ -55,11 +55,13 @@ def trim_by_refusion(
     """The mesh rendered at every camera, the depths fused at `voxel_size` over the
     mesh's bounds (+ margin) and meshed again at level 0. The rendered depth is exact, so
     the meshing continues rims by one voxel (tsdf_to_mesh extend=1): else each frustum
-    edge and each border of the mesh cut the trimmed mesh one cell short again."""
-    if is_empty_mesh(mesh):
+    edge and each border of the mesh cut the trimmed mesh one cell short again.
+    A point cloud (geometry.mesh.is_point_cloud) is rendered by splatting its points
+    (geometry.render.PointRenderer) and re-fused the same way."""
+    if is_empty_surface(mesh):
         return trimesh.Trimesh()
     cams = check_cameras(cameras, "trim_by_refusion")
-    renderer = MeshRenderer(mesh)
+    renderer = surface_renderer(mesh)
     frames = [(renderer.depth(K, pose, hw), K, pose) for K, pose, hw in cams]
     frames = [f for f in frames if np.any(f[0] > 0)]
     if not frames:

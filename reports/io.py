@@ -83,6 +83,10 @@ def upgrade_row(row: dict) -> dict:
         row = {(DEPTH_PREFIX[OWN] + k[6:] if k.startswith("depth_") and k[6:] in stems else k): v for k, v in row.items()}
         if row.get("depth_from") == "method":
             row["depth_from"] = OWN
+    if row.get("status") == "failed" and "fscore" not in row and row.get("protocol") in ("atlas", "culled"):
+        from metrics.mesh import empty_scores  # a failed row from before the policy: it counts as empty
+
+        row = dict(empty_scores(row["protocol"]), **row)
     return row
 
 

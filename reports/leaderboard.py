@@ -2,9 +2,12 @@
 
 A report reads rows and never recomputes a metric: it picks columns, averages scenes
 (a dataset's figure is the mean over its scenes, as the anchors report it) and draws a
-bootstrap interval over scenes. Means use the scenes whose status is ok; the `scenes`
-column says how many of how many, and failures are listed in report.md. Only a method
-with an ok row on every scene of its table is ranked (bold best); the others are marked.
+bootstrap interval over scenes. Means are over every scene of the table: an empty
+reconstruction's row holds the empty scores (P = R = F = 0, Acc = Comp at the protocol's
+cap, coverage 0) and so does a failed row (a crash), so neither is ever dropped; the
+`scenes` column says how many were ok of how many and how many of those were empty, and
+report.md lists why. Only a method with an ok row on every scene of its table is ranked
+(bold best); the others are marked.
 A table over fewer scenes than the split its rows were run on (one shard of a job
 array, a run still going) says so in its title.
 """
@@ -13,7 +16,7 @@ from __future__ import annotations
 import numpy as np
 import pandas as pd
 
-from metrics.table import DEPTH_PREFIX, OWN, keys, metrics_of
+from metrics.table import DEPTH_PREFIX, OWN, keys, metrics_of, threshold_of
 from reports.layout import LEADERBOARD_CSV, LEADERBOARD_MD, SCENES_CSV
 
 # (header, row key, higher is better) of the metrics the leaderboard shows (metrics.table, paper's order)
@@ -41,13 +44,15 @@ def scene_frame(rows: list[dict]) -> pd.DataFrame:
     df = pd.DataFrame(rows)
     if df.empty:
         return df
-    for col in ("dataset", "protocol", "convention", "status", "error", "depth_from", "label", "l1_source", "shard"):
+    for col in ("dataset", "protocol", "convention", "status", "error", "empty", "depth_from", "label", "l1_source",
+                "shard"):
         if col not in df:
             df[col] = "" if col != "depth_from" else "none"
     df[["dataset", "protocol", "convention"]] = df[["dataset", "protocol", "convention"]].fillna("")
     depth_cols = [f"{p}{k}" for p in DEPTH_PREFIX.values() for k in BOARD_DEPTH_KEYS]
     numeric = [c[1] for c in COLUMNS if c[1] not in BOARD_DEPTH_KEYS] + depth_cols + list(SHARED_KEYS) + \
         list(keys("resource")) + ["split_scenes"]
+    numeric += [c for c in df.columns if threshold_of(c)]  # the threshold curve: fscore_2cm, ...
     for key in numeric:
         if key not in df:
             df[key] = np.nan
@@ -103,17 +108,22 @@ def leaderboard_frame(df: pd.DataFrame) -> pd.DataFrame:
         labels = ok["label"].dropna().unique() if len(ok) else g["label"].dropna().unique()
         r = dict(zip(GROUP + ["method"], keys))
         r["label"] = labels[0] if len(labels) == 1 else r["method"]
-        r["scenes"] = f"{len(ok)}/{len(g)}"
-        r["n_ok"], r["n_failed"] = len(ok), len(g) - len(ok)
+        empty = ok["empty"].fillna("").astype(str) != ""
+        r["scenes"] = f"{len(ok)}/{len(g)}" + (f" ({int(empty.sum())} empty)" if empty.any() else "")
+        r["n_ok"], r["n_failed"], r["n_empty"] = len(ok), len(g) - len(ok), int(empty.sum())
         r["complete"] = bool(ok["scene"].nunique() == n_table)
         r["table_scenes"] = n_table
         r["split_scenes"] = int(max(n_split, n_table)) if np.isfinite(n_split) else n_table
         r["shards"] = ",".join(sorted({s for s in g["shard"].dropna().astype(str) if s and s != "1/1"}))
+        # every row counts: empty and failed ones hold an empty reconstruction's scores
         for _, key, _ in COLUMNS:
-            vals = column(ok, key).replace([np.inf, -np.inf], np.nan)
+            vals = column(g, key).replace([np.inf, -np.inf], np.nan)
+            r[key] = float(vals.mean()) if vals.notna().any() else float("nan")
+        for key in curve_columns(g):  # the threshold curve, scene means as the 5 cm columns
+            vals = g[key].replace([np.inf, -np.inf], np.nan)
             r[key] = float(vals.mean()) if vals.notna().any() else float("nan")
         for key in CI_KEYS:
-            r[f"{key}_ci_low"], r[f"{key}_ci_high"] = bootstrap_ci(column(ok, key).to_numpy())
+            r[f"{key}_ci_low"], r[f"{key}_ci_high"] = bootstrap_ci(column(g, key).to_numpy())
         r["depth_from"] = _depth_from(ok["depth_from"]) if len(ok) else "none"
         # AbsRel on the pixels every own-depth method of a scene covers (bench.shared_depth)
         shared = ok["shared_abs_rel"].replace([np.inf, -np.inf], np.nan)
@@ -124,6 +134,12 @@ def leaderboard_frame(df: pd.DataFrame) -> pd.DataFrame:
             r[_board_key(res)] = float(getattr(vals, res.aggregate)()) if vals.notna().any() else float("nan")
         out.append(r)
     return pd.DataFrame(out)
+
+
+def curve_columns(df: pd.DataFrame, key: str | None = None) -> list[str]:
+    """The threshold-curve columns of a frame (of metric `key` only), by threshold."""
+    cols = [(threshold_of(c), c) for c in df.columns if threshold_of(c)]
+    return [c for (k, t), c in sorted(cols, key=lambda x: (x[0][0], x[0][1])) if key is None or k == key]
 
 
 def _board_key(metric) -> str:
@@ -163,7 +179,9 @@ def markdown_tables(board: pd.DataFrame) -> str:
             vals = ranked[key].replace([np.inf, -np.inf], np.nan)
             if vals.notna().any():
                 best[key] = vals.max() if higher else vals.min()
-        header = ["method"] + [h for h, _, _ in COLUMNS] + ["depth from", "scenes"] + [m.header for m in RESOURCES]
+        # a resource column no row has (GPU MB on a CPU run) is left out
+        resources = [m for m in RESOURCES if _board_key(m) in g and g[_board_key(m)].notna().any() or m.key == "seconds"]
+        header = ["method"] + [h for h, _, _ in COLUMNS] + ["depth from", "scenes"] + [m.header for m in resources]
         lines = ["| " + " | ".join(header) + " |", "|" + "---|" * len(header)]
         for i, r in g.iterrows():
             ranks = bool(complete[i])
@@ -173,21 +191,23 @@ def markdown_tables(board: pd.DataFrame) -> str:
                 c = _fmt(r[key])
                 cells.append(f"**{c}**" if ranks and key in best and r[key] == best[key] else c)
             cells += [md_cell(r["depth_from"]), r["scenes"] + ("" if ranks else f" {PARTIAL_MARK}")]
-            cells += [_fmt(r[_board_key(m)], 1 if m.unit == "s" else 0) for m in RESOURCES]
+            cells += [_fmt(r[_board_key(m)], 1 if m.unit == "s" else 0) for m in resources]
             lines.append("| " + " | ".join(cells) + " |")
         parts.append("\n".join(lines) + "\n")
     parts.append(
         "`depth from`: the 2D columns score the method's own depth maps (`own`) or depth rendered from its "
         "mesh at the GT cameras (`mesh`, the paper's depth after fusion); `Cov` is the share of valid GT pixels "
         "that depth covers, the pixels AbsRel and the other 2D columns are averaged over (a filtered stereo "
-        "depth covers fewer than a dense one). Means over the scenes that ran "
-        f"(`scenes` = ok/total); best per column in bold, among the methods with an ok row on every scene of "
-        f"the table; {int(CI_LEVEL * 100)} % bootstrap intervals over scenes for F-score and AbsRel are in "
+        "depth covers fewer than a dense one). Means over every scene of the table: an empty reconstruction "
+        "(no output, an empty mesh, no point left under the protocol) scores Prec = Recall = F-score = 0, Acc = "
+        "Comp at the protocol's cap (1 m) and Cov 0, and a failed scene (a crash) counts the same way "
+        "(`scenes` = ok/total, with how many of the ok ones were empty; report.md says why); best per column "
+        f"in bold, among the methods with an ok row on every scene of the table; {int(CI_LEVEL * 100)} % bootstrap intervals over scenes for F-score and AbsRel are in "
         "leaderboard.csv.\n"
     )
     if any_partial:
-        parts.append(f"{PARTIAL_MARK}: not every scene of the table ran (or some failed), so its means are over "
-                     "other scenes than the rest: not ranked.\n")
+        parts.append(f"{PARTIAL_MARK}: not every scene of the table ran, or some failed: not ranked (a failed "
+                     "scene counts in its means as an empty reconstruction).\n")
     return "\n".join(parts)
 
 

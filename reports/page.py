@@ -91,6 +91,12 @@ def write_report(out: str | os.PathLike, *more: str | os.PathLike, renderer: str
     if skipped:
         parts.append("## Methods not run\n")
         parts += [f"- skipped {line}" for line in skipped] + [""]
+    empty = df[(df["status"] == "ok") & (df["empty"].fillna("").astype(str) != "")] if len(df) else df
+    if len(empty):
+        parts.append("## Empty reconstructions\n")
+        parts.append("Scored as empty (Prec = Recall = F-score = 0, Acc = Comp at the protocol's cap), counted in "
+                     "the means:\n")
+        parts += [f"- {r['method']} on {r['scene']}: {r['empty']}" for _, r in empty.iterrows()] + [""]
     if len(failed):
         parts.append("## Failed scenes\n")
         parts += [f"- {r['method']} on {r['scene']}: {r.get('error', '')}" for _, r in failed.iterrows()] + [""]

@@ -74,9 +74,39 @@ def precision_recall_plot(df: pd.DataFrame, plots: Path) -> Path | None:
     ax.set_xlim(0, 1.02)
     ax.set_ylim(0, 1.02)
     ax.grid(alpha=0.3)
-    ax.legend(fontsize=8, loc="lower left")
+    _legend_outside(ax)
     ax.set_title("precision / recall per scene (star: mean)")
     return _save(fig, plots / "precision_recall.png")
+
+
+def _legend_outside(ax) -> None:
+    """The legend right of the axes, never over the data."""
+    ax.legend(fontsize=8, loc="upper left", bbox_to_anchor=(1.02, 1.0), borderaxespad=0.0, frameon=False)
+
+
+def threshold_plot(df: pd.DataFrame, plots: Path) -> Path | None:
+    """F-score against the distance threshold, one line per method (mean over scenes,
+    every row counted as the leaderboard counts it), as Tanks and Temples and ETH3D publish."""
+    from metrics.table import threshold_of
+    from reports.leaderboard import curve_columns
+
+    cols = curve_columns(df, "fscore") if len(df) else []
+    if len(cols) < 2:
+        return None
+    cm = [threshold_of(c)[1] * 100 for c in cols]
+    fig, ax = plt.subplots(figsize=(5.6, 3.8))
+    for m, g in df.groupby("label" if "label" in df else "method"):
+        means = [g[c].replace([np.inf, -np.inf], np.nan).mean() for c in cols]
+        ax.plot(cm, means, marker="o", label=m)
+    ax.set_xscale("log")
+    ax.set_xticks(cm, [f"{c:g}" for c in cm])
+    ax.set_xlabel("distance threshold (cm)")
+    ax.set_ylabel("F-score")
+    ax.set_ylim(0, 1.02)
+    ax.grid(alpha=0.3)
+    _legend_outside(ax)
+    ax.set_title("F-score against the threshold (mean over scenes)")
+    return _save(fig, plots / "fscore_threshold.png")
 
 
 def heatmap_plot(df: pd.DataFrame, plots: Path, key: str = "fscore") -> Path | None:
@@ -204,7 +234,7 @@ def make_plots(df: pd.DataFrame, out: Path, renderer: str = "raycast", more: lis
     if df.empty:
         return {"figures": figures, "notes": ["no rows: no plots"], "scenes": scenes}
     for title, fn in [("F-score and AbsRel per method", spread_plot), ("Precision and recall", precision_recall_plot),
-                      ("F-score per scene", heatmap_plot)]:
+                      ("F-score against the distance threshold", threshold_plot), ("F-score per scene", heatmap_plot)]:
         p = fn(df, plots)
         if p is not None:
             figures.append((title, p))

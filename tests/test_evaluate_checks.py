@@ -92,8 +92,9 @@ def test_garbage_from_a_method_is_a_failed_row_that_says_why(kind, tmp_path):
     assert row["status"] == "failed"
     assert row["error"].startswith("method returned")
     assert __import__("re").search(GARBAGE[kind][1], row["error"]), row["error"]
-    for col in ("fscore", "own_rmse", "own_abs_rel", "mesh_rmse", "acc"):
-        assert col not in row  # nothing was scored
+    # nothing of it was scored: the row holds an empty reconstruction's scores (the missing policy)
+    assert (row["fscore"], row["prec"], row["recall"], row["acc"], row["mesh_completeness"]) == (0.0, 0.0, 0.0, 1.0, 0.0)
+    assert "own_rmse" not in row and "own_abs_rel" not in row and np.isnan(row["mesh_rmse"])
 
 
 def test_good_output_passes_the_checks():
@@ -145,4 +146,5 @@ def test_a_nan_mesh_plug_in_is_not_the_best_row_of_the_leaderboard(tmp_path, mon
     r = rows[rows["method"] == "nan-mesh"].iloc[0]
     assert r["status"] == "failed" and "non-finite coordinate" in r["error"]
     board = (out / "leaderboard.md").read_text()
-    assert "| nan-mesh | - | - |" in board
+    line = next(x for x in board.splitlines() if x.startswith("| nan-mesh |"))
+    assert line.startswith("| nan-mesh | - | 0.000 |") and "**" not in line and "0/1 †" in line  # scored as empty

@@ -71,11 +71,11 @@ def test_nearest_distances_match_brute_force(rng):
 
 
 @pytest.mark.parametrize("protocol", ["atlas", "culled"])
-def test_an_empty_or_missing_prediction_scores_zero_never_raises(sphere, cams, protocol):
+def test_an_empty_or_missing_prediction_scores_zero_at_the_protocols_cap_never_raises(sphere, cams, protocol):
     for pred in (None, trimesh.Trimesh()):
         m = mesh_metrics(pred, sphere, protocol, cams, n_points=FEW) if protocol == "culled" else \
             mesh_metrics(pred, sphere, protocol, cams)
-        assert m["acc"] == np.inf and m["comp"] == np.inf
+        assert m["acc"] == m["comp"] == m["chamfer"] == 1.0  # counted in means at 1 m, never inf
         assert m["prec"] == m["recall"] == m["fscore"] == 0.0 and m["n_pred"] == 0
 
 
@@ -196,3 +196,15 @@ def test_on_a_rendered_room_atlas_keeps_unseen_gt_while_culled_drops_it(tiny_syn
     assert atlas["prec"] > 0.995 and atlas["acc"] < 0.012
     # Atlas trims the prediction only: GT surfaces no camera saw count as missed
     assert 0.8 < atlas["recall"] < 1.0
+
+
+def test_the_threshold_curve_of_a_sphere_grown_3cm_steps_from_0_to_1_between_2_and_5cm(sphere, cams):
+    """Every point of a unit sphere lies 3 cm from the sphere of radius 1.03: the curve is 0
+    below 3 cm and 1 above it (within the sampling's spacing), and its 5 cm point is the
+    paper's column."""
+    m = mesh_metrics(scaled(sphere, 1.03), sphere, "culled", cams, n_points=FEW, curve=(0.01, 0.02, 0.05, 0.1))
+    for key in ("prec", "recall", "fscore"):
+        assert m[f"{key}_1cm"] == m[f"{key}_2cm"] == 0.0, key
+        assert m[f"{key}_5cm"] == m[key] and m[f"{key}_10cm"] == 1.0, key
+    assert m["fscore_5cm"] > 0.99
+    assert mesh_metrics(None, sphere, "culled", cams, n_points=FEW, curve=(0.02,))["fscore_2cm"] == 0.0

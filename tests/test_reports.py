@@ -197,3 +197,22 @@ def test_rows_written_when_the_own_depth_was_called_method_report_the_same_numbe
     assert not any(k.startswith("depth_") and k != "depth_from" for k in r)
     board = leaderboard_frame(scene_frame([r])).set_index("method")
     assert board.loc["old", "abs_rel"] == pytest.approx(0.10) and board.loc["old", "completeness"] == pytest.approx(0.3)
+
+
+def test_the_precision_recall_legend_sits_off_the_data(tmp_path, monkeypatch):
+    import reports.plots as plots
+
+    boxes, real = {}, plots._save
+
+    def grab(fig, path):
+        fig.canvas.draw()
+        ax = fig.axes[0]
+        boxes["axes"], boxes["legend"] = ax.get_window_extent(), ax.get_legend().get_window_extent()
+        return real(fig, path)
+
+    monkeypatch.setattr(plots, "_save", grab)
+    rows = [row(m, s, prec=p, recall=r, fscore=0.5, depth_from="mesh")
+            for m, p, r in (("a", 0.1, 0.1), ("b", 0.9, 0.95), ("c", 0.2, 0.9)) for s in ("s0", "s1")]
+    assert plots.precision_recall_plot(scene_frame(rows), tmp_path) is not None
+    assert boxes["legend"].x0 >= boxes["axes"].x1  # right of the axes: no point can lie under it
+    assert plots.threshold_plot(scene_frame(rows), tmp_path) is None  # no threshold curve in these rows

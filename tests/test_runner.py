@@ -141,6 +141,20 @@ def test_peak_memory_sees_an_allocation():
     assert 150 < mem.peak_mb < 400
 
 
+def test_peak_memory_sees_a_block_allocated_after_a_larger_one_was_freed():
+    """400 MB of small heap blocks freed (a live block above them keeps the heap from
+    shrinking, so the pages stay resident), then 100 MB allocated and freed at once: RSS
+    growth over the start (the former measure) saw about 1 MB; the high-water mark after
+    the freed memory is handed back sees the 100 MB."""
+    chunks = [bytearray(4000) for _ in range(100_000)]
+    pin = bytearray(4000)  # noqa: F841 - holds the top of the heap
+    del chunks
+    with PeakMemory() as mem:
+        block = [bytearray(4000) for _ in range(25_000)]
+        del block
+    assert 80 < mem.peak_mb < 140, mem.how
+
+
 # ---------------------------------------------------------------- cheap in-memory runs
 
 
@@ -241,18 +255,64 @@ def test_a_method_raising_on_one_scene_is_recorded_and_the_run_goes_on(tiny, tmp
     assert (again.ran, again.skipped, again.failed) == (1, 2, 0)
 
 
-def test_an_empty_mesh_is_a_failed_scene_with_zero_fscore(tiny, tmp_path):
-    import trimesh
+class Empty(GTMesh):
+    """An empty mesh on room0, nothing at all on room1, no mesh (only depth) on room2."""
 
-    class Empty(GTMesh):
-        name = "empty"
+    name = "empty"
 
-        def reconstruct(self, scene, progress=False):
+    def reconstruct(self, scene, progress=False):
+        import trimesh
+
+        from methods.base import DepthPrediction
+
+        if scene.name == "room0":
             return Reconstruction(mesh=trimesh.Trimesh())
+        if scene.name == "room1":
+            return Reconstruction()
+        f = scene.frame(0)
+        return Reconstruction(depths={f.frame_id: DepthPrediction(f.depth.copy(), f.K_depth)})
 
-    rows = run_benchmark(tiny, [Empty()], tmp_path, EvalConfig(frame_stride=4), progress=False).rows
-    assert all(r["status"] == "failed" and r["error"] == "method returned an empty mesh" for r in rows)
-    assert all(r["fscore"] == 0.0 for r in rows)
+
+def test_an_empty_reconstruction_scores_zero_at_the_cap_and_counts_in_the_means(tiny, tmp_path):
+    summary = run_benchmark(tiny, [Empty(), GTMesh(fail_on={"room1"})], tmp_path, EvalConfig(frame_stride=4),
+                            progress=False)
+    rows = {(r["method"], r["scene"]): r for r in summary.rows}
+    empty = [rows["empty", s] for s in ("room0", "room1", "room2")]
+    assert [r["empty"] for r in empty] == ["empty mesh", "no output (no mesh, depth or TSDF)", "no mesh"]
+    for r in empty:  # ok rows: an empty reconstruction is a result, not a crash
+        assert r["status"] == "ok" and r["error"] == ""
+        assert (r["prec"], r["recall"], r["fscore"]) == (0.0, 0.0, 0.0)
+        assert r["acc"] == r["comp"] == 1.0  # the protocol's cap, so the mean stays finite
+        assert r["l1"] > 0.1 and r["l1_source"] in ("empty", "none")
+    assert empty[0]["mesh_completeness"] == empty[1]["mesh_completeness"] == 0.0
+    assert empty[2]["own_completeness"] > 0  # its one depth map still scores in 2D
+    crashed = rows["gt-mesh", "room1"]  # a crash: failed, with its reason, scored as empty
+    assert crashed["status"] == "failed" and crashed["error"].startswith("RuntimeError")
+    assert (crashed["fscore"], crashed["acc"], crashed["mesh_completeness"]) == (0.0, 1.0, 0.0)
+    assert summary.failed == 1
+    from reports.leaderboard import leaderboard_frame, markdown_tables, scene_frame
+
+    frame = leaderboard_frame(scene_frame(summary.rows)).set_index("method")
+    assert frame.loc["empty", "fscore"] == 0.0 and frame.loc["empty", "acc"] == 1.0
+    assert frame.loc["empty", "scenes"] == "3/3 (3 empty)" and bool(frame.loc["empty", "complete"])
+    ok_f = [rows["gt-mesh", s]["fscore"] for s in ("room0", "room2")]
+    assert frame.loc["gt-mesh", "fscore"] == pytest.approx((sum(ok_f) + 0.0) / 3)  # the crash counts as F = 0
+    md = markdown_tables(leaderboard_frame(scene_frame(summary.rows)))
+    line = next(x for x in md.splitlines() if x.startswith("| gt-mesh"))
+    assert "**" not in line and "2/3 †" in line  # a method that crashed is never bold
+    assert md.count("`depth from`:") == 1 and md.count("†: not every scene") == 1
+
+
+def test_the_cli_exits_0_when_every_scene_has_a_row_empty_ones_included(tiny, tmp_path, monkeypatch):
+    from bench.commands import run as run_cmd
+
+    monkeypatch.setattr(run_cmd, "select_methods", lambda *a, **k: ([Empty()], [], False))
+    monkeypatch.setattr("bench.datasets.open_dataset", lambda *a, **k: tiny)
+    assert main(["run", "--out", str(tmp_path), "--no-pictures", "--no-progress", "--eval-stride", "4"]) == 0
+    assert "## Empty reconstructions" in (tmp_path / "report.md").read_text()
+    monkeypatch.setattr(run_cmd, "select_methods", lambda *a, **k: ([GTMesh(fail_on={"room2"})], [], False))
+    assert main(["run", "--out", str(tmp_path / "b"), "--no-pictures", "--no-progress", "--eval-stride", "4"]) == 1
+    assert (tmp_path / "b" / "report.md").is_file()  # the report is still written
 
 
 class _EntryPoint:
@@ -334,7 +394,7 @@ def test_own_depth_is_resampled_to_the_gt_camera_and_scored_there(tmp_path):
     assert r["own_abs_rel"] == pytest.approx(0.03 / 2.03, rel=1e-4)  # supplement: over the prediction
     assert r["own_completeness"] == pytest.approx(4 / 5)  # the frame without a prediction scores as empty
     assert "predicted depth for 4 of 5" in r["notes"]
-    assert np.isnan(r.get("fscore", np.nan))  # no mesh: no 3D metrics
+    assert r["fscore"] == 0.0 and r["acc"] == 1.0 and r["empty"] == "no mesh"  # no mesh: scored as empty in 3D
     stored = read_depth_png(tmp_path / "shifted-depth" / "plane" / "depth" / "0.png")
     assert stored.shape == (60, 80) and np.allclose(stored, 2.03)
     atlas = run_benchmark(PlaneDataset(), [ShiftedDepth()], tmp_path / "a", EvalConfig(convention="atlas"),

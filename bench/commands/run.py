@@ -1,8 +1,7 @@
 """`reconbench run`: methods x scenes of one dataset -> OUT/<method>/<scene>/ and the leaderboard.
 
 With no arguments: every method that can run on the device, on the built-in synthetic
-test split (generated on first use). Exit code 0 when every scene succeeded, 1 when any
-scene failed (its row says why) or a requested method could not be loaded.
+test split (generated on first use). Exit status: EXIT_STATUS below (also in --help).
 """
 from __future__ import annotations
 
@@ -12,24 +11,26 @@ import warnings
 from pathlib import Path
 
 DEFAULT_OUT = "results"
+EXIT_STATUS = """exit status:
+  0  every scene of every method has a row, empty reconstructions included (an empty
+     mesh, no output, no point left: Prec = Recall = F-score = 0, Acc = Comp at the
+     protocol's 1 m cap, counted in the means)
+  1  a method crashed on a scene (a failed row with its reason, counted in the means as
+     empty, never ranked) or a method named in --methods could not run; the report is
+     still written
+  2  the run could not start (bad option, missing root, unwritable --out, ...)"""
 
 
 def add_arguments(p) -> None:
-    p.add_argument("--dataset", default="synthetic", choices=["synthetic", "scannet", "scannet-sens", "7scenes"])
-    p.add_argument("--root", default=None, help="dataset root (synthetic: generated under --data-dir when absent)")
-    p.add_argument("--split", default="test",
-                   help="split name, 'all' (every scene under --root) or scene-list file (default: test; scenes of "
-                        "it missing under --root are named in one warning and the present ones run)")
-    p.add_argument("--scenes", nargs="+", default=None, help="run only these scenes")
+    import argparse
+
+    p.formatter_class = argparse.RawDescriptionHelpFormatter
+    p.epilog = EXIT_STATUS
+    add_dataset_arguments(p)
     p.add_argument("--methods", default=None, help="comma-separated method names (default: every one that runs here)")
-    p.add_argument("--protocol", default="atlas", choices=["atlas", "culled"], help="3D metric protocol")
-    p.add_argument("--convention", default="supplement", choices=["supplement", "atlas"],
-                   help="AbsRel/SqRel over the prediction (supplement, as printed) or the GT (atlas)")
-    p.add_argument("--device", default="cpu", help="cpu, cuda or cuda:N")
+    add_eval_arguments(p)
     p.add_argument("--precision", default="auto", choices=("auto", "fp32", "bf16", "fp16"),
                    help="learned methods' inference: auto = bf16 where the CPU or GPU computes it fast, else fp32")
-    p.add_argument("--out", default=DEFAULT_OUT, help=f"results folder (default: {DEFAULT_OUT})")
-    p.add_argument("--quick", action="store_true", help="the quick synthetic benchmark (2 small scenes)")
     p.add_argument("--shard", default=None, help="K/N: run every N-th scene starting at the K-th (cluster job arrays)")
     p.add_argument("--checkpoint", default=None,
                    help="checkpoint of the one learned method named by --methods, or NAME=PATH pairs "
@@ -41,10 +42,38 @@ def add_arguments(p) -> None:
                    help="override a field of a method's config, e.g. --set planesweep-tsdf.stereo.num_planes=32; "
                         "METHOD is a name (volumefusion: all its variants) or name:variant "
                         "(volumefusion:conv3d.stage2.chunk_voxels=64); repeatable")
+    add_output_arguments(p)
+
+
+def add_dataset_arguments(p) -> None:
+    """The dataset and its frames (shared by run and score)."""
+    p.add_argument("--dataset", default="synthetic", choices=["synthetic", "scannet", "scannet-sens", "7scenes"])
+    p.add_argument("--root", default=None, help="dataset root (synthetic: generated under --data-dir when absent)")
+    p.add_argument("--split", default="test",
+                   help="split name, 'all' (every scene under --root) or scene-list file (default: test; scenes of "
+                        "it missing under --root are named in one warning and the present ones run)")
+    p.add_argument("--scenes", nargs="+", default=None, help="run only these scenes")
+    p.add_argument("--quick", action="store_true", help="the quick synthetic benchmark (2 small scenes)")
     p.add_argument("--stride", type=int, default=1, help="use every k-th frame of each recording")
     p.add_argument("--max-frames", type=int, default=None, help="at most this many frames per scene")
-    p.add_argument("--eval-stride", type=int, default=1, help="score every k-th frame in 2D (default: all)")
     p.add_argument("--data-dir", default=None, help="where the built-in synthetic benchmark is generated")
+
+
+def add_eval_arguments(p) -> None:
+    """How rows are scored (shared by run and score)."""
+    p.add_argument("--protocol", default="atlas", choices=["atlas", "culled"], help="3D metric protocol")
+    p.add_argument("--convention", default="supplement", choices=["supplement", "atlas"],
+                   help="AbsRel/SqRel over the prediction (supplement, as printed) or the GT (atlas)")
+    p.add_argument("--eval-stride", type=int, default=1, help="score every k-th frame in 2D (default: all)")
+    p.add_argument("--thresholds", default="1,2,5,10,20", type=_centimetres, metavar="CM,CM,...",
+                   help="the threshold curve: Prec, Recall, F-score at these distances in cm (default 1,2,5,10,20); "
+                        "the 5 cm columns stay the paper's")
+    p.add_argument("--device", default="cpu", help="cpu, cuda or cuda:N")
+
+
+def add_output_arguments(p) -> None:
+    """Where results go and what the report draws (shared by run and score)."""
+    p.add_argument("--out", default=DEFAULT_OUT, help=f"results folder (default: {DEFAULT_OUT})")
     p.add_argument("--renderer", default="raycast", choices=["raycast", "open3d"], help="mesh pictures")
     p.add_argument("--no-pictures", action="store_true", help="no mesh or depth pictures (tables and charts only)")
     p.add_argument("--no-progress", action="store_true", help="no progress bars")
@@ -193,17 +222,38 @@ def _registered() -> set[str]:
 
 
 def _run(args, names, shard, checkpoints, out: Path, configs, sets) -> tuple[int, Path, dict]:
-    from bench.datasets import DatasetWarning, open_dataset
-    from bench.evaluate import EvalConfig
-    from bench.runner import run_benchmark
-    from reports.page import write_report
-
-    eval_cfg = EvalConfig(protocol=args.protocol, convention=args.convention, frame_stride=args.eval_stride)
     methods, skipped, load_failed = select_methods(names, args.device, checkpoints, args.precision, configs, sets)
     for line in skipped:
         print(f"skipped {line}", file=sys.stderr)
     if not methods:
         raise ValueError("no method can run" + (" (why: the lines above)" if skipped else ": none registered"))
+    return run_and_report(args, methods, shard, out, skipped, load_failed)
+
+
+def _centimetres(text: str) -> tuple[float, ...]:
+    """--thresholds '1,2,5' (cm) -> (0.01, 0.02, 0.05) m."""
+    import argparse
+
+    try:
+        cm = [float(x) for x in text.split(",") if x.strip()]
+    except ValueError:
+        raise argparse.ArgumentTypeError(f"{text!r} is not a comma-separated list of centimetres") from None
+    if not cm or any(not (0 < c < 100) for c in cm):
+        raise argparse.ArgumentTypeError(f"{text!r}: thresholds must lie between 0 and 100 cm")
+    return tuple(c / 100 for c in cm)
+
+
+def eval_config(args):
+    from bench.evaluate import EvalConfig
+
+    return EvalConfig(protocol=args.protocol, convention=args.convention, frame_stride=args.eval_stride,
+                      thresholds=args.thresholds)
+
+
+def open_dataset_from(args):
+    """The dataset `args` name, its warnings as one line each."""
+    from bench.datasets import DatasetWarning, open_dataset
+
     extra = {}
     if args.dataset == "synthetic" and args.root is None:
         extra = {"quick": args.quick, "data_dir": args.data_dir}
@@ -218,10 +268,20 @@ def _run(args, names, shard, checkpoints, out: Path, configs, sets) -> tuple[int
             print(f"warning: {w.message}", file=sys.stderr)
         else:
             warnings.showwarning(w.message, w.category, w.filename, w.lineno)
+    return dataset
+
+
+def run_and_report(args, methods, shard, out: Path, skipped=(), load_failed: bool = False) -> tuple[int, Path, dict]:
+    """Run `methods` (built-in or bench.external) on the dataset `args` name; write the report."""
+    from bench.runner import run_benchmark
+    from reports.page import write_report
+
+    eval_cfg = eval_config(args)
+    dataset = open_dataset_from(args)
     print(f"{dataset.name}: {len(dataset.scene_names)} scenes; methods: {', '.join(m.display_name for m in methods)}"
           + (f"; shard {shard[0]}/{shard[1]}" if shard != (1, 1) else ""), file=sys.stderr)
     summary = run_benchmark(dataset, methods, out, eval_cfg, shard=shard, progress=not args.no_progress, device=args.device)
-    report = write_report(out, renderer=args.renderer, skipped=skipped, pictures=not args.no_pictures)
+    report = write_report(out, renderer=args.renderer, skipped=list(skipped), pictures=not args.no_pictures)
     report["dataset"] = dataset.name
     print(f"ran {summary.ran}, cached {summary.skipped}, failed {summary.failed}; results in {out}/ "
           f"(report.md, leaderboard.md, leaderboard.csv, scenes.csv, plots/)", file=sys.stderr)
