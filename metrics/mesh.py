@@ -35,14 +35,10 @@ import trimesh
 
 from geometry.mesh import is_empty_mesh, is_empty_surface, is_point_cloud
 from metrics.points import as_points, mutual_nearest_distances, sample_surface, voxel_down_sample
-from metrics.table import curve_keys, keys, point_values
+from metrics.table import empty_point_values, keys, point_values
 from metrics.visibility import check_cameras, trim_by_refusion, visible_mask
 
 MESH_KEYS = keys("3d")  # acc, comp, prec, recall, fscore, chamfer (metrics.table)
-
-
-def _empty_prediction(n_gt: int) -> dict:
-    return dict(acc=np.inf, comp=np.inf, prec=0.0, recall=0.0, fscore=0.0, chamfer=np.inf, n_pred=0, n_gt=n_gt)
 
 
 def point_metrics(pred_points, gt_points, threshold: float = 0.05, max_distance: float | None = None,
@@ -61,7 +57,7 @@ def point_metrics(pred_points, gt_points, threshold: float = 0.05, max_distance:
     if len(gt) == 0:
         raise ValueError("point_metrics: the ground truth has no points")
     if len(pred) == 0:
-        return dict(_empty_prediction(len(gt)), **{k: 0.0 for k in curve_keys(curve)})
+        return dict(empty_point_values(np.inf, curve), n_pred=0, n_gt=len(gt))
     # predicted -> GT: accuracy, precision; GT -> predicted: completeness, recall
     d_pred, d_gt = mutual_nearest_distances(pred, gt)
     if max_distance is not None:
@@ -112,9 +108,7 @@ def empty_scores(protocol="atlas", n_gt: int = 0, curve=()) -> dict:
     """The scores of an empty reconstruction under a protocol (a name or an instance):
     prec = recall = fscore = 0 (also on the threshold curve), acc = comp = chamfer at
     its empty_distance. A missing scene, a crash and an empty mesh all score this."""
-    cap = make_protocol(protocol).empty_distance
-    return dict(acc=cap, comp=cap, prec=0.0, recall=0.0, fscore=0.0, chamfer=cap, n_pred=0, n_gt=n_gt,
-                **{k: 0.0 for k in curve_keys(curve)})
+    return dict(empty_point_values(make_protocol(protocol).empty_distance, curve), n_pred=0, n_gt=n_gt)
 
 
 def make_protocol(protocol="atlas", **options):

@@ -128,6 +128,14 @@ def depth_values(z: np.ndarray, zp: np.ndarray, d: np.ndarray) -> dict:
     return {m.key: float(m.formula(z, zp, d)) for m in metrics_of("2d") if m.formula is not None}
 
 
+def empty_point_values(distance: float, curve=()) -> dict:
+    """Every 3D metric of an empty prediction: a distance (unit m) at `distance`, a share 0,
+    and the per-threshold ones 0 at `curve`."""
+    out = {m.key: (distance if m.unit == "m" else 0.0) for m in metrics_of("3d")}
+    out.update({k: 0.0 for k in curve_keys(curve)})
+    return out
+
+
 def point_values(d_pred: np.ndarray, d_gt: np.ndarray, threshold: float, curve=()) -> dict:
     """Every 3D formula over the two distance sets, plus the per-threshold ones at `curve`."""
     out = {m.key: m.formula(d_pred, d_gt, threshold) for m in metrics_of("3d")}

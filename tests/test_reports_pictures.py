@@ -41,10 +41,11 @@ def camera(hw=(60, 80)) -> dict:
             "cam_to_world": c2w.tolist(), "hw": list(hw)}
 
 
-def results(out):
+def results(out, external=()):
     """A results folder of one scene: the GT room, 'good' (the room without its ceiling,
     1 cm high) and 'floater' (the room plus a plate 50 cm above the floor), each with a
-    depth map, and the scene's preview."""
+    depth map, and the scene's preview; methods named in `external` have rows as
+    `reconbench score` writes them."""
     cam = camera()
     gt_depth = np.full(cam["hw"], 1.5, np.float32)
     prev = out / "previews" / "tiny" / "s0"
@@ -61,6 +62,8 @@ def results(out):
         row = dict(dataset="tiny", scene="s0", method=name, label=name, protocol="atlas", convention="supplement",
                    status="ok", error="", fscore=0.9 - 0.3 * i, own_abs_rel=0.01 + 0.05 * i, prec=0.9, recall=0.9,
                    depth_from="own", seconds=1.0, peak_mb=10.0)
+        if name in external:
+            row.update(label=f"{name} (external)", external=True, seconds=float("nan"), peak_mb=float("nan"))
         res.save_row(row, {"config_hash": "x", "eval": {"threshold": THRESHOLD}})
     return meshes
 
@@ -167,6 +170,7 @@ window.addEventListener("load", function () {
   var out = {images: imgs.length, broken: imgs.filter(function (i) { return !i.complete || i.naturalWidth === 0; })
                .map(function (i) { return i.getAttribute("src"); }),
              tables: document.querySelectorAll("table").length, sorted: sorted,
+             labels: Array.from(t.tBodies[0].rows).map(function (r) { return r.cells[0].textContent.trim(); }),
              raw: ["|---", "![", "**", "]("].filter(function (s) { return text.indexOf(s) >= 0; }),
              links: Array.from(document.querySelectorAll("a")).map(function (a) { return a.getAttribute("href"); })};
   var pre = document.createElement("pre"); pre.id = "check"; pre.textContent = JSON.stringify(out);
@@ -186,7 +190,7 @@ def _chromium(args, tmp_path):
 @pytest.mark.skipif(CHROMIUM is None, reason="chromium is not installed (Debian: apt-get install chromium)")
 def test_report_html_opens_in_chromium_with_its_tables_and_every_image(tmp_path):
     out = tmp_path / "results"
-    results(out)
+    results(out, external={"floater"})
     write_report(out)
     page = out / "report.html"
     check = out / "check.html"  # beside the page: the same relative image paths
@@ -196,6 +200,7 @@ def test_report_html_opens_in_chromium_with_its_tables_and_every_image(tmp_path)
     assert got["images"] >= 6 and got["broken"] == []  # charts, depth, top and camera figures
     assert got["tables"] >= 3 and got["raw"] == []
     assert got["sorted"] == sorted(got["sorted"])  # a click on F-score sorted the leaderboard
+    assert sorted(got["labels"]) == ["floater (external)", "good"]  # an outside result beside a built-in one
     assert "plots/s0/good.accuracy.ply" in got["links"] and "good/s0/mesh.ply" in got["links"]
     shot = tmp_path / "report.png"
     _chromium(["--window-size=1280,2400", f"--screenshot={shot}", page.as_uri()], tmp_path)
