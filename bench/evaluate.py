@@ -146,7 +146,8 @@ def check_reconstruction(recon, scene: Scene) -> str | None:
     Mesh: finite vertices, faces of 3 indices into them. Depths: a dict over frame ids
     the scene has, each an H x W map (at least MIN_DEPTH_SIDE a side) that is finite and
     non-negative, with a 3x3 K whose principal point lies in the map and whose field of
-    view is within MAX_FOV_RATIO of the scene's depth camera. TSDF: finite values, a
+    view is within MAX_FOV_RATIO of the scene's depth camera (depth maps all zero are
+    valid: an empty output, scored as empty by evaluate). TSDF: finite values, a
     positive voxel size, a weight of the same shape. depth_from: None, own or mesh
     ('method', its name before it had one word, is read as own).
     """
@@ -169,9 +170,6 @@ def check_reconstruction(recon, scene: Scene) -> str | None:
         why = _check_depth(fid, pred, scene)
         if why:
             return f"method returned garbage: {why}"
-    if depths and _is_empty(recon.mesh) and recon.depth_from != "mesh":
-        if not any((np.asarray(p.depth_m) > 0).any() for p in depths.values()):
-            return f"method returned {len(depths)} depth maps without one valid pixel (all zero) and no mesh"
     if recon.tsdf is not None:
         vol = recon.tsdf
         if not (np.isfinite(vol.voxel_size) and vol.voxel_size > 0) or not np.isfinite(vol.origin).all():
@@ -234,6 +232,8 @@ def evaluate(recon, scene: Scene, cfg: EvalConfig = EvalConfig(), device: str = 
         ev.empty = "no output (no mesh, depth or TSDF)"
     elif mesh is not None and not has_mesh:
         ev.empty = "empty mesh"
+    elif mesh is None and not any((np.asarray(p.depth_m) > 0).any() for p in recon.depths.values()):
+        ev.empty = f"no mesh and {len(recon.depths)} depth maps without one valid pixel"
     elif mesh is None:
         ev.empty = "no mesh"
 

@@ -8,6 +8,7 @@ Layouts accepted under DIR, for a scene `S` (its id, or the id with '/' as '__')
     DIR/S/mesh.ply                   the same, one folder per scene
     DIR/S/depth/<frame>.png|.npy|.npz    optional per-frame depth; with DIR = OUT/<method>, this
                                      is reconbench's own result layout (depth/<frame>.png, uint16 mm)
+    DIR/S/tsdf.npz                   optional TSDF (geometry.types.TSDFVolume.save): L1 from it
     DIR/<name>/S/...                 a whole reconbench results folder, with --name its method
 
 Depth maps: uint16 PNG in millimetres, .npy (H x W float metres) or .npz (its `depth`
@@ -38,7 +39,7 @@ import numpy as np
 
 from bench.datasets.base import safe_scene_name
 from methods.base import DepthPrediction, Method, Reconstruction
-from reports.layout import DEPTH_DIR, MESH_FILE, method_dir_name
+from reports.layout import DEPTH_DIR, MESH_FILE, TSDF_FILE, method_dir_name
 
 DEPTH_EXTS = (".png", ".npy", ".npz")
 POSE_DIRS = ("poses", "pose")
@@ -190,7 +191,23 @@ class ExternalResults(Method):
                 info["depth_unmatched"] = f"{unmatched} depth files name no frame of the scene (left out)"
         if self.align != "none" and surface is not None and len(surface.vertices) >= 3:
             surface, depths, info["align"] = self.aligned(scene, surface, surface_path, depths)
-        return Reconstruction(mesh=surface, depths=depths, info=info)
+        tsdf = self.read_tsdf(surface_path, depth_dir)
+        return Reconstruction(mesh=surface, depths=depths, tsdf=tsdf, info=info)
+
+    def read_tsdf(self, surface_path: Path | None, depth_dir: Path | None):
+        """S/tsdf.npz beside the mesh (reconbench's own layout), else None; not with --align
+        (a volume cannot be moved onto the GT grid)."""
+        from geometry.types import TSDFVolume
+
+        folder = depth_dir.parent if depth_dir is not None else (
+            surface_path.parent if surface_path is not None and surface_path.name == MESH_FILE else None)
+        path = folder / TSDF_FILE if folder is not None else None
+        if path is None or not path.is_file() or self.align != "none":
+            return None
+        try:
+            return TSDFVolume.load(path)
+        except Exception as e:  # noqa: BLE001 - numpy / zip errors: name the file
+            raise ValueError(f"{path}: cannot read a TSDF ({type(e).__name__}: {e})") from None
 
     def _poses(self, surface_path: Path, scene) -> dict:
         """frame id -> predicted cam_to_world (4 x 4) from S/poses/ or S/pose/ beside the surface."""

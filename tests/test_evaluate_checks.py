@@ -58,7 +58,6 @@ GARBAGE = {
     "one-nan-pixel": (lambda: Reconstruction(mesh=PLANE, depths=_one_nan_pixel()), r"frame '2' has 1 of 4800 pixels NaN"),
     "inf-depth": (lambda: Reconstruction(depths=_depths(np.inf)), r"pixels NaN or inf"),
     "negative-depth": (lambda: Reconstruction(depths=_depths(-2.0)), r"4800 negative pixels \(min -2 m\)"),
-    "zero-depth": (lambda: Reconstruction(depths=_depths(0.0)), r"4 depth maps without one valid pixel"),
     "unknown-frames": (lambda: Reconstruction(depths=_depths(ids=("0", "17", "frame-3"))),
                        r"depth for 2 frame ids scene plane does not have \('17', 'frame-3'"),
     "7x3-depth": (lambda: Reconstruction(depths=_depths(hw=(7, 3))), r"frame '0' is 7x3 \(HxW\)"),
@@ -95,6 +94,19 @@ def test_garbage_from_a_method_is_a_failed_row_that_says_why(kind, tmp_path):
     # nothing of it was scored: the row holds an empty reconstruction's scores (the missing policy)
     assert (row["fscore"], row["prec"], row["recall"], row["acc"], row["mesh_completeness"]) == (0.0, 0.0, 0.0, 1.0, 0.0)
     assert "own_rmse" not in row and "own_abs_rel" not in row and np.isnan(row["mesh_rmse"])
+
+
+def test_depth_maps_all_zero_and_no_mesh_are_an_empty_reconstruction_not_garbage(tmp_path):
+    class Zeros(Method):
+        name = "zeros"
+        description = "test method: every depth map 0"
+
+        def reconstruct(self, scene, progress=False):
+            return Reconstruction(depths=_depths(0.0))
+
+    row = run_benchmark(PlaneDataset(), [Zeros()], tmp_path, EvalConfig(), progress=False).rows[0]
+    assert row["status"] == "ok" and row["empty"] == "no mesh and 4 depth maps without one valid pixel"
+    assert (row["fscore"], row["acc"], row["own_completeness"]) == (0.0, 1.0, 0.0)
 
 
 def test_good_output_passes_the_checks():

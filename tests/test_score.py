@@ -44,7 +44,7 @@ class OwnDepth(Method):
         for f in scene:
             d = np.where(f.depth > 0, np.round((f.depth + 0.03) * 1000) / 1000, 0).astype(np.float32)
             depths[f.frame_id] = DepthPrediction(d, f.K_depth)
-        return Reconstruction(mesh=scene.mesh(), depths=depths)
+        return Reconstruction(mesh=scene.mesh(), depths=depths, tsdf=scene.gt_tsdf)
 
 
 @pytest.fixture(scope="module")
@@ -71,6 +71,7 @@ def test_a_built_in_methods_stored_output_scored_from_its_folder_gives_the_same_
         want = rows[r["scene"]]
         assert r["status"] == "ok" and r["external"] is True and r["label"] == "mine (external)"
         assert r["depth_from"] == want["depth_from"] == "own" and r["empty"] == ""
+        assert r["l1_source"] == want["l1_source"] == "tsdf"  # its tsdf.npz, read back
         a, b = _numbers(r), _numbers(want)
         assert set(a) == set(b)
         for k in b:
@@ -90,7 +91,7 @@ def test_meshes_named_by_scene_and_npy_depth_in_metres_score_the_same(rooms, bui
     got = run_benchmark(rooms, [ExternalResults(flat, "flat")], tmp_path / "o", CFG, progress=False).rows
     for r in got:
         want = rows[r["scene"]]
-        for k in ("fscore", "acc", "l1", "mesh_abs_rel", "own_abs_rel", "own_abs_diff", "own_completeness"):
+        for k in ("fscore", "acc", "mesh_abs_rel", "own_abs_rel", "own_abs_diff", "own_completeness"):
             assert r[k] == pytest.approx(want[k], abs=1e-6), k
         assert r["own_abs_diff"] == pytest.approx(0.03, abs=1e-3)
 
