@@ -216,3 +216,15 @@ def test_the_precision_recall_legend_sits_off_the_data(tmp_path, monkeypatch):
     assert plots.precision_recall_plot(scene_frame(rows), tmp_path) is not None
     assert boxes["legend"].x0 >= boxes["axes"].x1  # right of the axes: no point can lie under it
     assert plots.threshold_plot(scene_frame(rows), tmp_path) is None  # no threshold curve in these rows
+
+
+def test_a_failed_row_stored_before_the_missing_policy_counts_as_empty_in_the_means(tmp_path):
+    """An old metrics.json of a crash holds no scores: on read it gets an empty
+    reconstruction's (F 0, Acc at the 1 m cap), so the method's mean is over both scenes."""
+    store(tmp_path, [row("m", "s0", fscore=0.8, acc=0.02, depth_from="mesh"),
+                     row("m", "s1", status="failed", error="RuntimeError: boom")])
+    rows = {r["scene"]: r for r in load_rows(tmp_path)}
+    assert (rows["s1"]["fscore"], rows["s1"]["acc"], rows["s1"]["error"]) == (0.0, 1.0, "RuntimeError: boom")
+    board = leaderboard_frame(scene_frame(list(rows.values()))).set_index("method")
+    assert board.loc["m", "fscore"] == pytest.approx(0.4) and board.loc["m", "acc"] == pytest.approx(0.51)
+    assert board.loc["m", "scenes"] == "1/2" and not board.loc["m", "complete"]
