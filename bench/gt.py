@@ -32,9 +32,11 @@ def gt_fusion() -> FusionConfig:
     ignored, the training targets too; bounds from the 0.5 / 99.5 % quantiles of the depth
     points) with a 0.25 m margin around those quantiles: it holds the 4 cm truncation band
     (0.12 m) behind the outermost surfaces twice over, and the 0.5 % of points clipped by
-    the quantiles. Every voxel is kept (no weight filter) and the GT mesh of a dataset
-    without one is cut at the observed rims (no extension)."""
-    return FusionConfig(bounds_margin=0.25)
+    the quantiles. Every voxel is kept (no weight filter). The GT mesh of a dataset without
+    one continues its rims by one voxel, as the oracle (gt-tsdf) meshes the very same volume:
+    the GT TSDF is fused from exact depth; without it every surface stopped one cell before
+    its observed end and the oracle's precision on the 7-Scenes sample was .922 (.983 with it)."""
+    return FusionConfig(bounds_margin=0.25, mesh_extend=1)
 
 
 @dataclass

@@ -58,7 +58,6 @@ GARBAGE = {
     "one-nan-pixel": (lambda: Reconstruction(mesh=PLANE, depths=_one_nan_pixel()), r"frame '2' has 1 of 4800 pixels NaN"),
     "inf-depth": (lambda: Reconstruction(depths=_depths(np.inf)), r"pixels NaN or inf"),
     "negative-depth": (lambda: Reconstruction(depths=_depths(-2.0)), r"4800 negative pixels \(min -2 m\)"),
-    "zero-depth": (lambda: Reconstruction(depths=_depths(0.0)), r"4 depth maps without one valid pixel"),
     "unknown-frames": (lambda: Reconstruction(depths=_depths(ids=("0", "17", "frame-3"))),
                        r"depth for 2 frame ids scene plane does not have \('17', 'frame-3'"),
     "7x3-depth": (lambda: Reconstruction(depths=_depths(hw=(7, 3))), r"frame '0' is 7x3 \(HxW\)"),
@@ -92,8 +91,22 @@ def test_garbage_from_a_method_is_a_failed_row_that_says_why(kind, tmp_path):
     assert row["status"] == "failed"
     assert row["error"].startswith("method returned")
     assert __import__("re").search(GARBAGE[kind][1], row["error"]), row["error"]
-    for col in ("fscore", "depth_rmse", "depth_abs_rel", "mesh_rmse", "acc"):
-        assert col not in row  # nothing was scored
+    # nothing of it was scored: the row holds an empty reconstruction's scores (the missing policy)
+    assert (row["fscore"], row["prec"], row["recall"], row["acc"], row["mesh_completeness"]) == (0.0, 0.0, 0.0, 1.0, 0.0)
+    assert "own_rmse" not in row and "own_abs_rel" not in row and np.isnan(row["mesh_rmse"])
+
+
+def test_depth_maps_all_zero_and_no_mesh_are_an_empty_reconstruction_not_garbage(tmp_path):
+    class Zeros(Method):
+        name = "zeros"
+        description = "test method: every depth map 0"
+
+        def reconstruct(self, scene, progress=False):
+            return Reconstruction(depths=_depths(0.0))
+
+    row = run_benchmark(PlaneDataset(), [Zeros()], tmp_path, EvalConfig(), progress=False).rows[0]
+    assert row["status"] == "ok" and row["empty"] == "no mesh and 4 depth maps without one valid pixel"
+    assert (row["fscore"], row["acc"], row["own_completeness"]) == (0.0, 1.0, 0.0)
 
 
 def test_good_output_passes_the_checks():
@@ -145,4 +158,5 @@ def test_a_nan_mesh_plug_in_is_not_the_best_row_of_the_leaderboard(tmp_path, mon
     r = rows[rows["method"] == "nan-mesh"].iloc[0]
     assert r["status"] == "failed" and "non-finite coordinate" in r["error"]
     board = (out / "leaderboard.md").read_text()
-    assert "| nan-mesh | - | - |" in board
+    line = next(x for x in board.splitlines() if x.startswith("| nan-mesh |"))
+    assert line.startswith("| nan-mesh | - | 0.000 |") and "**" not in line and "0/1 †" in line  # scored as empty
