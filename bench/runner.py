@@ -24,7 +24,7 @@ from tqdm.auto import tqdm
 from bench.cache_key import cache_key, method_key, scene_fingerprint
 from bench.evaluate import EvalConfig, eval_frame_indices, evaluate
 from bench.memory import PeakMemory  # noqa: F401 - re-exported (bench.perf)
-from bench.datasets.base import safe_scene_name
+from bench.datasets.base import describe_frames, safe_scene_name
 from bench.results import SceneResult, gt_cache_dir, preview_is_current, read_json, save_preview
 from bench.scheduler import AUTO, shard_from_environment
 from reports.row import FAILED, OK, SceneRow
@@ -220,7 +220,8 @@ def run_benchmark(dataset, methods: list, out: str | os.PathLike, eval_cfg: Eval
     out = Path(out)
     out.mkdir(parents=True, exist_ok=True)
     names = list(dataset.scene_names)
-    row_extra = {"split_scenes": len(names), "shard": f"{shard[0]}/{shard[1]}"}
+    row_extra = {"split_scenes": len(names), "shard": f"{shard[0]}/{shard[1]}",
+                 "key_frames": describe_frames(getattr(dataset, "stride", 1), getattr(dataset, "key_frames", None))}
     mkeys = {id(m): method_key(m) for m in methods}
     summary = RunSummary()
     bar = tqdm(shard_scenes(names, shard), desc="scenes", unit="scene", disable=not progress)

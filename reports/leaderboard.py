@@ -29,7 +29,7 @@ SHARED_KEYS = ("shared_abs_rel", "shared_pixels", "shared_methods")
 CI_KEYS = keys(table="ci")  # the bootstrap interval goes with these
 BOOTSTRAP_SAMPLES = 2000
 CI_LEVEL = 0.95
-GROUP = ["dataset", "protocol", "convention"]
+GROUP = ["dataset", "key_frames", "protocol", "convention"]
 PARTIAL_MARK = "†"  # a method that did not run every scene of its table: not ranked
 
 
@@ -44,11 +44,11 @@ def scene_frame(rows: list[dict]) -> pd.DataFrame:
     df = pd.DataFrame(rows)
     if df.empty:
         return df
-    for col in ("dataset", "protocol", "convention", "status", "error", "empty", "depth_from", "label", "l1_source",
-                "shard"):
+    for col in ("dataset", "key_frames", "protocol", "convention", "status", "error", "empty", "depth_from", "label",
+                "l1_source", "shard"):
         if col not in df:
             df[col] = "" if col != "depth_from" else "none"
-    df[["dataset", "protocol", "convention"]] = df[["dataset", "protocol", "convention"]].fillna("")
+    df[GROUP] = df[GROUP].fillna("")
     depth_cols = [f"{p}{k}" for p in DEPTH_PREFIX.values() for k in BOARD_DEPTH_KEYS]
     numeric = [c[1] for c in COLUMNS if c[1] not in BOARD_DEPTH_KEYS] + depth_cols + list(SHARED_KEYS) + \
         list(keys("resource")) + ["split_scenes"]
@@ -92,7 +92,7 @@ def _depth_from(sources: pd.Series) -> str:
 
 
 def leaderboard_frame(df: pd.DataFrame) -> pd.DataFrame:
-    """One row per (dataset, protocol, convention, method): scene means of the paper's
+    """One row per (dataset, frame selection, protocol, convention, method): scene means of the paper's
     columns over ok scenes, seconds per scene (mean), peak memory (max), bootstrap CIs;
     `complete`: an ok row on every scene of the table (only those are ranked);
     `table_scenes` / `split_scenes`: scenes in the table / in the split the rows were run on;
@@ -103,8 +103,8 @@ def leaderboard_frame(df: pd.DataFrame) -> pd.DataFrame:
     split = df.groupby(GROUP, sort=True)["split_scenes"].max()
     for keys, g in df.groupby(GROUP + ["method"], sort=True):
         ok = g[g["status"] == "ok"]
-        n_table = int(table_scenes[tuple(keys[:3])])
-        n_split = split[tuple(keys[:3])]
+        n_table = int(table_scenes[tuple(keys[:len(GROUP)])])
+        n_split = split[tuple(keys[:len(GROUP)])]
         labels = ok["label"].dropna().unique() if len(ok) else g["label"].dropna().unique()
         r = dict(zip(GROUP + ["method"], keys))
         r["label"] = labels[0] if len(labels) == 1 else r["method"]
@@ -154,12 +154,12 @@ def _fmt(v: float, digits: int = 3) -> str:
 
 
 def markdown_tables(board: pd.DataFrame) -> str:
-    """Markdown: one table per (dataset, protocol, convention), titled by them, the best
+    """Markdown: one table per (dataset, frame selection, protocol, convention), titled by them, the best
     value of each column in bold, the source of the 2D columns in `depth from`."""
     parts = []
     any_partial = False
     for keys, g in board.groupby(GROUP, sort=True):
-        dataset, protocol, convention = keys
+        dataset, frames, protocol, convention = keys
         n_table = int(g["table_scenes"].max()) if "table_scenes" in g else 0
         n_split = int(g["split_scenes"].max()) if "split_scenes" in g else 0
         shards = sorted({s for v in g.get("shards", pd.Series(dtype=str)).fillna("") for s in str(v).split(",") if s})
@@ -168,7 +168,8 @@ def markdown_tables(board: pd.DataFrame) -> str:
             scope = (f" - **partial: {n_table} of the split's {n_split} scenes**"
                      + (f" (shard {', '.join(shards)})" if shards else "") + "; `reconbench report` merges the rest")
         parts.append(
-            f"**{md_cell(dataset or 'dataset ?')}** - mesh protocol `{protocol}`, depth convention `{convention}` "
+            f"**{md_cell(dataset or 'dataset ?')}**{f' ({md_cell(frames)})' if frames else ''} - mesh protocol "
+            f"`{protocol}`, depth convention `{convention}` "
             f"({'AbsRel/SqRel over the prediction, as printed in the supplement' if convention == 'supplement' else 'AbsRel/SqRel over the ground truth, as Atlas code'})"
             f"{scope}\n"
         )

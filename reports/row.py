@@ -27,6 +27,7 @@ class SceneRow:
     external: bool = False  # scored from a folder of outside results (`reconbench score`), not run here
     device: str = ""
     frames: int | None = None
+    key_frames: str = ""  # the frame selection every method of the run saw ("key frames 0.1 m / 15 deg", "all frames")
     split_scenes: int | None = None
     shard: str = "1/1"
     notes: str = ""

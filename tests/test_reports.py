@@ -228,3 +228,16 @@ def test_a_failed_row_stored_before_the_missing_policy_counts_as_empty_in_the_me
     board = leaderboard_frame(scene_frame(list(rows.values()))).set_index("method")
     assert board.loc["m", "fscore"] == pytest.approx(0.4) and board.loc["m", "acc"] == pytest.approx(0.51)
     assert board.loc["m", "scenes"] == "1/2" and not board.loc["m", "complete"]
+
+
+def test_rows_at_two_frame_selections_are_two_tables_titled_by_their_rule():
+    from reports.leaderboard import markdown_tables
+
+    rows = [row("m", s, fscore=0.5, depth_from="mesh", key_frames="key frames 0.1 m / 15 deg") for s in ("s0", "s1")]
+    rows += [row("m", s, fscore=0.3, depth_from="mesh", key_frames="all frames, stride 5") for s in ("s0", "s1")]
+    board = leaderboard_frame(scene_frame(rows))
+    assert sorted(board["fscore"]) == pytest.approx([0.3, 0.5])  # never averaged across selections
+    md = markdown_tables(board)
+    assert "**tiny** (key frames 0.1 m / 15 deg) - mesh protocol" in md and "**tiny** (all frames, stride 5)" in md
+    # rows stored before the rule was recorded keep their one table, untitled by it
+    assert "**tiny** - mesh protocol" in markdown_tables(leaderboard_frame(scene_frame(ROWS)))

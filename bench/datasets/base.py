@@ -46,6 +46,12 @@ def describe_key_frames(rule: KeyFrameRule | None) -> str:
     return "all frames" if rule is None else f"key frames {rule[0]:g} m / {rule[1]:g} deg"
 
 
+def describe_frames(stride: int, rule: KeyFrameRule | None) -> str:
+    """The whole frame selection as rows and table titles name it: "key frames 0.1 m / 15
+    deg", "all frames", with ", stride 5" when the stride is not 1."""
+    return describe_key_frames(rule) + (f", stride {stride}" if stride and stride > 1 else "")
+
+
 class DatasetWarning(UserWarning):
     """Something in a dataset was skipped (e.g. frames with a non-finite pose)."""
 
