@@ -26,6 +26,9 @@ CHECKPOINTS = sorted(p.name for p in CHECKPOINT_DIR.glob("*.pt"))
 # saved before them lacks them.
 CANNOT_MATTER = {"train.init"}
 INFERENCE_ONLY = ("stage1.neighbour_selection", "stage1.neighbour_rule.")
+# training fields added after the shipped checkpoints were trained, with the value that does
+# what their training did: a saved config without the field was trained so
+ADDED_SINCE = {"train.triplet_neighbours": "index"}
 
 
 def leaves(d, prefix=""):
@@ -51,7 +54,8 @@ def test_a_shipped_checkpoint_was_trained_with_what_its_recipe_produces(name, tm
     want = dict(leaves(translate_saved(saved)))
     got = dict(leaves(json.loads(json.dumps(produced))))
     differ = {k: (want.get(k), got.get(k)) for k in set(want) | set(got)
-              if want.get(k) != got.get(k) and not (k not in want and k.startswith(INFERENCE_ONLY))}
+              if want.get(k) != got.get(k)
+              and not (k not in want and (k.startswith(INFERENCE_ONLY) or ADDED_SINCE.get(k, want) == got.get(k)))}
     assert set(differ) <= CANNOT_MATTER, f"{name}: {differ}"
     if last.init_from:  # the one difference: where the stage before left its weights
         assert got["train.init"] == str(tmp_path / "out" / last.init_from / "best.pt")
