@@ -287,14 +287,14 @@ def open_dataset_from(args):
 
 def run_and_report(args, methods, shard, out: Path, skipped=(), load_failed: bool = False) -> tuple[int, Path, dict]:
     """Run `methods` (built-in or bench.external) on the dataset `args` name; write the report."""
-    from bench.datasets import describe_key_frames
+    from bench.datasets.base import describe_frames
     from bench.runner import run_benchmark
     from reports.page import write_report
 
     eval_cfg = eval_config(args)
     dataset = open_dataset_from(args)
-    print(f"{dataset.name}: {len(dataset.scene_names)} scenes, {describe_key_frames(dataset.key_frames)}"
-          f"{f' after stride {dataset.stride}' if dataset.stride > 1 else ''}; "
+    print(f"{dataset.name}: {len(dataset.scene_names)} scenes, "
+          f"{describe_frames(getattr(dataset, 'stride', 1), getattr(dataset, 'key_frames', None))}; "
           f"methods: {', '.join(m.display_name for m in methods)}"
           + (f"; shard {shard[0]}/{shard[1]}" if shard != (1, 1) else ""), file=sys.stderr)
     summary = run_benchmark(dataset, methods, out, eval_cfg, shard=shard, progress=not args.no_progress, device=args.device)
