@@ -230,8 +230,9 @@ def evaluate(recon, scene: Scene, cfg: EvalConfig = EvalConfig(), device: str = 
     # the one policy for what is missing: scored as an empty reconstruction, never dropped
     if mesh is None and not recon.depths and recon.tsdf is None:
         ev.empty = "no output (no mesh, depth or TSDF)"
-    elif mesh is not None and not has_mesh:
-        ev.empty = "empty mesh"
+    elif mesh is not None and not has_mesh:  # a method may say why (Reconstruction.info["empty_reason"])
+        reason = (recon.info or {}).get("empty_reason")
+        ev.empty = f"empty mesh: {reason}" if reason else "empty mesh"
     elif mesh is None and not any((np.asarray(p.depth_m) > 0).any() for p in recon.depths.values()):
         ev.empty = f"no mesh and {len(recon.depths)} depth maps without one valid pixel"
     elif mesh is None:

@@ -49,7 +49,8 @@ class Reconstruction:
     mesh: trimesh.Trimesh in world metres; depths: frame_id -> DepthPrediction;
     tsdf: TSDFVolume in Atlas's convention; label: how the row is named in a leaderboard
     when it differs from the method name (e.g. 'colmap (planesweep)'); info: free-form
-    facts worth recording (which stereo ran, how many points, warnings); depth_from: what
+    facts worth recording (which stereo ran, how many points, warnings; `empty_reason`: why
+    the mesh is empty, which an empty row then says); depth_from: what
     the leaderboard's 2D columns score, "own" (its depths) or "mesh" (depth rendered
     from its mesh; its depths are then still scored, as the row's own_* columns, e.g.
     VolumeFusion's stage-1 depth before fusion); None: its depths when it has any.

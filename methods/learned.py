@@ -16,6 +16,7 @@ from typing import Sequence
 import numpy as np
 import torch
 
+from geometry.mesh import is_empty_mesh
 from geometry.tsdf import tsdf_to_mesh
 from geometry.types import Scene, TSDFVolume
 from methods.base import Method, Reconstruction
@@ -123,4 +124,17 @@ def finish(grid: VoxelGrid, out: dict, info: dict, depths: dict | None = None) -
     "after fusion"); `depths` (VolumeFusion's stage-1 Z~, "before fusion") are scored beside."""
     vol = TSDFVolume(np.asarray(grid.origin), grid.voxel_size, out["tsdf"].numpy(), out["count"].numpy())
     info = {**info, "grid": list(grid.shape), "voxel_size": grid.voxel_size}
-    return Reconstruction(mesh=tsdf_to_mesh(vol), depths=depths or {}, tsdf=vol, info=info, depth_from="mesh")
+    mesh = tsdf_to_mesh(vol)
+    if is_empty_mesh(mesh):
+        info["empty_reason"] = why_no_surface(vol)
+    return Reconstruction(mesh=mesh, depths=depths or {}, tsdf=vol, info=info, depth_from="mesh")
+
+
+def why_no_surface(vol: TSDFVolume) -> str:
+    """Why marching cubes found no surface in a predicted TSDF: no observed voxel, or the
+    observed values never change sign (their range and share behind a surface)."""
+    seen = vol.tsdf[vol.observed]
+    if seen.size == 0:
+        return "no voxel of the grid was observed by any view"
+    return (f"the predicted TSDF never crosses 0: its {seen.size} observed voxels lie in "
+            f"[{float(seen.min()):.2f}, {float(seen.max()):.2f}], {float((seen > 0).mean()):.0%} of them > 0")
