@@ -92,7 +92,11 @@ class VolumeDataset(Dataset):
         self.seed = cfg.train.seed + seed_offset
         self.cached = None
         s2 = cfg.stage2
-        self.gt = [scene_gt_tsdf(s, s2.voxel_size, s2.trunc_voxels) for s in scenes]
+        fused = {}  # a scene listed twice (DataArgs.repeat) is fused once
+        for s in scenes:
+            if id(s) not in fused:
+                fused[id(s)] = scene_gt_tsdf(s, s2.voxel_size, s2.trunc_voxels)
+        self.gt = [fused[id(s)] for s in scenes]
         self.surface = []
         for gt, scene in zip(self.gt, scenes):
             idx = np.argwhere((np.abs(gt.tsdf) < 0.5) & gt.observed)
