@@ -12,6 +12,7 @@ holds only what differs from its dataclass's defaults: a value has one home.
 from __future__ import annotations
 
 import dataclasses
+import types
 import typing
 from importlib.resources import files
 from pathlib import Path
@@ -67,11 +68,16 @@ def _coerce(tp, value, where: str):
         if not isinstance(value, dict):
             raise ConfigError(f"{where}: expected a mapping, got {value!r}")
         return from_dict(tp, value, where)
-    if origin is typing.Union or str(origin) == "types.UnionType":
+    if origin is typing.Union or origin is types.UnionType:
         args = [a for a in typing.get_args(tp) if a is not type(None)]
         if value is None:
             return None
-        return _coerce(args[0], value, where)
+        for arg in args[:-1]:  # the first type the value fits
+            try:
+                return _coerce(arg, value, where)
+            except ConfigError:
+                pass
+        return _coerce(args[-1], value, where)
     if origin in (list, tuple):
         args = typing.get_args(tp)
         if not isinstance(value, (list, tuple)):

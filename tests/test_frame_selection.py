@@ -173,3 +173,33 @@ def test_pose_triplets_make_every_frame_a_reference_at_the_trained_baseline():
     sample = by_pose[5]
     base = torch.linalg.norm(sample["ref_to_src"][:, :3, 3], dim=-1)
     assert ((base > 0.05) & (base < 0.2)).all()
+
+
+def test_stage2_crops_give_each_reference_its_pose_neighbours_and_fuse_the_gt_from_every_frame():
+    from bench.gt import GTConfig, fuse_gt_tsdf
+    from bench.training.volume_data import VolumeDataset
+    from methods.config import load_config
+    from methods.volumefusion.config import VolumeFusionConfig
+
+    cfg = load_config(VolumeFusionConfig, "volumefusion/cpu.yaml",
+                      ["stage1.image_height=32", "stage1.image_width=48", "stage2.train_volume=[16,16,16]"])
+    scene = MemoryDataset().load_scene("room")
+    ds = VolumeDataset([scene], cfg, samples_per_scene=6)
+    assert ds.neighbours[0][5] == [11, 12] and ds.neighbours[0][20] == [18, 22]  # as inference: not 4, 6
+    refs_seen = []
+    for sample in ds:  # every reference with the neighbours inference gives it
+        refs = sample["refs"].tolist()
+        refs_seen += refs
+        for v, n in enumerate(refs):
+            np.testing.assert_array_equal(sample["cam_to_world"][v, 1:].numpy(), scene.poses[ds.neighbours[0][n]])
+    assert any(n < PAUSE for n in refs_seen)  # references in the pause among them
+    # key frames: the crops' GT is fused from every frame of the span, as the evaluation's
+    keyed = MemoryDataset()
+    keyed.key_frames = (0.1, 15.0)
+    key_scene = keyed.load_scene("room")
+    gt = VolumeDataset([key_scene], cfg, samples_per_scene=1).gt[0]
+    gt_cfg = GTConfig(voxel_sizes=(cfg.stage2.voxel_size,))
+    every = fuse_gt_tsdf(key_scene.reference, gt_cfg)[cfg.stage2.voxel_size]
+    keys_only = fuse_gt_tsdf(key_scene.subset(range(len(key_scene))), gt_cfg)[cfg.stage2.voxel_size]
+    np.testing.assert_array_equal(gt.weight, every.weight)
+    assert gt.weight.sum() > 2 * keys_only.weight.sum()  # 30 frames fused, not the 11 key frames

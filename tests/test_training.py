@@ -162,6 +162,22 @@ def test_train_init_warm_starts_the_run_and_is_recorded_in_its_config(tmp_path):
     assert all(torch.equal(after[k], v) for k, v in src.items())  # lr 0: still exactly the initial weights
 
 
+
+def test_train_init_applies_a_list_of_checkpoints_in_order_a_later_one_overwriting(tmp_path):
+    _train(tmp_path / "a", max_steps=1)
+    _train(tmp_path / "b", max_steps=1, extra=["train.seed=1"])  # other initial weights
+    a, b = (load_checkpoint(tmp_path / n / "last.pt")["model"] for n in "ab")
+    assert any(not torch.equal(a[k], b[k]) for k in a)
+    for order, want in (("a,b", b), ("b,a", a)):
+        paths = [str(tmp_path / n / "last.pt") for n in order.split(",")]
+        cfg = load_config(VolumeFusionConfig, "volumefusion/cpu.yaml", TINY + [f"train.init=[{paths[0]}, {paths[1]}]",
+                                                                              "train.lr=0"])
+        assert cfg.train.init == tuple(paths)
+        out = tmp_path / order.replace(",", "")
+        Trainer(get_task("volumefusion-stage1"), cfg, DATA, out, max_steps=1, progress=False).run()
+        after = load_checkpoint(out / "last.pt")["model"]
+        assert all(torch.equal(after[k], v) for k, v in want.items())  # lr 0: the last one's weights
+
 STAGE2_TINY = TINY + ["stage2.hourglass_stacks=1", "stage2.hourglass_channels=4", "stage2.train_volume=[16,16,16]",
                       "stage2.views_per_volume=2", "train.epochs=1"]
 

@@ -47,7 +47,10 @@ class DataArgs:
     synthetic benchmark's quick variant. mix: more sources (each a DataArgs, e.g. real
     sequences beside the synthetic rooms) whose train and val scenes join this one's;
     repeat: this source's training scenes appear this many times (a small real source
-    beside many synthetic rooms).
+    beside many synthetic rooms). key_frames: the frames kept, as `--key-frames` spells
+    them ("0.1,15", "all", "default" = the dataset's default; None = every frame): stage 2
+    and Atlas train on the key frames the benchmark gives them, their GT fused from every
+    frame (`Scene.reference`).
     """
 
     dataset: str = "synthetic"
@@ -60,6 +63,7 @@ class DataArgs:
     extra: dict = field(default_factory=dict)
     mix: list["DataArgs"] = field(default_factory=list)
     repeat: int = 1
+    key_frames: str | None = None
 
     @classmethod
     def from_mapping(cls, values: dict, where: str = "data") -> "DataArgs":

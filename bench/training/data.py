@@ -37,7 +37,7 @@ def open_scenes(data: DataArgs, split: str, hw: tuple[int, int]) -> list[Scene]:
         return [make_scene(seed=base + i, n_frames=frames, hw=hw) for i in range(n)]
     from bench.datasets import open_dataset  # the harness's readers
 
-    kwargs = {"split": split, "max_frames": data.max_frames or None}
+    kwargs = {"split": split, "max_frames": data.max_frames or None, "key_frames": data.key_frames}
     if data.root is not None:
         kwargs["root"] = data.root
     if data.data_dir is not None:

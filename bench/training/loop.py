@@ -73,6 +73,11 @@ def lr_at_step(cfg, epoch: int, step: int, total_steps: int) -> float:
     return t.lr_min + (t.lr - t.lr_min) * 0.5 * (1.0 + math.cos(math.pi * progress))
 
 
+def init_checkpoints(init: str | tuple[str, ...]) -> tuple[str, ...]:
+    """train.init as the checkpoints to load, in order (one path or a list)."""
+    return (init,) if isinstance(init, str) else tuple(init)
+
+
 def freeze_modules(model: torch.nn.Module, names) -> list[torch.nn.Module]:
     """Stop training the child modules `names` (their parameters keep their initial
     values: no gradient, not in the optimiser; autograd then skips their backward)."""
@@ -204,11 +209,11 @@ class Trainer:
         train_ds, val_ds = self.task.build_datasets(cfg, self.data)
         model = self.task.build_model(cfg)
         if cfg.train.init and not (self.resume and (self.out / "last.pt").exists()):
-            init = load_checkpoint(cfg.train.init, map_location="cpu")
-            n, prefix = load_matching_state(model, init["model"], cfg.train.init)
-            if self.rank == 0:
-                print(f"initialised {n} of {len(model.state_dict())} tensors from {cfg.train.init}"
-                      + (f" (as {prefix}*)" if prefix else ""))
+            for path in init_checkpoints(cfg.train.init):
+                n, prefix = load_matching_state(model, load_checkpoint(path, map_location="cpu")["model"], path)
+                if self.rank == 0:
+                    print(f"initialised {n} of {len(model.state_dict())} tensors from {path}"
+                          + (f" (as {prefix}*)" if prefix else ""))
         frozen = freeze_modules(model, cfg.train.freeze)
         model = model.to(self.device)
         optimizer = torch.optim.Adam([p for p in model.parameters() if p.requires_grad], lr=cfg.train.lr)

@@ -3,11 +3,13 @@ looking into it, each with its neighbours (supplement C: a 160 x 160 x 48 volume
 references + 30 neighbours per sample).
 
 GT TSDF: the scene's own `gt_tsdf` when GT preparation attached one, else the one the
-evaluation makes (bench.gt.fuse_gt_tsdf: Atlas's fusion of the GT depth up to 3 m) at the
-config's voxel size, so the target trained on is the one scored against. Crops are centred
-on a random surface voxel; voxels of a crop outside the GT volume are unobserved (1).
+evaluation makes (bench.gt.fuse_gt_tsdf: Atlas's fusion of the GT depth up to 3 m, from
+every frame of `Scene.reference` when the scene is a key-frame selection) at the config's
+voxel size, so the target trained on is the one scored against. Crops are centred on a
+random surface voxel; voxels of a crop outside the GT volume are unobserved (1).
 A frame looks into a crop when the crop's centre projects inside its image, in front of it
-and nearer than `Stage2Config.depth_max`; the references are spread evenly over those.
+and nearer than `Stage2Config.depth_max`; the references are spread evenly over those, each
+with the neighbours inference gives it (`stage1.scene_neighbours`: by pose, or by index).
 """
 from __future__ import annotations
 
@@ -21,7 +23,7 @@ from bench.gt import GTConfig, fuse_gt_tsdf
 from bench.training.data import stage1_sample
 from geometry.camera import invert_pose, project_points, scale_intrinsics
 from geometry.types import Scene, TSDFVolume
-from methods.volumefusion.stage1 import neighbour_indices
+from methods.volumefusion.stage1 import scene_neighbours
 
 
 def scene_gt_tsdf(scene: Scene, voxel_size: float, trunc_voxels: float) -> TSDFVolume:
@@ -32,7 +34,8 @@ def scene_gt_tsdf(scene: Scene, voxel_size: float, trunc_voxels: float) -> TSDFV
         return gt
     fusion = dataclasses.replace(GTConfig().fusion, trunc_voxels=trunc_voxels)
     cfg = GTConfig(voxel_sizes=(float(voxel_size),), fusion=fusion)
-    return fuse_gt_tsdf(scene, cfg)[float(voxel_size)]
+    source = scene.reference if scene.reference is not None else scene
+    return fuse_gt_tsdf(source, cfg)[float(voxel_size)]
 
 
 def crop_tsdf(gt: TSDFVolume, start: np.ndarray, shape: tuple[int, int, int]) -> np.ndarray:
@@ -92,11 +95,13 @@ class VolumeDataset(Dataset):
         self.seed = cfg.train.seed + seed_offset
         self.cached = None
         s2 = cfg.stage2
-        fused = {}  # a scene listed twice (DataArgs.repeat) is fused once
+        fused, nbrs = {}, {}  # a scene listed twice (DataArgs.repeat) is fused once
         for s in scenes:
             if id(s) not in fused:
                 fused[id(s)] = scene_gt_tsdf(s, s2.voxel_size, s2.trunc_voxels)
+                nbrs[id(s)] = scene_neighbours(s.poses, s.K_color, s.color_hw, cfg.stage1)
         self.gt = [fused[id(s)] for s in scenes]
+        self.neighbours = [nbrs[id(s)] for s in scenes]
         self.surface = []
         for gt, scene in zip(self.gt, scenes):
             idx = np.argwhere((np.abs(gt.tsdf) < 0.5) & gt.observed)
@@ -131,8 +136,7 @@ class VolumeDataset(Dataset):
         hw = (s1.image_height, s1.image_width)
         imgs, Ks, poses, depths = [], [], [], []
         for n in refs:
-            nbrs = neighbour_indices(n, len(scene), tuple(s1.neighbours))
-            ref, srcs = scene.frame(n), [scene.frame(j) for j in nbrs]
+            nbrs = self.neighbours[si][n]
             if self._cached(scene.name, n):  # the cache holds its outputs and GT depth: no decoding
                 h, w = hw[0] // s1.feature_stride, hw[1] // s1.feature_stride
                 imgs.append(torch.zeros(1 + len(nbrs), 3, *hw))

@@ -97,7 +97,9 @@ class TrainConfig:
     checkpoint_minutes: float = 5.0  # last.pt is also written mid-epoch at this interval (0 = epoch ends only)
     grad_clip: float = 0.0
     frames_per_scene: int = 0  # 0 = all frames
-    init: str = ""  # warm start: a checkpoint whose matching tensors initialise the model (e.g. stage 1); "" = none
+    # warm start: a checkpoint whose matching tensors initialise the model (e.g. stage 1), or a
+    # list of them applied in order (a later one overwrites: stage 2 of one, stage 1 of another); "" = none
+    init: str | tuple[str, ...] = ""
     freeze: tuple[str, ...] = ()  # child modules kept as initialised, e.g. [stage1] (ours: stage 2 on a fixed stage 1)
     # ours: stage-1 triplets: index (n + stage1.neighbours over key frames, the shipped models) |
     # pose (every frame, neighbours as inference chooses them: real sequences at any frame rate)
