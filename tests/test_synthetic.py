@@ -23,7 +23,7 @@ def test_same_seed_gives_identical_scenes_and_another_seed_does_not():
     assert not np.allclose(a.poses, c.poses)
 
 
-@pytest.mark.parametrize("kind", ["room", "lshape", "corridor"])
+@pytest.mark.parametrize("kind", ["room", "lshape", "corridor", "openplan"])  # openplan 11: a U with a partition
 def test_cameras_stay_inside_the_room_and_every_ray_hits_a_wall_from_inside(kind):
     r = scene_recipe(11, SMALL, kind)
     room = r.room

@@ -1,5 +1,5 @@
-"""Room layouts: the shell of a rectangular room, an L-shaped room or a corridor, and
-furniture made of boxes, with a walkable floor grid for the camera paths.
+"""Room layouts: the shell of a rectangular room, an L-shaped room, a corridor or a large
+open-plan room, and furniture made of boxes, with a walkable floor grid for the camera paths.
 
 World frame: metres, z up (gravity along -z), the floor at z = 0, as ScanNet's meshes.
 The shell is built from the floor plan (a rectilinear polygon, counter-clockwise): the
@@ -15,9 +15,10 @@ import numpy as np
 import trimesh
 from scipy import ndimage
 
-from bench.synthetic.textures import TextureBank, face_frames, make_texture_bank
+from bench.synthetic.textures import TextureBank, add_flat_paints, face_frames, make_texture_bank
 
-KINDS = ("room", "lshape", "corridor")
+KINDS = ("room", "lshape", "corridor", "openplan")
+RANDOM_KINDS = {"room": 0.45, "lshape": 0.35, "corridor": 0.2}  # make_room's draw when no kind is given
 
 
 @dataclass
@@ -119,6 +120,22 @@ def floor_plan(kind: str, rng: np.random.Generator) -> FloorPlan:
         ca, cb = a * rng.uniform(0.4, 0.6), b * rng.uniform(0.4, 0.6)  # the cut corner (ca..a, cb..b)
         poly = [(0, 0), (a, 0), (a, cb), (ca, cb), (ca, b), (0, b)]
         rects = [(0, 0, ca, cb), (ca, 0, a, cb), (0, cb, ca, b)]
+    elif kind == "openplan":
+        # a large room (views to 6-7 m): a plain rectangle, an L or a U; a partial dividing
+        # wall may stand in it (place_furniture)
+        a, b = rng.uniform(7.0, 10.0), rng.uniform(5.0, 8.0)
+        shape = rng.choice(["rect", "lshape", "ushape"])
+        if shape == "rect":
+            poly = [(0, 0), (a, 0), (a, b), (0, b)]
+            rects = [(0, 0, a, b)]
+        elif shape == "lshape":
+            ca, cb = a * rng.uniform(0.6, 0.75), b * rng.uniform(0.6, 0.75)  # a smaller cut than lshape's: still open
+            poly = [(0, 0), (a, 0), (a, cb), (ca, cb), (ca, b), (0, b)]
+            rects = [(0, 0, ca, cb), (ca, 0, a, cb), (0, cb, ca, b)]
+        else:
+            x0, x1, cb = a * rng.uniform(0.3, 0.4), a * rng.uniform(0.6, 0.7), b * rng.uniform(0.5, 0.7)  # notch x0..x1, cb..b
+            poly = [(0, 0), (a, 0), (a, b), (x1, b), (x1, cb), (x0, cb), (x0, b), (0, b)]
+            rects = [(0, 0, x0, cb), (x0, 0, x1, cb), (x1, 0, a, cb), (0, cb, x0, b), (x1, cb, a, b)]
     else:
         raise ValueError(f"unknown room kind {kind!r}; known: {', '.join(KINDS)}")
     return FloorPlan(kind, np.array(poly, dtype=np.float64), rects, h)
@@ -194,8 +211,26 @@ FURNITURE = {  # kind -> pieces that may stand in it (weights as listed)
     "room": ("table", "shelf", "bed", "cabinet", "armchair"),
     "lshape": ("table", "shelf", "bed", "cabinet", "armchair", "table"),
     "corridor": ("shelf", "cabinet"),
+    "openplan": ("table", "shelf", "bed", "cabinet", "armchair", "table", "armchair"),
 }
-N_PIECES = {"room": (3, 6), "lshape": (4, 8), "corridor": (1, 3)}
+N_PIECES = {"room": (3, 6), "lshape": (4, 8), "corridor": (1, 3), "openplan": (6, 12)}
+PARTITION_P = 0.6  # chance that an open-plan room has a partial dividing wall
+
+
+def _partition(plan: FloorPlan, rng: np.random.Generator) -> Piece:
+    """A partial dividing wall, floor to ceiling, standing out from a wall (at 30-70 % of
+    its length) across 35-55 % of the room."""
+    i = int(rng.integers(len(plan.polygon)))
+    p, q = plan.polygon[i], plan.polygon[(i + 1) % len(plan.polygon)]
+    d = q - p
+    length = np.linalg.norm(d)
+    inward = np.array([-d[1], d[0]]) / length
+    extent = np.ptp(plan.polygon @ inward)
+    thick = rng.uniform(0.1, 0.15)
+    box = (np.zeros(3), np.array([thick, rng.uniform(0.35, 0.55) * extent, plan.height]))
+    # 1 mm off the wall: its footprint stays inside the plan whatever the rounding
+    xy = p + d / length * rng.uniform(0.3, 0.7) * length + inward * 0.001
+    return Piece("partition", [box], float(np.arctan2(d[1], d[0])), xy)
 
 
 def _rasterize(corners: np.ndarray, origin: np.ndarray, cell: float, shape) -> np.ndarray:
@@ -232,7 +267,28 @@ def place_furniture(plan: FloorPlan, rng: np.random.Generator, cell: float, wall
         return w
 
     pieces: list[Piece] = []
-    want = int(rng.integers(*N_PIECES[plan.kind], endpoint=True))
+
+    def place(piece: Piece) -> bool:
+        """Add piece if it stays on the floor, clear of the others, and keeps the walkable floor whole."""
+        nonlocal occupied
+        cells = _rasterize(piece.footprint(), origin, cell, shape)
+        grown = ndimage.binary_dilation(cells, iterations=2)
+        if not inside_plan(plan, piece.footprint()).all() or (cells & ~floor).any() or (grown & occupied).any() or not cells.any():
+            return False
+        occ = occupied | cells
+        w = walkable(occ)
+        _, n = ndimage.label(w)
+        if n != 1 or w.sum() * cell**2 < 1.5:
+            return False  # the camera could no longer walk the whole room
+        occupied = occ
+        pieces.append(piece)
+        return True
+
+    if plan.kind == "openplan" and rng.random() < PARTITION_P:
+        for _ in range(8):
+            if place(_partition(plan, rng)):
+                break
+    want = len(pieces) + int(rng.integers(*N_PIECES[plan.kind], endpoint=True))
     options = FURNITURE[plan.kind]
     max_depth = 0.45 if plan.kind == "corridor" else 2.0
     for _ in range(want * 8):
@@ -257,18 +313,7 @@ def place_furniture(plan: FloorPlan, rng: np.random.Generator, cell: float, wall
             t = rng.uniform(0.05, length - width - 0.05)
             inward = np.array([-d[1], d[0]]) / length
             xy = p + d / length * t + inward * 0.02
-        piece = Piece(kind, boxes, float(yaw), np.asarray(xy, float))
-        cells = _rasterize(piece.footprint(), origin, cell, shape)
-        grown = ndimage.binary_dilation(cells, iterations=2)
-        if not inside_plan(plan, piece.footprint()).all() or (cells & ~floor).any() or (grown & occupied).any() or not cells.any():
-            continue
-        occ = occupied | cells
-        w = walkable(occ)
-        _, n = ndimage.label(w)
-        if n != 1 or w.sum() * cell**2 < 1.5:
-            continue  # the camera could no longer walk the whole room
-        occupied = occ
-        pieces.append(piece)
+        place(Piece(kind, boxes, float(yaw), np.asarray(xy, float)))
     return pieces, origin, floor, ~occupied, walkable(occupied)
 
 
@@ -292,19 +337,23 @@ def _surface_mesh(plan: FloorPlan, pieces: list[Piece]):
             verts.append(box.vertices)
             faces.append(box.faces + n)
             n += len(box.vertices)
-            surface += ["furniture"] * len(box.faces)
+            surface += ["wall" if piece.kind == "partition" else "furniture"] * len(box.faces)
             part += [k] * len(box.faces)
         k += 1
     return np.concatenate(verts), np.concatenate(faces), np.array(surface), np.array(part)
 
 
-def make_room(seed: int, kind: str | None = None, cell: float = 0.05, wall_clear: float = 0.6, furn_clear: float = 0.45) -> SyntheticRoom:
-    """A furnished room of `kind` (random among KINDS when None), deterministic from seed.
+def make_room(seed: int, kind: str | None = None, cell: float = 0.05, wall_clear: float = 0.6, furn_clear: float = 0.45,
+              low_texture: float = 0.0) -> SyntheticRoom:
+    """A furnished room of `kind` (random among RANDOM_KINDS when None), deterministic from seed.
 
-    wall_clear / furn_clear: the cameras' minimum distance (m) to walls / furniture."""
+    wall_clear / furn_clear: the cameras' minimum distance (m) to walls / furniture.
+    low_texture: probability that each material of the room (a texture its surfaces use)
+    is replaced by a flat paint of its own (textures.FLAT_NOISE), drawn from a separate
+    generator so that the room is otherwise unchanged."""
     rng = np.random.default_rng(seed)
     if kind is None:
-        kind = KINDS[int(rng.choice(len(KINDS), p=[0.45, 0.35, 0.2]))]
+        kind = list(RANDOM_KINDS)[int(rng.choice(len(RANDOM_KINDS), p=list(RANDOM_KINDS.values())))]
     plan = floor_plan(kind, rng)
     pieces, origin, floor, free, walkable = place_furniture(plan, rng, cell, wall_clear, furn_clear)
     bank = make_texture_bank(rng)
@@ -322,6 +371,13 @@ def make_room(seed: int, kind: str | None = None, cell: float = 0.05, wall_clear
     tex_side = np.array([per_surface[s] if s in ("floor", "ceiling") else int(rng.choice(choices[s])) for s in surf_of_side])
     wall_tex = per_surface["wall"]
     tex_side = np.where((surf_of_side == "wall") & (rng.random(len(uniq)) < 0.5), wall_tex, tex_side)
+    if low_texture > 0:
+        flat_rng = np.random.default_rng([seed, 5, 4])  # scene.py lists the scene's generators
+        used = np.unique(tex_side)
+        flat = used[flat_rng.random(len(used)) < low_texture]
+        lut = np.arange(len(bank.textures))
+        lut[flat] = add_flat_paints(bank, flat_rng, len(flat))
+        tex_side = lut[tex_side]
     face_u, face_v = face_frames(normals)
     light = dict(
         ambient=rng.uniform(0.3, 0.5),

@@ -67,18 +67,9 @@ def _rays(h: int, w: int, fx: float, fy: float, cx: float, cy: float) -> np.ndar
     return out
 
 
-def render_color(
-    room: SyntheticRoom,
-    hit: dict,
-    K: np.ndarray,
-    cam_to_world: np.ndarray,
-    exposure: float = 1.0,
-    noise_rng: np.random.Generator | None = None,
-    noise_sigma: float = 1.5 / 255,
-) -> np.ndarray:
-    """H x W x 3 uint8 colour from raw hits of MeshRenderer.cast at (K, cam_to_world).
-
-    Float32 and per-component arithmetic throughout: this is the generator's hot loop."""
+def _surface(room: SyntheticRoom, hit: dict, K: np.ndarray, cam_to_world: np.ndarray):
+    """Per pixel of raw hits (H*W rows): world point (3, float32), face attributes
+    (_face_table row), texture colour (3, in [0, 1]) and whether a surface was hit."""
     ids = hit["primitive_ids"]
     h, w = ids.shape
     valid = (ids >= 0).ravel()
@@ -91,6 +82,31 @@ def render_color(
     uu = pw[:, 0] * a[:, 0] + pw[:, 1] * a[:, 1] + pw[:, 2] * a[:, 2] + a[:, 6]
     vv = pw[:, 0] * a[:, 3] + pw[:, 1] * a[:, 4] + pw[:, 2] * a[:, 5] + a[:, 7]
     rgb = sample_atlas(room.bank.atlas, a[:, 12].astype(np.int64), uu, vv)
+    return pw, a, rgb, valid
+
+
+def render_albedo(room: SyntheticRoom, hit: dict, K: np.ndarray, cam_to_world: np.ndarray) -> np.ndarray:
+    """H x W float32 in [0, 1]: the grey level of the texture each ray hits, unlit (0 where
+    none is hit); what an active sensor's own light sees of a surface."""
+    h, w = hit["primitive_ids"].shape
+    _, _, rgb, valid = _surface(room, hit, K, cam_to_world)
+    return (rgb.mean(axis=1) * valid).reshape(h, w).astype(np.float32)
+
+
+def render_color(
+    room: SyntheticRoom,
+    hit: dict,
+    K: np.ndarray,
+    cam_to_world: np.ndarray,
+    exposure: float = 1.0,
+    noise_rng: np.random.Generator | None = None,
+    noise_sigma: float = 1.5 / 255,
+) -> np.ndarray:
+    """H x W x 3 uint8 colour from raw hits of MeshRenderer.cast at (K, cam_to_world).
+
+    Float32 and per-component arithmetic throughout: this is the generator's hot loop."""
+    h, w = hit["primitive_ids"].shape
+    pw, a, rgb, valid = _surface(room, hit, K, cam_to_world)
     light = a[:, 11] + _lamp(room, pw, a[:, 8:11])
     gain = (light * valid) * exposure * _vignette(h, w, float(K[0, 2]), float(K[1, 2]), float(room.light["vignette"])).ravel()
     color = rgb * (gain[:, None] * room.light["tint"].astype(np.float32))

@@ -1,10 +1,17 @@
 """One synthetic scene: a furnished room, a hand-held key-frame path, rendered frames and
 the GT mesh a scan would give. `make_scene` keeps it in memory (tests, examples); the
 writer (bench/synthetic/writer.py) puts it on disk in ScanNet's exported layout.
+
+Scene `seed` draws from generators of its own, one per purpose, so that turning one
+setting on changes nothing else: default_rng(seed) the room (layout.make_room),
+[seed, 1] the camera path, [seed, 2] the exposures, [seed, 3] the colour noise,
+[seed, 4, frame] the depth sensor's faults, [seed, 5, k] what the wider-data settings
+draw (`scene_draws`: k = 0 key translation, 1 key rotation, 2 camera, 3 depth model;
+4 the room's flat paints).
 """
 from __future__ import annotations
 
-from dataclasses import dataclass
+from dataclasses import dataclass, field
 from typing import Iterator
 
 import numpy as np
@@ -13,10 +20,10 @@ import trimesh
 from bench.synthetic.config import SyntheticConfig
 from bench.synthetic.gtmesh import keep_faces, observed_faces, tessellate
 from bench.synthetic.layout import SyntheticRoom, make_room
-from bench.synthetic.render import exposures, render_color
-from bench.synthetic.sensor import kinect_depth
+from bench.synthetic.render import exposures, render_albedo, render_color
+from bench.synthetic.sensor import DEPTH_MODELS, kinect_depth, tof_depth
 from bench.synthetic.trajectory import camera_path
-from geometry.camera import scale_intrinsics
+from geometry.camera import resize_image, scale_intrinsics
 from geometry.render import MeshRenderer
 from geometry.types import Frame, Scene
 
@@ -42,6 +49,8 @@ class SceneRecipe:
     depth_hw: tuple[int, int]
     exposure: np.ndarray       # (N,) per-frame gains
     cfg: SyntheticConfig
+    depth_model: str = "exact"  # one of sensor.DEPTH_MODELS
+    draws: dict = field(default_factory=dict)  # what the scene drew from the config's ranges (scene_draws)
 
     def __post_init__(self):
         self._fine: tuple[trimesh.Trimesh, np.ndarray] | None = None
@@ -55,7 +64,7 @@ class SceneRecipe:
 
     def frames(self) -> Iterator[tuple[int, np.ndarray, np.ndarray]]:
         """(index, colour H x W x 3 uint8, depth h x w float32 m) of every frame; depth
-        with Kinect-like noise and holes when the config asks (depth_noise, depth_holes).
+        exact or with a sensor's faults, as depth_model says.
 
         When the colour grid is the GT mesh's visibility grid, colour rays are cast on the
         fine mesh and its observed faces are recorded on the way (one cast serves both)."""
@@ -79,10 +88,14 @@ class SceneRecipe:
                 depth = np.where(hit["primitive_ids"] >= 0, hit["t_hit"], 0).astype(np.float32)
             else:
                 depth = coarse.depth(self.K_depth, T, self.depth_hw)
-            if self.cfg.depth_noise > 0 or self.cfg.depth_holes > 0:
-                # the sensor's own generator per frame: the colour noise stays as it was
-                sensor = np.random.default_rng([self.seed, 4, i])
+            # the sensor's own generator per frame: the colour noise stays as it was
+            sensor = np.random.default_rng([self.seed, 4, i])
+            if self.depth_model == "kinect":
                 depth = kinect_depth(depth, sensor, self.cfg.depth_noise, self.cfg.depth_holes)
+            elif self.depth_model == "tof":
+                # the texture's grey level stands in for the surface's infrared reflectance
+                albedo, _ = resize_image(render_albedo(self.room, hit, self.K_color, T), self.K_color, self.depth_hw)
+                depth = tof_depth(depth, sensor, albedo, self.cfg.tof)
             yield i, color, depth
         if record:
             self._seen = seen
@@ -99,16 +112,46 @@ class SceneRecipe:
         return keep_faces(fine, seen)
 
 
+def _log_uniform(rng: np.random.Generator, lo_hi: tuple[float, float]) -> float:
+    return float(np.exp(rng.uniform(np.log(lo_hi[0]), np.log(lo_hi[1]))))
+
+
+def scene_draws(seed: int, cfg: SyntheticConfig) -> dict:
+    """What scene `seed` draws from the wider-data settings that are on (none at the
+    defaults): key_translation_m and key_rotation_deg (log-uniform in their ranges),
+    camera (a profile's name, uniformly), depth_model (by the depth_models probabilities)."""
+    rng = lambda k: np.random.default_rng([seed, 5, k])  # noqa: E731
+    out = {}
+    if cfg.key_translation_range_m:
+        out["key_translation_m"] = _log_uniform(rng(0), cfg.key_translation_range_m)
+    if cfg.key_rotation_range_deg:
+        out["key_rotation_deg"] = _log_uniform(rng(1), cfg.key_rotation_range_deg)
+    if cfg.cameras:
+        out["camera"] = cfg.cameras[int(rng(2).integers(len(cfg.cameras)))].name
+    if cfg.depth_models:
+        names = [m for m in DEPTH_MODELS if cfg.depth_models.get(m, 0) > 0]  # a fixed order: the draw never depends on the YAML's
+        p = np.array([cfg.depth_models[m] for m in names])
+        out["depth_model"] = names[int(rng(3).choice(len(names), p=p / p.sum()))]
+    return out
+
+
 def scene_recipe(seed: int, cfg: SyntheticConfig = SyntheticConfig(), kind: str | None = None, n_frames: int | None = None) -> SceneRecipe:
     """Room, camera path and intrinsics of scene `seed` (kind random when None)."""
-    room = make_room(seed, kind)
+    draws = scene_draws(seed, cfg)
+    room = make_room(seed, kind, low_texture=cfg.low_texture)
     n = cfg.frames if n_frames is None else n_frames
-    poses = camera_path(room, n, seed, cfg.key_translation_m, cfg.key_rotation_deg)
-    color_hw, depth_hw = tuple(cfg.color_hw), tuple(cfg.depth_hw)
-    K_color = default_intrinsics(color_hw, cfg.hfov_deg)
+    key_m, key_deg = draws.get("key_translation_m", cfg.key_translation_m), draws.get("key_rotation_deg", cfg.key_rotation_deg)
+    poses = camera_path(room, n, seed, key_m, key_deg)
+    if "camera" in draws:
+        camera = next(c for c in cfg.cameras if c.name == draws["camera"])
+        color_hw, depth_hw, hfov = camera.render_hw("color"), camera.render_hw("depth"), camera.hfov()
+    else:
+        color_hw, depth_hw, hfov = tuple(cfg.color_hw), tuple(cfg.depth_hw), cfg.hfov_deg
+    K_color = default_intrinsics(color_hw, hfov)
     K_depth = scale_intrinsics(K_color, color_hw, depth_hw)
     gains = exposures(n, np.random.default_rng([seed, 2]), cfg.exposure_spread)
-    return SceneRecipe(seed, room, poses, K_color, K_depth, color_hw, depth_hw, gains, cfg)
+    depth_model = draws.get("depth_model", "kinect" if cfg.depth_noise > 0 or cfg.depth_holes > 0 else "exact")
+    return SceneRecipe(seed, room, poses, K_color, K_depth, color_hw, depth_hw, gains, cfg, depth_model, draws)
 
 
 def make_scene(

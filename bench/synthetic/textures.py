@@ -68,10 +68,14 @@ def _tiles(rng: np.random.Generator, size: int) -> np.ndarray:
     return tile
 
 
-def _paint(rng: np.random.Generator, size: int) -> np.ndarray:
-    """Nearly textureless: a uniform colour with faint noise, as real painted walls."""
+PAINT_NOISE = 0.015  # the bank's paint: faint noise, as real painted walls have
+FLAT_NOISE = 0.002   # flat paint (SyntheticConfig.low_texture): half an 8-bit level, under the colour noise
+
+
+def _paint(rng: np.random.Generator, size: int, noise: float = PAINT_NOISE) -> np.ndarray:
+    """Nearly textureless: a uniform colour with faint noise of amplitude `noise`."""
     base = rng.uniform(0.5, 0.92, 3).astype(np.float32)
-    return np.clip(base + 0.015 * (_noise(rng, size, 3)[..., None] - 0.5), 0, 1)
+    return np.clip(base + noise * (_noise(rng, size, 3)[..., None] - 0.5), 0, 1)
 
 
 @dataclass
@@ -114,6 +118,16 @@ def make_texture_bank(rng: np.random.Generator) -> TextureBank:
         ceilings=paints,
         furniture=woods + colour + noises + [grey["coins"], grey["camera"]] + paints[:2],
     )
+
+
+def add_flat_paints(bank: TextureBank, rng: np.random.Generator, n: int) -> list[int]:
+    """Append n flat paints (uniform colours, FLAT_NOISE) to the bank; their indices."""
+    start = len(bank.textures)
+    flats = [_paint(rng, SIZE, FLAT_NOISE) for _ in range(n)]
+    if flats:
+        bank.textures += flats
+        bank.atlas = np.concatenate([bank.atlas, TextureBank(flats, [], [], [], []).atlas])
+    return list(range(start, start + n))
 
 
 def face_frames(normals: np.ndarray) -> tuple[np.ndarray, np.ndarray]:

@@ -30,7 +30,9 @@ import numpy as np
 from PIL import Image
 from tqdm import tqdm
 
-from bench.synthetic.config import LATER_FIELDS, SyntheticConfig, check_split, load_synthetic_config, scene_name, scene_seed
+from bench.synthetic.config import (
+    LATER_FIELDS, QUICK_CONFIG, SyntheticConfig, check_split, load_synthetic_config, scene_name, scene_seed,
+)
 from bench.synthetic.scene import scene_recipe
 from geometry.files import atomic_write_text
 
@@ -77,6 +79,8 @@ def _metadata(name: str, recipe) -> str:
         "sceneType": f"synthetic-{recipe.room.plan.kind}",
         "syntheticSeed": recipe.seed,
     }
+    for key, value in recipe.draws.items():  # the scene's own spacing, camera, depth model (scene_draws)
+        rows["synthetic" + "".join(part.title() for part in key.split("_"))] = f"{value:.6g}" if isinstance(value, float) else value
     return "".join(f"{k} = {v}\n" for k, v in rows.items())
 
 
@@ -229,17 +233,28 @@ def generate_split(
     return root
 
 
+def data_folder(config: str | Path | None = None) -> str:
+    """The folder under the data dir that a config's benchmark lives in: `synthetic` for
+    the defaults, `synthetic-<name>` for a config file (synthetic/quick.yaml:
+    synthetic-quick), so that data of two configs never mix."""
+    return "synthetic" if config is None else f"synthetic-{Path(config).stem}"
+
+
 def ensure_split(
-    split: str, data_dir: str | Path | None = None, quick: bool = False, progress: bool = True, workers: int | None = None
+    split: str, data_dir: str | Path | None = None, quick: bool = False, progress: bool = True, workers: int | None = None,
+    config: str | Path | None = None,
 ) -> Path:
-    """The root of the built-in synthetic benchmark (`<data_dir>/synthetic`, or
-    `<data_dir>/synthetic-quick`), generating `split` on first use (in `workers`
+    """The root of the built-in synthetic benchmark (`<data_dir>/synthetic`), of its quick
+    variant or of the benchmark a config file describes (a path or a shipped name such as
+    synthetic/wide.yaml; `data_folder`), generating `split` on first use (in `workers`
     processes, default one per core up to 4) and reusing it after. Data of an older
     generator version or config is regenerated."""
     check_split(split)
+    if quick and config is not None:
+        raise ValueError("ensure_split: give quick or config, not both")
     base = Path(data_dir).expanduser() if data_dir is not None else default_data_dir()
-    root = base / ("synthetic-quick" if quick else "synthetic")
-    cfg = load_synthetic_config(quick=quick)
+    root = base / data_folder(QUICK_CONFIG if quick else config)
+    cfg = load_synthetic_config(quick=quick) if config is None else load_synthetic_config(path=config)
     split_file = root / "splits" / f"{split}.txt"
     version = root / "VERSION"
     if split_file.exists() and version.exists() and version.read_text() == version_text(cfg):
