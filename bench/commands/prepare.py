@@ -9,6 +9,8 @@ def add_arguments(p) -> None:
     p.add_argument("--scenes", default=None, help="comma-separated scene names to select")
     p.add_argument("--data-dir", default=None, help="synthetic benchmark cache (default $RECONBENCH_DATA or ~/.cache/reconbench)")
     p.add_argument("--quick", action="store_true", help="synthetic: the quick benchmark")
+    p.add_argument("--synthetic-config", default=None, metavar="PATH",
+                   help="synthetic: the benchmark of this config (synthetic/wide.yaml: <data-dir>/synthetic-wide)")
     p.add_argument("--out", default="results", help="results folder; the GT cache is OUT/gt/<dataset>/<scene>/")
     p.add_argument("--cache-dir", default=None, help="GT cache folder (default OUT/gt/<dataset>)")
     p.add_argument("--device", default="cpu", help="fusion device (cpu, cuda, cuda:1)")
@@ -25,7 +27,9 @@ def main(args) -> int:
     from bench.gt import GTConfig, prepare_scene
     from reports.layout import gt_cache_dir
 
-    kwargs = {"quick": True} if args.quick and args.dataset == "synthetic" and args.root is None else {}
+    kwargs = {}
+    if args.dataset == "synthetic" and args.root is None:
+        kwargs = {"quick": args.quick, "config": args.synthetic_config}
     scenes = [s for s in args.scenes.split(",") if s] if args.scenes else None
     dataset = open_dataset(args.dataset, root=args.root, split=args.split, scenes=scenes, data_dir=args.data_dir, **kwargs)
     cache_dir = Path(args.cache_dir) if args.cache_dir else gt_cache_dir(args.out, args.dataset)

@@ -60,6 +60,9 @@ def add_dataset_arguments(p) -> None:
                         "present ones run)")
     p.add_argument("--scenes", nargs="+", default=None, help="run only these scenes")
     p.add_argument("--quick", action="store_true", help="the quick synthetic benchmark (2 small scenes)")
+    p.add_argument("--synthetic-config", default=None, metavar="PATH",
+                   help="the synthetic benchmark of this config (a path or a shipped name: synthetic/wide.yaml), "
+                        "generated into <data-dir>/synthetic-<name>")
     p.add_argument("--stride", type=int, default=1, help="use every k-th frame of each recording")
     p.add_argument("--key-frames", default=None, metavar="METRES,DEGREES|all",
                    help="keep a frame once the camera moved METRES or turned DEGREES since the last kept one, "
@@ -268,9 +271,9 @@ def open_dataset_from(args):
 
     extra = reader_options(args)
     if args.dataset == "synthetic" and args.root is None:
-        extra = {"quick": args.quick, "data_dir": args.data_dir}
-    elif args.quick:
-        print("--quick only changes the built-in synthetic benchmark; ignored", file=sys.stderr)
+        extra = {"quick": args.quick, "data_dir": args.data_dir, "config": args.synthetic_config}
+    elif args.quick or args.synthetic_config:
+        print("--quick and --synthetic-config only change the built-in synthetic benchmark; ignored", file=sys.stderr)
     with warnings.catch_warnings(record=True) as caught:  # a partly downloaded split: one line, not a traceback line
         warnings.simplefilter("always", DatasetWarning)
         split = args.split or default_split(args.dataset)

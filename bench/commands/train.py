@@ -27,6 +27,9 @@ def add_arguments(p) -> None:
     p.add_argument("--split-train", default="train")
     p.add_argument("--split-val", default="val")
     p.add_argument("--quick", action="store_true", help="synthetic: the small quick benchmark (synthetic-quick)")
+    p.add_argument("--synthetic-config", default=None, metavar="PATH",
+                   help="synthetic: the benchmark of this config (a path or a shipped name: synthetic/wide.yaml), "
+                        "generated into <data-dir>/synthetic-<name>")
     p.add_argument("--scenes", type=int, default=0, help="scenes per split (0 = all)")
     p.add_argument("--max-frames", type=int, default=0, help="frames per scene (0 = all)")
     p.add_argument("--out", required=True, help="output folder: last.pt, best.pt, log.csv, config.yaml, curves.png")
@@ -47,7 +50,7 @@ def _data_args(args, recipe_data: dict):
     from bench.training import DataArgs
 
     given = {"dataset": args.dataset, "root": args.root, "split_train": args.split_train, "split_val": args.split_val,
-             "scenes": args.scenes, "max_frames": args.max_frames}
+             "scenes": args.scenes, "max_frames": args.max_frames, "synthetic_config": args.synthetic_config}
     default = DataArgs()
     values = {k: (recipe_data.get(k, v) if v == getattr(default, k) else v) for k, v in given.items()}
     from_recipe = DataArgs.from_mapping({k: v for k, v in recipe_data.items() if k in ("mix", "repeat")})

@@ -1,6 +1,6 @@
 """Synthetic benchmark speed: generator frames per second and GT preparation seconds per scene.
 
-Writes `--scenes` scenes of the test split (default config, or --quick) into a temporary
+Writes `--scenes` scenes of the test split (default config, --quick or --config) into a temporary
 folder, as `reconbench synth` does, timing the generator per frame (rendering colour and
 depth, writing JPEG/PNG/pose files, the GT mesh's tessellation and visibility included),
 then runs GT preparation (TSDF fusion at 4, 8 and 16 cm) on each scene through the
@@ -17,6 +17,7 @@ def add_arguments(p) -> None:
     p.add_argument("--scenes", type=int, default=3, help="test scenes to generate (default 3: one of each kind)")
     p.add_argument("--frames", type=int, default=None, help="key frames per scene (default: the config's)")
     p.add_argument("--quick", action="store_true", help="the quick benchmark's config (small images)")
+    p.add_argument("--config", default=None, help="a synthetic config file (a path or a shipped name: synthetic/wide.yaml)")
     p.add_argument("--threads", type=int, default=None, help="torch/numpy threads (default: as set in the environment)")
     p.add_argument("--set", nargs="*", default=[], metavar="KEY=VALUE", help="synthetic config overrides")
     p.add_argument("--device", default="cpu", help="GT fusion device")
@@ -37,10 +38,11 @@ def main(args) -> int:
     overrides = list(args.set) + [f"test_scenes={args.scenes}"]
     if args.frames:
         overrides.append(f"frames={args.frames}")
-    cfg = load_synthetic_config(quick=args.quick, overrides=overrides)
-    print(f"config: {'quick' if args.quick else 'default'}; colour {cfg.color_hw[0]}x{cfg.color_hw[1]}, "
+    cfg = load_synthetic_config(quick=args.quick, path=args.config, overrides=overrides)
+    print(f"config: {args.config or ('quick' if args.quick else 'default')}; colour {cfg.color_hw[0]}x{cfg.color_hw[1]}, "
           f"depth {cfg.depth_hw[0]}x{cfg.depth_hw[1]}, GT ray grid {cfg.gt_ray_hw[0]}x{cfg.gt_ray_hw[1]}, "
-          f"{cfg.frames} frames/scene; {os.cpu_count()} CPUs, load {os.getloadavg()[0]:.1f}")
+          f"{cfg.frames} frames/scene{'; cameras per scene: ' + ', '.join(c.name for c in cfg.cameras) if cfg.cameras else ''}; "
+          f"{os.cpu_count()} CPUs, load {os.getloadavg()[0]:.1f}")
     with tempfile.TemporaryDirectory(prefix="reconbench-perf-") as tmp:
         root = Path(tmp)
         gen = []

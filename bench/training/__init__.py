@@ -44,7 +44,9 @@ class DataArgs:
     split_val: split names; data_dir: where generated synthetic data lives (None = the
     package default); scenes: how many scenes per split (0 = all); max_frames: frames per
     scene (0 = all); extra: free-form options of a task; "quick": True selects the
-    synthetic benchmark's quick variant. mix: more sources (each a DataArgs, e.g. real
+    synthetic benchmark's quick variant. synthetic_config: the generated synthetic
+    benchmark's config file in place of the defaults (a path or a shipped name such as
+    synthetic/wide.yaml; generated into its own folder, bench.synthetic.ensure_split). mix: more sources (each a DataArgs, e.g. real
     sequences beside the synthetic rooms) whose train and val scenes join this one's;
     repeat: this source's training scenes appear this many times (a small real source
     beside many synthetic rooms).
@@ -57,6 +59,7 @@ class DataArgs:
     data_dir: str | Path | None = None
     scenes: int = 0
     max_frames: int = 0
+    synthetic_config: str | None = None
     extra: dict = field(default_factory=dict)
     mix: list["DataArgs"] = field(default_factory=list)
     repeat: int = 1

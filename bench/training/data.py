@@ -44,6 +44,8 @@ def open_scenes(data: DataArgs, split: str, hw: tuple[int, int]) -> list[Scene]:
         kwargs["data_dir"] = data.data_dir
     if data.extra.get("quick"):  # the synthetic benchmark's small quick variant
         kwargs["quick"] = True
+    if data.synthetic_config is not None:
+        kwargs["config"] = data.synthetic_config
     ds = open_dataset(data.dataset, **kwargs)
     names = list(ds.scene_names)
     if data.scenes:

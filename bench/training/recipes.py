@@ -29,7 +29,7 @@ from methods.config import ConfigError, load_config, merge_config, read_config_f
 
 RECIPE_KEYS = {"task", "checkpoint", "extends", "config", "stages"}
 STAGE_KEYS = {"name", "base", "data", "init_from", "config"}
-DATA_KEYS = {"dataset", "root", "split_train", "split_val", "scenes", "max_frames", "mix", "repeat"}
+DATA_KEYS = {"dataset", "root", "split_train", "split_val", "scenes", "max_frames", "synthetic_config", "mix", "repeat"}
 
 
 @dataclass
