@@ -22,14 +22,16 @@ line's `--set`.
 """
 from __future__ import annotations
 
+import dataclasses
 from dataclasses import dataclass, field
 from pathlib import Path
 
+from bench.training import DataArgs
 from methods.config import ConfigError, load_config, merge_config, read_config_file, resolve_config_path
 
 RECIPE_KEYS = {"task", "checkpoint", "extends", "config", "stages"}
 STAGE_KEYS = {"name", "base", "data", "init_from", "config"}
-DATA_KEYS = {"dataset", "root", "split_train", "split_val", "scenes", "max_frames", "synthetic_config", "mix", "repeat"}
+DATA_KEYS = {f.name for f in dataclasses.fields(DataArgs)} - {"extra"}  # a stage's `data`: DataArgs' fields
 
 
 @dataclass
