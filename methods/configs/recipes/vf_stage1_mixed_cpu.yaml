@@ -3,7 +3,7 @@
 # depth; holes are unknown to both losses), triplets chosen by pose (every frame a
 # reference, neighbours at the trained 0.1 m) so a 30 Hz sequence gives trained baselines.
 # Validation: the synthetic val rooms plus the held-out redkitchen block (frames 0-199).
-#   reconbench train --config runs/vf_stage1_mixed/recipe.yaml --out runs/vf_stage1_mixed --threads 1 --resume
+#   reconbench train --config recipes/vf_stage1_mixed_cpu.yaml --out runs/vf_stage1_mixed --threads 1
 task: volumefusion-stage1
 checkpoint: vf_stage1_mixed_cpu.pt
 stages:
