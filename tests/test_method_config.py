@@ -124,7 +124,7 @@ def test_the_shipped_yaml_files_hold_only_what_differs_from_the_defaults():
     from bench.synthetic.config import SyntheticConfig
 
     classes = {"volumefusion/cpu.yaml": VolumeFusionConfig, "synthetic/quick.yaml": SyntheticConfig,
-               "synthetic/scannet-sizes.yaml": SyntheticConfig}
+               "synthetic/scannet-sizes.yaml": SyntheticConfig, "synthetic/wide.yaml": SyntheticConfig}
     # recipes (recipes/*.yaml) hold stages, not one config: tests/test_recipes.py
     assert {n for n in shipped_config_names() if not n.startswith("recipes/")} == set(classes) | {"volumefusion/paper.yaml"}
 
@@ -138,7 +138,8 @@ def test_the_shipped_yaml_files_hold_only_what_differs_from_the_defaults():
     for name, cls in classes.items():
         defaults = dict(leaves(dataclasses.asdict(cls())))
         restated = [k for k, v in leaves(yaml.safe_load(shipped_configs().joinpath(name).read_text()))
-                    if (list(defaults[k]) if isinstance(defaults[k], tuple) else defaults[k]) == v]
+                    if k in defaults  # a key inside a mapping field (depth_models.tof) is no default's
+                    and (list(defaults[k]) if isinstance(defaults[k], tuple) else defaults[k]) == v]
         assert not restated, f"{name} restates defaults: {restated}"
 
 
