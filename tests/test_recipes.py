@@ -144,3 +144,19 @@ def test_max_steps_smokes_every_stage_and_a_stage_without_the_one_before_is_a_cl
     assert main(args + ["--stage", "finetune", "--out", str(tmp_path / "fresh")]) == 2
     assert f"starts from {tmp_path / 'fresh' / 's192x256' / 'best.pt'}, which is absent: run stage s192x256 first" in \
         " ".join(capsys.readouterr().err.split())
+
+
+def test_every_data_key_of_a_recipe_stage_reaches_the_run_the_command_line_winning():
+    import argparse
+
+    from bench.commands.train import _data_args, add_arguments
+
+    p = argparse.ArgumentParser()
+    add_arguments(p)
+    stage = {"dataset": "7scenes", "scenes": 3, "key_frames": "0.1,15", "repeat": 2,
+             "mix": [{"dataset": "synthetic", "scenes": 4}]}
+    data = _data_args(p.parse_args(["--out", "x"]), stage)
+    assert (data.dataset, data.scenes, data.key_frames, data.repeat) == ("7scenes", 3, "0.1,15", 2)
+    assert [(m.dataset, m.scenes) for m in data.mix] == [("synthetic", 4)]
+    assert _data_args(p.parse_args(["--out", "x", "--scenes", "5", "--quick"]), stage).scenes == 5
+    assert _data_args(p.parse_args(["--out", "x", "--quick"]), stage).extra == {"quick": True}

@@ -50,12 +50,14 @@ def _data_args(args, recipe_data: dict):
     from bench.training import DataArgs
 
     given = {"dataset": args.dataset, "root": args.root, "split_train": args.split_train, "split_val": args.split_val,
-             "scenes": args.scenes, "max_frames": args.max_frames, "synthetic_config": args.synthetic_config}
+             "scenes": args.scenes, "max_frames": args.max_frames, "synthetic_config": args.synthetic_config,
+             "data_dir": args.data_dir}
     default = DataArgs()
     values = {k: (recipe_data.get(k, v) if v == getattr(default, k) else v) for k, v in given.items()}
-    from_recipe = DataArgs.from_mapping({k: v for k, v in recipe_data.items() if k in ("mix", "repeat")})
-    return DataArgs(**values, data_dir=args.data_dir, extra={"quick": True} if args.quick else {},
-                    mix=from_recipe.mix, repeat=from_recipe.repeat)
+    only_recipe = {k: v for k, v in recipe_data.items() if k not in given}  # mix, repeat, key_frames
+    data = DataArgs.from_mapping({**only_recipe, **values})
+    data.extra = {"quick": True} if args.quick else {}
+    return data
 
 
 def main(args) -> int:
