@@ -103,35 +103,40 @@ class SyntheticRoom:
         return ij
 
 
+def _rectangle(a: float, b: float):
+    """An a x b rectangle's polygon and its one floor tile."""
+    return [(0, 0), (a, 0), (a, b), (0, b)], [(0, 0, a, b)]
+
+
+def _l_shape(a: float, b: float, ca: float, cb: float):
+    """An a x b rectangle less its corner (ca..a, cb..b): polygon and floor tiles."""
+    return [(0, 0), (a, 0), (a, cb), (ca, cb), (ca, b), (0, b)], [(0, 0, ca, cb), (ca, 0, a, cb), (0, cb, ca, b)]
+
+
 def floor_plan(kind: str, rng: np.random.Generator) -> FloorPlan:
     """A floor plan of the given kind with random dimensions."""
     h = rng.uniform(2.4, 3.0)
     if kind == "room":
         a, b = rng.uniform(3.0, 6.5), rng.uniform(3.0, 6.0)
-        poly = [(0, 0), (a, 0), (a, b), (0, b)]
-        rects = [(0, 0, a, b)]
+        poly, rects = _rectangle(a, b)
     elif kind == "corridor":
         length, width = rng.uniform(6.0, 10.0), rng.uniform(1.7, 2.4)
         a, b = (length, width) if rng.random() < 0.5 else (width, length)
-        poly = [(0, 0), (a, 0), (a, b), (0, b)]
-        rects = [(0, 0, a, b)]
+        poly, rects = _rectangle(a, b)
     elif kind == "lshape":
         a, b = rng.uniform(5.0, 8.0), rng.uniform(4.5, 7.0)
         ca, cb = a * rng.uniform(0.4, 0.6), b * rng.uniform(0.4, 0.6)  # the cut corner (ca..a, cb..b)
-        poly = [(0, 0), (a, 0), (a, cb), (ca, cb), (ca, b), (0, b)]
-        rects = [(0, 0, ca, cb), (ca, 0, a, cb), (0, cb, ca, b)]
+        poly, rects = _l_shape(a, b, ca, cb)
     elif kind == "openplan":
         # a large room (views to 6-7 m): a plain rectangle, an L or a U; a partial dividing
         # wall may stand in it (place_furniture)
         a, b = rng.uniform(7.0, 10.0), rng.uniform(5.0, 8.0)
         shape = rng.choice(["rect", "lshape", "ushape"])
         if shape == "rect":
-            poly = [(0, 0), (a, 0), (a, b), (0, b)]
-            rects = [(0, 0, a, b)]
+            poly, rects = _rectangle(a, b)
         elif shape == "lshape":
             ca, cb = a * rng.uniform(0.6, 0.75), b * rng.uniform(0.6, 0.75)  # a smaller cut than lshape's: still open
-            poly = [(0, 0), (a, 0), (a, cb), (ca, cb), (ca, b), (0, b)]
-            rects = [(0, 0, ca, cb), (ca, 0, a, cb), (0, cb, ca, b)]
+            poly, rects = _l_shape(a, b, ca, cb)
         else:
             x0, x1, cb = a * rng.uniform(0.3, 0.4), a * rng.uniform(0.6, 0.7), b * rng.uniform(0.5, 0.7)  # notch x0..x1, cb..b
             poly = [(0, 0), (a, 0), (a, b), (x1, b), (x1, cb), (x0, cb), (x0, b), (0, b)]
