@@ -89,3 +89,22 @@ def test_docs_harness_lists_every_option_of_run():
     table = table.split("\n\n", 2)[1]
     listed = set(re.findall(r"`(--[a-z-]+)", table))
     assert options - listed == set(), f"docs/harness.md's options table lacks {sorted(options - listed)}"
+
+
+def test_every_command_and_perf_target_prints_its_help():
+    """argparse %-formats help strings: a docstring with "10 %" broke `reconbench perf --help`."""
+    import argparse
+
+    from bench.cli import build_parser
+
+    def parsers(p):
+        yield p
+        for a in p._actions:
+            if isinstance(a, argparse._SubParsersAction):
+                for q in a.choices.values():
+                    yield from parsers(q)
+
+    seen = list(parsers(build_parser()))
+    assert any(p.prog.endswith("perf parallax") for p in seen)
+    for p in seen:
+        assert p.prog in p.format_help()

@@ -24,7 +24,8 @@ def add_arguments(p) -> None:
     sub = p.add_subparsers(dest="target", metavar="TARGET")
     for name, module in TARGETS.items():
         mod = importlib.import_module(module)
-        q = sub.add_parser(name, help=(mod.__doc__ or "").strip().splitlines()[0])
+        summary = (mod.__doc__ or "").strip().splitlines()[0]
+        q = sub.add_parser(name, help=summary.replace("%", "%%"))  # argparse formats help with %
         mod.add_arguments(q)
         q.set_defaults(_perf=mod)
 
