@@ -100,6 +100,40 @@ class Scene:
             reference=self.reference,
         )
 
+    def transformed(self, T: np.ndarray) -> "Scene":
+        """The same scene in another world frame: `T` (4 x 4 rigid, old world -> new) applied
+        to every pose, frame and GT mesh (and to the reference); `meta["world_up"]`, when
+        set, rotated with it. An attached GT TSDF is dropped: a rotated grid is no longer
+        axis-aligned (GT preparation fuses a new one)."""
+        T = np.asarray(T, dtype=np.float64)
+        load_frame, load_gt_mesh = self.load_frame, self.load_gt_mesh
+
+        def moved_frame(frame_id: str) -> Frame:
+            f = load_frame(frame_id)
+            return Frame(f.frame_id, f.color, f.depth, f.K_color, f.K_depth, T @ f.cam_to_world)
+
+        def moved_mesh(mesh):
+            return None if mesh is None else mesh.copy().apply_transform(T)
+
+        meta = dict(self.meta)
+        if meta.get("world_up") is not None:
+            meta["world_up"] = (T[:3, :3] @ np.asarray(meta["world_up"], np.float64)).tolist()
+        return Scene(
+            name=self.name,
+            frame_ids=list(self.frame_ids),
+            load_frame=moved_frame,
+            poses=T[None] @ self.poses,
+            depth_hw=self.depth_hw,
+            color_hw=self.color_hw,
+            K_depth=self.K_depth,
+            K_color=self.K_color,
+            gt_mesh=moved_mesh(self.gt_mesh),
+            gt_tsdf=None,
+            load_gt_mesh=None if load_gt_mesh is None else (lambda: moved_mesh(load_gt_mesh())),
+            meta=meta,
+            reference=None if self.reference is None else self.reference.transformed(T),
+        )
+
 
 @dataclass
 class TSDFVolume:

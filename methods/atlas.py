@@ -20,7 +20,7 @@ import torch.nn as nn
 from geometry.camera import scale_K_torch
 from geometry.types import Scene
 from methods.base import Reconstruction
-from methods.learned import LearnedMethod, default_checkpoint, finish, load_views, scene_chunks
+from methods.learned import LearnedMethod, default_checkpoint, finish, load_views, reconstruct_upright, scene_chunks
 from methods.precision import autocast, geometry_dtype
 from methods.volumefusion.config import Stage1Config, Stage2Config, TrainConfig, saved_config
 from methods.volumefusion.features import FeatureExtractor
@@ -145,6 +145,9 @@ class Atlas(LearnedMethod):
         return net.to(self.device).eval()
 
     def reconstruct(self, scene: Scene, progress: bool = False) -> Reconstruction:
+        return reconstruct_upright(scene, lambda s: self._reconstruct(s, progress))  # trained z-up
+
+    def _reconstruct(self, scene: Scene, progress: bool) -> Reconstruction:
         cfg = self.config
         net = self.build()
         views = load_views(scene, cfg, self.device)

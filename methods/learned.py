@@ -130,6 +130,26 @@ def finish(grid: VoxelGrid, out: dict, info: dict, depths: dict | None = None) -
     return Reconstruction(mesh=mesh, depths=depths or {}, tsdf=vol, info=info, depth_from="mesh")
 
 
+def reconstruct_upright(scene: Scene, reconstruct) -> Reconstruction:
+    """`reconstruct(scene)` run in a z-up world (the one the volumetric networks were trained
+    in: geometry.upright), its mesh brought back to the scene's world. Where the scene's
+    world was not z-up, the returned TSDF is dropped (its grid is axis-aligned in the
+    upright world, not in the scene's; the evaluator then scores L1 from the mesh) and
+    info says by how much the world was turned."""
+    from geometry.upright import tilt_deg, upright_scene, world_up
+
+    upright, T = upright_scene(scene)
+    rec = reconstruct(upright)
+    if upright is scene:
+        return rec
+    back = np.linalg.inv(T)
+    if rec.mesh is not None:
+        rec.mesh = rec.mesh.copy().apply_transform(back)
+    rec.tsdf = None
+    rec.info = {**rec.info, "upright_turn_deg": round(tilt_deg(T), 2), "up_from": world_up(scene)[1]}
+    return rec
+
+
 def why_no_surface(vol: TSDFVolume) -> str:
     """Why marching cubes found no surface in a predicted TSDF: no observed voxel, or the
     observed values never change sign (their range and share behind a surface)."""

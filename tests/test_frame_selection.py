@@ -178,6 +178,7 @@ def test_pose_triplets_make_every_frame_a_reference_at_the_trained_baseline():
 def test_stage2_crops_give_each_reference_its_pose_neighbours_and_fuse_the_gt_from_every_frame():
     from bench.gt import GTConfig, fuse_gt_tsdf
     from bench.training.volume_data import VolumeDataset
+    from geometry.upright import upright_scene
     from methods.config import load_config
     from methods.volumefusion.config import VolumeFusionConfig
 
@@ -191,7 +192,9 @@ def test_stage2_crops_give_each_reference_its_pose_neighbours_and_fuse_the_gt_fr
         refs = sample["refs"].tolist()
         refs_seen += refs
         for v, n in enumerate(refs):
-            np.testing.assert_array_equal(sample["cam_to_world"][v, 1:].numpy(), scene.poses[ds.neighbours[0][n]])
+            # the poses of the upright world the crops are cut in (these cameras look along +z:
+            # gravity along +y, geometry.upright turns it)
+            np.testing.assert_array_equal(sample["cam_to_world"][v, 1:].numpy(), ds.scenes[0].poses[ds.neighbours[0][n]])
     assert any(n < PAUSE for n in refs_seen)  # references in the pause among them
     # key frames: the crops' GT is fused from every frame of the span, as the evaluation's
     keyed = MemoryDataset()
@@ -199,7 +202,8 @@ def test_stage2_crops_give_each_reference_its_pose_neighbours_and_fuse_the_gt_fr
     key_scene = keyed.load_scene("room")
     gt = VolumeDataset([key_scene], cfg, samples_per_scene=1).gt[0]
     gt_cfg = GTConfig(voxel_sizes=(cfg.stage2.voxel_size,))
-    every = fuse_gt_tsdf(key_scene.reference, gt_cfg)[cfg.stage2.voxel_size]
-    keys_only = fuse_gt_tsdf(key_scene.subset(range(len(key_scene))), gt_cfg)[cfg.stage2.voxel_size]
+    upright = upright_scene(key_scene)[0]  # the world the crops are cut in; its reference turned with it
+    every = fuse_gt_tsdf(upright.reference, gt_cfg)[cfg.stage2.voxel_size]
+    keys_only = fuse_gt_tsdf(upright.subset(range(len(upright))), gt_cfg)[cfg.stage2.voxel_size]
     np.testing.assert_array_equal(gt.weight, every.weight)
     assert gt.weight.sum() > 2 * keys_only.weight.sum()  # 30 frames fused, not the 11 key frames

@@ -61,8 +61,10 @@ def read_scannet_meta(path: Path) -> dict[str, str]:
 
 
 def meta_fields(meta: dict[str, str]) -> dict:
-    """The metadata worth passing on in Scene.meta (JSON-friendly)."""
-    out = {}
+    """The metadata worth passing on in Scene.meta (JSON-friendly). ScanNet's world is
+    gravity-aligned, z up (its reconstructions' frame; the axis alignment only turns it
+    about z), which the volumetric methods rely on (geometry.upright)."""
+    out = {"world_up": [0.0, 0.0, 1.0]}
     if "axisAlignment" in meta:
         vals = meta["axisAlignment"].split()
         if len(vals) == 16:

@@ -7,6 +7,7 @@ evaluation makes (bench.gt.fuse_gt_tsdf: Atlas's fusion of the GT depth up to 3 
 every frame of `Scene.reference` when the scene is a key-frame selection) at the config's
 voxel size, so the target trained on is the one scored against. Crops are centred on a
 random surface voxel; voxels of a crop outside the GT volume are unobserved (1).
+Scenes whose world is not z-up are first turned upright (geometry.upright), as inference does.
 A frame looks into a crop when the crop's centre projects inside its image, in front of it
 and nearer than `Stage2Config.depth_max`; the references are spread evenly over those, each
 with the neighbours inference gives it (`stage1.scene_neighbours`: by pose, or by index).
@@ -88,6 +89,9 @@ class VolumeDataset(Dataset):
 
     def __init__(self, scenes: list[Scene], cfg, samples_per_scene: int = 4, seed_offset: int = 0,
                  new_crops_each_epoch: bool = False):
+        # in a z-up world, as inference runs them (methods.learned.reconstruct_upright): crops,
+        # GT and PosedConv's camera rotations then mean what they mean on ScanNet
+        scenes = _upright_once(scenes)
         self.scenes, self.cfg = scenes, cfg
         self.new_crops_each_epoch = new_crops_each_epoch
         self.epoch = 0
@@ -164,6 +168,17 @@ class VolumeDataset(Dataset):
 
     def _cached(self, scene: str, n: int) -> bool:
         return self.cached is not None and self.cached((scene, int(n)))
+
+
+def _upright_once(scenes: list[Scene]) -> list[Scene]:
+    """Each scene in a z-up world (geometry.upright); a scene listed twice turned once."""
+    from geometry.upright import upright_scene
+
+    turned: dict[int, Scene] = {}
+    for s in scenes:
+        if id(s) not in turned:
+            turned[id(s)] = upright_scene(s)[0]
+    return [turned[id(s)] for s in scenes]
 
 
 def batch_grid(batch: dict):

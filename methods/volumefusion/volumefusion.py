@@ -23,7 +23,7 @@ import torch
 from geometry.types import Scene
 from methods.base import DepthPrediction, Reconstruction
 from methods.checkpoint import CheckpointError
-from methods.learned import LearnedMethod, Views, default_checkpoint, finish, load_views, scene_chunks
+from methods.learned import LearnedMethod, Views, default_checkpoint, finish, load_views, reconstruct_upright, scene_chunks
 from methods.precision import autocast
 from methods.volumefusion.config import Stage2Config, VolumeFusionConfig, saved_config
 from methods.volumefusion.stage1 import ARCH_FIELDS as STAGE1_FIELDS
@@ -134,8 +134,8 @@ class VolumeFusion(LearnedMethod):
         (`reconbench perf depth-use`) "gt" (the scene's GT depth) or "zeros" (none)."""
         if embed not in EMBEDDED_DEPTHS:
             raise ValueError(f"embed must be one of {EMBEDDED_DEPTHS}, got {embed!r}")
-        with autocast(self.device, self.precision):
-            return self._reconstruct(scene, progress, embed)
+        with autocast(self.device, self.precision):  # stage 2's grid and PosedConv learned a z-up world
+            return reconstruct_upright(scene, lambda s: self._reconstruct(s, progress, embed))
 
     def _reconstruct(self, scene: Scene, progress: bool, embed: str) -> Reconstruction:
         from methods.volumefusion.stage1 import scene_neighbours

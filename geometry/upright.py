@@ -1,0 +1,87 @@
+"""Which way is up in a scene's world frame, and the rotation that makes it +z.
+
+The volumetric methods (VolumeFusion's stage 2, Atlas) assume ScanNet's world: z up, the
+floor below. Many datasets do not have one: 7-Scenes and TUM poses live in the first
+camera's frame (gravity along about +y, redkitchen's world is 118 degrees from z-up), a
+capture app's in whatever its SLAM chose. A reader whose world is gravity-aligned says so
+in `Scene.meta["world_up"]`; for the others the up direction is estimated from the poses.
+
+The estimate: a hand-held or head-mounted camera is held level (small roll), so its x axis
+(OpenCV: right) is horizontal in every frame and up is the direction orthogonal to all of
+them: the eigenvector of the smallest eigenvalue of sum x x^T, signed to agree with the
+cameras' -y (image up). On redkitchen seq-01 it lies 1.9 degrees from the normal of the
+scene's horizontal surfaces; the cameras' mean -y, the other common estimate, 25.6 degrees
+(the camera looks down at the counter). When the cameras hardly turn (every x axis the
+same), the smallest two eigenvalues are alike and up is then the cameras' mean -y, made
+orthogonal to the dominant x axis.
+"""
+from __future__ import annotations
+
+import numpy as np
+
+Z_UP = np.array([0.0, 0.0, 1.0])
+# sum x x^T's second-smallest eigenvalue must exceed this multiple of the smallest for its
+# eigenvector to be the up direction; below it the cameras barely turned about the vertical
+AMBIGUOUS_EIGEN_RATIO = 4.0
+
+
+def estimate_up(cam_to_world: np.ndarray) -> np.ndarray:
+    """The world's up direction (unit 3-vector) from N x 4 x 4 camera poses (OpenCV axes)."""
+    poses = np.asarray(cam_to_world, dtype=np.float64)
+    if poses.ndim != 3 or poses.shape[1:] != (4, 4) or len(poses) == 0:
+        raise ValueError(f"estimate_up: poses must be N x 4 x 4 with N >= 1, got shape {poses.shape}")
+    right, image_up = poses[:, :3, 0], -poses[:, :3, 1].mean(axis=0)
+    values, vectors = np.linalg.eigh(right.T @ right)  # ascending
+    if values[1] > AMBIGUOUS_EIGEN_RATIO * max(values[0], 1e-12):
+        up = vectors[:, 0]
+    else:  # the cameras hardly turned: their image-up, orthogonal to their common x axis
+        x = vectors[:, 2]
+        up = image_up - (image_up @ x) * x
+        if np.linalg.norm(up) < 1e-9:
+            raise ValueError("estimate_up: the cameras' image-up is along their x axis; the poses are degenerate")
+    up = up / np.linalg.norm(up)
+    return -up if up @ image_up < 0 else up
+
+
+def rotation_to_z_up(up: np.ndarray) -> np.ndarray:
+    """4 x 4 rigid transform (a rotation about the origin) that takes the unit vector `up`
+    to +z by the smallest rotation (so a world already z-up stays as it is)."""
+    u = np.asarray(up, dtype=np.float64)
+    u = u / np.linalg.norm(u)
+    axis, cos = np.cross(u, Z_UP), float(u @ Z_UP)
+    sin = float(np.linalg.norm(axis))
+    T = np.eye(4)
+    if sin < 1e-12:
+        if cos < 0:  # upside down: half a turn about x
+            T[:3, :3] = np.diag([1.0, -1.0, -1.0])
+        return T
+    k = axis / sin
+    Kx = np.array([[0, -k[2], k[1]], [k[2], 0, -k[0]], [-k[1], k[0], 0]])
+    T[:3, :3] = np.eye(3) + sin * Kx + (1 - cos) * Kx @ Kx  # Rodrigues
+    return T
+
+
+def world_up(scene) -> tuple[np.ndarray, str]:
+    """The scene's up direction and where it came from ("dataset" or "estimated")."""
+    declared = scene.meta.get("world_up")
+    if declared is not None:
+        up = np.asarray(declared, dtype=np.float64)
+        if up.shape != (3,) or not np.isfinite(up).all() or np.linalg.norm(up) < 1e-9:
+            raise ValueError(f"scene {scene.name}: meta world_up must be a non-zero 3-vector, got {declared!r}")
+        return up / np.linalg.norm(up), "dataset"
+    return estimate_up(scene.poses), "estimated"
+
+
+def upright_scene(scene):
+    """(the scene in a z-up world, the 4 x 4 world -> upright transform). A scene whose
+    world is already z-up is returned as it is, with the identity."""
+    up, _ = world_up(scene)
+    T = rotation_to_z_up(up)
+    if np.allclose(T, np.eye(4)):
+        return scene, T
+    return scene.transformed(T), T
+
+
+def tilt_deg(T: np.ndarray) -> float:
+    """The angle of the rotation in a 4 x 4 transform, in degrees."""
+    return float(np.degrees(np.arccos(np.clip((np.trace(T[:3, :3]) - 1) / 2, -1.0, 1.0))))
