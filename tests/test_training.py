@@ -303,3 +303,31 @@ def test_a_mixed_source_joins_its_train_and_val_scenes_and_repeats_its_training_
     assert train[1] is train[3]  # repeated, not re-read
     with pytest.raises(ValueError, match="unknown data key"):
         DataArgs.from_mapping({"mix": [{"datasett": "x"}]})
+
+
+def test_a_metric_nan_on_some_samples_is_averaged_over_the_others_and_still_chooses_best_pt(tmp_path):
+    # a sample with no valid GT pixel (a far open-plan view, a time-of-flight frame with no
+    # return) has no AbsRel; one such sample made the whole epoch's AbsRel NaN and best.pt was never written
+    class SomeWithoutDepth:
+        def __init__(self, task):
+            self.task, self.calls = task, 0
+
+        def __getattr__(self, name):
+            return getattr(self.task, name)
+
+        def compute_loss(self, model, batch, cfg):
+            loss, parts = self.task.compute_loss(model, batch, cfg)
+            self.calls += 1
+            if self.calls % 2:
+                parts = {**parts, "abs_rel": math.nan}
+            else:
+                parts = {**parts, "abs_rel": 0.25}
+            return loss, parts
+
+    torch.set_num_threads(1)
+    cfg = load_config(VolumeFusionConfig, "volumefusion/cpu.yaml", TINY)
+    out = tmp_path / "run"
+    Trainer(SomeWithoutDepth(get_task("volumefusion-stage1")), cfg, DATA, out, progress=False).run()
+    row = _log(out)[-1]
+    assert float(row["val_abs_rel"]) == 0.25 and float(row["train_abs_rel"]) == 0.25
+    assert load_checkpoint(out / "best.pt")["best_val"] == 0.25

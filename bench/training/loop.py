@@ -99,6 +99,17 @@ def even_subset(dataset, n: int):
     return torch.utils.data.Subset(dataset, idx)
 
 
+def add_finite(sums: dict[str, float], counts: dict[str, float], values: dict[str, float]) -> None:
+    """Add one batch's values to running sums, each key counting only its finite values
+    (a depth metric is NaN for a sample with no valid GT pixel: a far open-plan view, a
+    time-of-flight frame with no return); every key is created either way, so that ranks
+    reduce the same keys."""
+    for k, v in values.items():
+        ok = math.isfinite(v)
+        sums[k] = sums.get(k, 0.0) + (v if ok else 0.0)
+        counts[k] = counts.get(k, 0.0) + (1.0 if ok else 0.0)
+
+
 def _to_device(batch, device):
     if isinstance(batch, dict):
         return {k: _to_device(v, device) for k, v in batch.items()}
@@ -141,12 +152,17 @@ class Trainer:
 
     def _reduce_mean(self, values: dict[str, float], count: float) -> tuple[dict[str, float], float]:
         """Sum of value*count and count over ranks -> global means."""
-        keys = sorted(values)
-        t = torch.tensor([values[k] * count for k in keys] + [count], dtype=torch.float64, device=self.device)
+        means, counts = self._reduce_sums({k: v * count for k, v in values.items()}, {k: count for k in values})
+        return means, (next(iter(counts.values())) if counts else 0.0)
+
+    def _reduce_sums(self, sums: dict[str, float], counts: dict[str, float]) -> tuple[dict[str, float], dict[str, float]]:
+        """Per-key sums and counts over ranks -> global means (NaN for a key nothing counted) and counts."""
+        keys = sorted(sums)
+        t = torch.tensor([sums[k] for k in keys] + [counts[k] for k in keys], dtype=torch.float64, device=self.device)
         if self.world > 1:
             dist.all_reduce(t)
-        n = float(t[-1])
-        return ({k: float(t[i]) / n if n > 0 else math.nan for i, k in enumerate(keys)}, n)
+        n = {k: float(t[len(keys) + i]) for i, k in enumerate(keys)}
+        return {k: float(t[i]) / n[k] if n[k] > 0 else math.nan for i, k in enumerate(keys)}, n
 
     def _loader(self, dataset, epoch: int, shuffle: bool, skip_batches: int = 0) -> tuple[DataLoader, int]:
         sampler = DistributedSampler(
@@ -264,6 +280,7 @@ class Trainer:
                 m.eval()
             lr = lr_at_step(cfg, epoch, step, total_steps)
             sums: dict[str, float] = {}
+            counts: dict[str, float] = {}
             count, seen = 0, 0
             t0 = time.perf_counter()
             bar = tqdm(loader, total=n_batches, initial=skip, desc=f"epoch {epoch + 1}/{cfg.train.epochs}",
@@ -291,8 +308,7 @@ class Trainer:
                 b += 1
                 n = int(next(iter(batch.values())).shape[0])
                 seen += n
-                for k, v in {"loss": float(loss.detach()), **parts}.items():
-                    sums[k] = sums.get(k, 0.0) + v
+                add_finite(sums, counts, {"loss": float(loss.detach()), **parts})
                 count += 1
                 bar.set_postfix(loss=f"{float(loss.detach()):.4f}", lr=f"{lr:.2e}")
                 if self.max_steps and step >= self.max_steps:
@@ -304,7 +320,7 @@ class Trainer:
                     last_save = time.monotonic()
             bar.close()
             seconds = time.perf_counter() - t0
-            train_means, _ = self._reduce_mean({k: v / max(count, 1) for k, v in sums.items()}, float(count))
+            train_means, _ = self._reduce_sums(sums, counts)
             _, total_seen = self._reduce_mean({"n": 1.0}, float(seen))  # samples of all ranks
             epoch_done = b >= n_batches
             val = self.validate(ema.module if ema is not None else net, val_ds, epoch)
@@ -354,15 +370,12 @@ class Trainer:
         net.eval()
         loader, n_batches = self._loader(dataset, epoch, shuffle=False)
         sums: dict[str, float] = {}
-        count = 0
+        counts: dict[str, float] = {}
         module = net.module if hasattr(net, "module") else net
         for batch in tqdm(loader, total=n_batches, desc="validation", unit="batch", disable=not self.progress,
                           leave=False):
             batch = _to_device(batch, self.device)
             with autocast(self.device, self.precision):
                 loss, parts = self.task.compute_loss(module, batch, self.cfg)
-            for k, v in {"loss": float(loss), **parts}.items():
-                sums[k] = sums.get(k, 0.0) + v
-            count += 1
-        means, _ = self._reduce_mean({k: v / max(count, 1) for k, v in sums.items()}, float(count))
-        return means
+            add_finite(sums, counts, {"loss": float(loss), **parts})
+        return self._reduce_sums(sums, counts)[0]
