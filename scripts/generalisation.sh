@@ -1,8 +1,9 @@
 #!/usr/bin/env bash
 # The generalisation table of docs/models.md (issue 22): every method with the shipped
-# (synthetic-only) checkpoints, and vf-stage1-tsdf also with its synthetic + real variant
-# (vf_stage1_mixed_cpu.pt), on data none of them trained on; plus F-score against key-frame
-# spacing on the same synthetic val rooms and camera paths.
+# (synthetic-only) checkpoints, and vf-stage1-tsdf and volumefusion also with their synthetic
+# + real variants (vf_stage1_mixed_cpu.pt, volumefusion_mixed_cpu.pt), on data none of them
+# trained on; plus F-score against key-frame spacing on the same synthetic val rooms and
+# camera paths.
 #
 #   bash scripts/generalisation.sh [OUT]            (default OUT: results/generalisation)
 #
@@ -20,7 +21,8 @@ REAL=${REAL:-../shared/data/7scenes-redkitchen}
 SPACING=${SPACING:-$OUT/data/spacing-val}
 SIZES=${SIZES:-$OUT/data/scannet-sizes}
 CK=methods/checkpoints
-MIXED="$CK/vf_stage1_mixed_cpu.pt"
+MIXED=(--methods vf-stage1-tsdf,volumefusion
+       --checkpoint "vf-stage1-tsdf=$CK/vf_stage1_mixed_cpu.pt,volumefusion=$CK/volumefusion_mixed_cpu.pt")
 run() { python3 -m bench run --no-pictures --no-progress "$@"; }
 
 [ -d "$SPACING/scans" ] || python3 -m bench synth --split val --scenes 2 --frames 160 \
@@ -37,12 +39,12 @@ for data in test sizes wide real real-dense; do
         real-dense) where=(--dataset 7scenes --root "$REAL" --split redkitchen-val --key-frames all --stride 10) ;;
     esac
     run "${where[@]}" --out "$OUT/$data/shipped"
-    run "${where[@]}" --methods vf-stage1-tsdf --checkpoint "$MIXED" --out "$OUT/$data/mixed"
+    run "${where[@]}" "${MIXED[@]}" --out "$OUT/$data/mixed"
 done
 
 # 2. F-score against key-frame spacing, every method, the same rooms and camera paths
 for spacing in 0.05 0.1 0.2 0.4; do
     run --dataset synthetic --root "$SPACING" --split val --key-frames "$spacing,15" --out "$OUT/spacing-$spacing/shipped"
-    run --dataset synthetic --root "$SPACING" --split val --key-frames "$spacing,15" --methods vf-stage1-tsdf \
-        --checkpoint "$MIXED" --out "$OUT/spacing-$spacing/mixed"
+    run --dataset synthetic --root "$SPACING" --split val --key-frames "$spacing,15" "${MIXED[@]}" \
+        --out "$OUT/spacing-$spacing/mixed"
 done

@@ -3,6 +3,9 @@
 # gives a real sequence: its key frames (0.1 m / 15 deg), the GT TSDF fused from the sensor
 # depth of every frame. Validation: the synthetic val rooms plus the held-out block 0-199.
 #   reconbench train --config runs/tried/atlas_mixed/recipe.yaml --out runs/atlas_mixed --threads 1 --resume
+# log.csv / curves.png: the first run (5 epochs, crops in 7-Scenes' tilted world frame);
+# log_upright.csv / curves_upright.png: the same with `--set train.epochs=3` once crops were
+# cut upright (geometry.upright). Neither shipped (docs/models.md, "Real training data").
 task: atlas
 checkpoint: atlas_mixed_cpu.pt
 stages:
