@@ -1,9 +1,9 @@
 """Which way is up in a scene's world frame, and the rotation that makes it +z.
 
 The volumetric methods (VolumeFusion's stage 2, Atlas) assume ScanNet's world: z up, the
-floor below. Many datasets do not have one: 7-Scenes and TUM poses live in the first
-camera's frame (gravity along about +y, redkitchen's world is 118 degrees from z-up), a
-capture app's in whatever its SLAM chose. A reader whose world is gravity-aligned says so
+floor below. Many datasets do not have one: 7-Scenes' poses live in its first camera's
+frame (gravity along about +y, redkitchen's world is 118 degrees from z-up), TUM's in its
+motion-capture system's, a capture app's in whatever its SLAM chose. A reader whose world is gravity-aligned says so
 in `Scene.meta["world_up"]`; for the others the up direction is estimated from the poses.
 
 The estimate: a hand-held or head-mounted camera is held level (small roll), so its x axis
