@@ -72,16 +72,11 @@ def world_up(scene) -> tuple[np.ndarray, str]:
     return estimate_up(scene.poses), "estimated"
 
 
-def upright_scene(scene):
-    """(the scene in a z-up world, the 4 x 4 world -> upright transform). A scene whose
-    world is already z-up is returned as it is, with the identity."""
-    up, _ = world_up(scene)
-    T = rotation_to_z_up(up)
+def upright_scene(scene, up: np.ndarray | None = None):
+    """(the scene in a z-up world, the 4 x 4 world -> upright transform), for `up` (default:
+    `world_up(scene)`). A scene whose world is already z-up is returned as it is, with the
+    identity."""
+    T = rotation_to_z_up(world_up(scene)[0] if up is None else up)
     if np.allclose(T, np.eye(4)):
         return scene, T
     return scene.transformed(T), T
-
-
-def tilt_deg(T: np.ndarray) -> float:
-    """The angle of the rotation in a 4 x 4 transform, in degrees."""
-    return float(np.degrees(np.arccos(np.clip((np.trace(T[:3, :3]) - 1) / 2, -1.0, 1.0))))

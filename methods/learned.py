@@ -136,9 +136,11 @@ def reconstruct_upright(scene: Scene, reconstruct) -> Reconstruction:
     world was not z-up, the returned TSDF is dropped (its grid is axis-aligned in the
     upright world, not in the scene's; the evaluator then scores L1 from the mesh) and
     info says by how much the world was turned."""
-    from geometry.upright import tilt_deg, upright_scene, world_up
+    from geometry.frame_selection import rotation_angle
+    from geometry.upright import upright_scene, world_up
 
-    upright, T = upright_scene(scene)
+    up, up_from = world_up(scene)
+    upright, T = upright_scene(scene, up)
     rec = reconstruct(upright)
     if upright is scene:
         return rec
@@ -146,7 +148,8 @@ def reconstruct_upright(scene: Scene, reconstruct) -> Reconstruction:
     if rec.mesh is not None:
         rec.mesh = rec.mesh.copy().apply_transform(back)
     rec.tsdf = None
-    rec.info = {**rec.info, "upright_turn_deg": round(tilt_deg(T), 2), "up_from": world_up(scene)[1]}
+    turn = float(np.degrees(rotation_angle(np.eye(3), T[:3, :3])))
+    rec.info = {**rec.info, "upright_turn_deg": round(turn, 2), "up_from": up_from}
     return rec
 
 

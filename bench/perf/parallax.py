@@ -30,6 +30,7 @@ def main(args) -> int:
 
     from bench.datasets import open_dataset
     from geometry.camera import backproject_depth, invert_pose, project_points, reproject_depth, scale_intrinsics
+    from geometry.frame_selection import rotation_angle
     from methods.config import load_config
     from methods.volumefusion.config import VolumeFusionConfig
 
@@ -61,7 +62,7 @@ def main(args) -> int:
                 per_nbr.append(np.linalg.norm(uv1 - uv0, axis=1))
                 rel = ref_to_src[:3, :3]
                 baselines.append(float(np.linalg.norm(ref_to_src[:3, 3])))
-                angles.append(float(np.degrees(np.arccos(np.clip((np.trace(rel) - 1) / 2, -1, 1)))))
+                angles.append(float(np.degrees(rotation_angle(np.eye(3), rel))))
             shifts.append(np.max(per_nbr, axis=0))
     if not shifts:
         print("no reference frame with both neighbours and GT depth")

@@ -24,6 +24,7 @@ from bench.gt import GTConfig, fuse_gt_tsdf
 from bench.training.data import stage1_sample
 from geometry.camera import invert_pose, project_points, scale_intrinsics
 from geometry.types import Scene, TSDFVolume
+from geometry.upright import upright_scene
 from methods.volumefusion.stage1 import scene_neighbours
 
 
@@ -89,25 +90,26 @@ class VolumeDataset(Dataset):
 
     def __init__(self, scenes: list[Scene], cfg, samples_per_scene: int = 4, seed_offset: int = 0,
                  new_crops_each_epoch: bool = False):
-        # in a z-up world, as inference runs them (methods.learned.reconstruct_upright): crops,
-        # GT and PosedConv's camera rotations then mean what they mean on ScanNet
-        scenes = _upright_once(scenes)
-        self.scenes, self.cfg = scenes, cfg
+        self.cfg = cfg
         self.new_crops_each_epoch = new_crops_each_epoch
         self.epoch = 0
         self.samples_per_scene = samples_per_scene
         self.seed = cfg.train.seed + seed_offset
         self.cached = None
         s2 = cfg.stage2
-        fused, nbrs = {}, {}  # a scene listed twice (DataArgs.repeat) is fused once
+        turned, fused, nbrs = {}, {}, {}  # a scene listed twice (DataArgs.repeat) is turned and fused once
         for s in scenes:
-            if id(s) not in fused:
-                fused[id(s)] = scene_gt_tsdf(s, s2.voxel_size, s2.trunc_voxels)
-                nbrs[id(s)] = scene_neighbours(s.poses, s.K_color, s.color_hw, cfg.stage1)
+            if id(s) not in turned:
+                # in a z-up world, as inference runs them (methods.learned.reconstruct_upright):
+                # crops, GT and PosedConv's camera rotations then mean what they mean on ScanNet
+                u = turned[id(s)] = upright_scene(s)[0]
+                fused[id(s)] = scene_gt_tsdf(u, s2.voxel_size, s2.trunc_voxels)
+                nbrs[id(s)] = scene_neighbours(u.poses, u.K_color, u.color_hw, cfg.stage1)
         self.gt = [fused[id(s)] for s in scenes]
         self.neighbours = [nbrs[id(s)] for s in scenes]
+        self.scenes = [turned[id(s)] for s in scenes]
         self.surface = []
-        for gt, scene in zip(self.gt, scenes):
+        for gt, scene in zip(self.gt, self.scenes):
             idx = np.argwhere((np.abs(gt.tsdf) < 0.5) & gt.observed)
             if len(idx) == 0:
                 raise ValueError(f"scene {scene.name}: its GT TSDF has no surface voxel to centre a crop on")
@@ -168,17 +170,6 @@ class VolumeDataset(Dataset):
 
     def _cached(self, scene: str, n: int) -> bool:
         return self.cached is not None and self.cached((scene, int(n)))
-
-
-def _upright_once(scenes: list[Scene]) -> list[Scene]:
-    """Each scene in a z-up world (geometry.upright); a scene listed twice turned once."""
-    from geometry.upright import upright_scene
-
-    turned: dict[int, Scene] = {}
-    for s in scenes:
-        if id(s) not in turned:
-            turned[id(s)] = upright_scene(s)[0]
-    return [turned[id(s)] for s in scenes]
 
 
 def batch_grid(batch: dict):
