@@ -331,3 +331,40 @@ def test_a_metric_nan_on_some_samples_is_averaged_over_the_others_and_still_choo
     row = _log(out)[-1]
     assert float(row["val_abs_rel"]) == 0.25 and float(row["train_abs_rel"]) == 0.25
     assert load_checkpoint(out / "best.pt")["best_val"] == 0.25
+
+
+def test_a_mixed_validation_split_is_also_scored_per_source_each_as_if_alone(tmp_path):
+    # choices are made on synthetic val plus a real block: log.csv shows each apart
+    torch.set_num_threads(1)
+    cfg = load_config(VolumeFusionConfig, "volumefusion/cpu.yaml", TINY)
+    task = get_task("volumefusion-stage1")
+    a = {"dataset": "synthetic-memory", "scenes": 1, "max_frames": 4}
+    b = {"dataset": "synthetic-memory", "scenes": 2, "max_frames": 5}
+    mixed = DataArgs.from_mapping({**a, "mix": [b]})
+    torch.manual_seed(0)
+    model = task.build_model(cfg)
+    trainer = Trainer(task, cfg, mixed, tmp_path / "run", progress=False)
+    val = trainer.validate(model, task.build_datasets(cfg, mixed)[1], 0)
+    alone, sizes = {}, {}
+    for label, source in (("synthetic-memory-1", a), ("synthetic-memory-2", b)):
+        ds = task.build_datasets(cfg, DataArgs.from_mapping(source))[1]
+        alone[label], sizes[label] = trainer.validate(model, ds, 0), len(ds)
+        assert "loss" in alone[label] and not any(k.startswith("synthetic") for k in alone[label])  # one source
+        for k, v in alone[label].items():
+            assert val[f"{label}_{k}"] == pytest.approx(v, rel=1e-6)
+    assert sizes == {"synthetic-memory-1": 2, "synthetic-memory-2": 6}
+    first, second = (alone[k]["loss"] for k in sizes)
+    assert first != pytest.approx(second)
+    assert val["loss"] == pytest.approx((2 * first + 6 * second) / 8, rel=1e-6)  # the mix: every sample once
+
+
+def test_curves_draw_each_validation_source(tmp_path):
+    from bench.training.curves import loss_curves, plot_curves
+
+    rows = [{"epoch": e, "train_loss": 1.0 / e, "val_loss": 1.2 / e, "val_loss_depth": 0.5,
+             "val_synthetic_loss": 1.0 / e, "val_7scenes_loss": 2.0 / e, "val_7scenes_loss_depth": 0.7} for e in (1, 2)]
+    assert [(k, label) for k, label, _ in loss_curves(rows)] == [
+        ("train_loss", "train"), ("val_loss", "validation"),
+        ("val_synthetic_loss", "validation, synthetic"), ("val_7scenes_loss", "validation, 7scenes")]
+    plot_curves(tmp_path / "c.png", rows)
+    assert (tmp_path / "c.png").stat().st_size > 0

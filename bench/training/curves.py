@@ -28,6 +28,14 @@ def read_csv(path: Path) -> list[dict]:
         return list(csv.DictReader(f))
 
 
+def loss_curves(rows: list[dict]) -> list[tuple[str, str, str]]:
+    """(log.csv column, legend, line style) of each curve: train and validation loss, and
+    each source of a mixed validation split (Trainer.validate: val_<source>_loss), dashed."""
+    sources = [k for k in rows[0] if k.startswith("val_") and k.endswith("_loss") and k != "val_loss"] if rows else []
+    return [("train_loss", "train", "-"), ("val_loss", "validation", "-")] + [
+        (k, f"validation, {k[len('val_'):-len('_loss')]}", "--") for k in sources]
+
+
 def plot_curves(path: Path, rows: list[dict]) -> None:
     """Train and validation loss per epoch (matplotlib, Agg)."""
     import matplotlib
@@ -37,9 +45,9 @@ def plot_curves(path: Path, rows: list[dict]) -> None:
 
     ep = [float(r["epoch"]) for r in rows]
     fig, ax = plt.subplots(figsize=(5, 3.2))
-    for key, label in (("train_loss", "train"), ("val_loss", "validation")):
+    for key, label, style in loss_curves(rows):
         ys = [float(r[key]) if r.get(key) not in (None, "", "nan") else math.nan for r in rows]
-        ax.plot(ep, ys, marker="o", label=label)
+        ax.plot(ep, ys, marker="o", linestyle=style, label=label)
     ax.set_xlabel("epoch")
     ax.set_ylabel("loss")
     ax.legend()

@@ -10,6 +10,8 @@ recording) triplets at the trained baseline.
 """
 from __future__ import annotations
 
+from pathlib import Path
+
 import numpy as np
 import torch
 from torch.utils.data import Dataset
@@ -18,6 +20,8 @@ from bench.training import DataArgs
 from geometry.camera import reproject_depth, scale_intrinsics
 from geometry.types import Scene
 from methods.volumefusion.stage1 import scene_neighbours
+
+SOURCE_KEY = "training_source"  # Scene.meta: which source of a mixed split a scene came from
 
 # "synthetic-memory": procedural rooms rendered in memory (no files; smoke tests, overfit
 # runs). Train rooms use seeds 0, 1, ...; validation rooms seeds from this offset.
@@ -59,10 +63,36 @@ def training_scenes(data: DataArgs, part: str, hw: tuple[int, int]) -> list[Scen
     if part not in ("train", "val"):
         raise ValueError(f"part must be train or val, got {part!r}")
     out = []
-    for source in [data, *data.mix]:
+    sources = [data, *data.mix]
+    for source, label in zip(sources, source_labels(sources)):
         scenes = open_scenes(source, source.split_train if part == "train" else source.split_val, hw)
+        if len(sources) > 1:
+            for scene in scenes:
+                scene.meta = {**scene.meta, SOURCE_KEY: label}  # a reader may share one meta dict
         out += scenes * (source.repeat if part == "train" else 1)
     return out
+
+
+def source_labels(sources: list[DataArgs]) -> list[str]:
+    """A short distinct name per data source, for the per-source validation columns of
+    log.csv: the dataset, the synthetic config's stem where one is given
+    (synthetic-wide), a count where two would still share a name (synthetic-2)."""
+    names = [s.dataset + (f"-{Path(s.synthetic_config).stem}" if s.synthetic_config else "") for s in sources]
+    return [n if names.count(n) == 1 else f"{n}-{names[:i + 1].count(n)}" for i, n in enumerate(names)]
+
+
+def sample_sources(dataset) -> list[str] | None:
+    """The source of each sample of a training dataset (a Subset of one too) drawn from a
+    mixed split, or None where its scenes carry no source (one source, or a task's own
+    dataset that does not say)."""
+    if isinstance(dataset, torch.utils.data.Subset):
+        inner = sample_sources(dataset.dataset)
+        return None if inner is None else [inner[i] for i in dataset.indices]
+    scene_of = getattr(dataset, "scene_of_sample", None)
+    if scene_of is None:
+        return None
+    sources = [dataset.scene_sources[scene_of(i)] for i in range(len(dataset))]
+    return None if any(s is None for s in sources) else sources
 
 
 def ref_to_src_transforms(ref_cam_to_world: np.ndarray, src_cam_to_world: list[np.ndarray]) -> np.ndarray:
@@ -130,6 +160,7 @@ class TripletDataset(Dataset):
 
     def __init__(self, scenes: list[Scene], cfg, augment: bool = False, seed: int = 0, neighbours: str = "index"):
         self.scenes = scenes
+        self.scene_sources = [s.meta.get(SOURCE_KEY) for s in scenes]
         self.cfg = cfg
         self.augment = augment
         self.seed = seed
@@ -149,6 +180,9 @@ class TripletDataset(Dataset):
 
     def __len__(self) -> int:
         return len(self.items)
+
+    def scene_of_sample(self, i: int) -> int:
+        return self.items[i][0]
 
     def set_epoch(self, epoch: int) -> None:
         self.epoch = epoch

@@ -33,6 +33,7 @@ from tqdm import tqdm
 
 from bench.training import DataArgs, TrainTask
 from bench.training.curves import plot_curves, read_csv, write_csv
+from bench.training.data import sample_sources
 from geometry.files import atomic_write_bytes
 from methods.checkpoint import check_config, load_checkpoint, load_matching_state, load_model_state, save_checkpoint
 from methods.precision import autocast, resolve_precision
@@ -364,18 +365,34 @@ class Trainer:
 
     @torch.no_grad()
     def validate(self, net, dataset, epoch: int) -> dict[str, float]:
-        """Mean validation loss (and parts) over the whole split, all ranks together."""
+        """Mean validation loss (and parts) over the whole split, all ranks together; a
+        split mixed from several sources (`DataArgs.mix`: synthetic rooms and a real
+        sequence) also gives each source's means, as `<source>_<key>` (`sample_sources`),
+        validated apart so that no batch mixes two."""
         if len(dataset) == 0:
             return {}
         net.eval()
-        loader, n_batches = self._loader(dataset, epoch, shuffle=False)
+        labels = sample_sources(dataset)
+        parts_of = [("", dataset)]
+        if labels is not None and len(set(labels)) > 1:
+            parts_of = [(lab, torch.utils.data.Subset(dataset, [i for i, x in enumerate(labels) if x == lab]))
+                        for lab in dict.fromkeys(labels)]
+        module = net.module if hasattr(net, "module") else net
         sums: dict[str, float] = {}
         counts: dict[str, float] = {}
-        module = net.module if hasattr(net, "module") else net
-        for batch in tqdm(loader, total=n_batches, desc="validation", unit="batch", disable=not self.progress,
-                          leave=False):
-            batch = _to_device(batch, self.device)
-            with autocast(self.device, self.precision):
-                loss, parts = self.task.compute_loss(module, batch, self.cfg)
-            add_finite(sums, counts, {"loss": float(loss), **parts})
+        for label, part in parts_of:
+            loader, n_batches = self._loader(part, epoch, shuffle=False)
+            part_sums: dict[str, float] = {}
+            part_counts: dict[str, float] = {}
+            for batch in tqdm(loader, total=n_batches, desc=f"validation {label}".strip(), unit="batch",
+                              disable=not self.progress, leave=False):
+                batch = _to_device(batch, self.device)
+                with autocast(self.device, self.precision):
+                    loss, parts = self.task.compute_loss(module, batch, self.cfg)
+                add_finite(part_sums, part_counts, {"loss": float(loss), **parts})
+            for k in part_sums:
+                sums[k] = sums.get(k, 0.0) + part_sums[k]
+                counts[k] = counts.get(k, 0.0) + part_counts[k]
+                if label:
+                    sums[f"{label}_{k}"], counts[f"{label}_{k}"] = part_sums[k], part_counts[k]
         return self._reduce_sums(sums, counts)[0]

@@ -21,7 +21,7 @@ import torch
 from torch.utils.data import Dataset
 
 from bench.gt import GTConfig, fuse_gt_tsdf
-from bench.training.data import stage1_sample
+from bench.training.data import SOURCE_KEY, stage1_sample
 from geometry.camera import invert_pose, project_points, scale_intrinsics
 from geometry.types import Scene, TSDFVolume
 from geometry.upright import upright_scene
@@ -105,6 +105,7 @@ class VolumeDataset(Dataset):
                 u = turned[id(s)] = upright_scene(s)[0]
                 fused[id(s)] = scene_gt_tsdf(u, s2.voxel_size, s2.trunc_voxels)
                 nbrs[id(s)] = scene_neighbours(u.poses, u.K_color, u.color_hw, cfg.stage1)
+        self.scene_sources = [s.meta.get(SOURCE_KEY) for s in scenes]
         self.gt = [fused[id(s)] for s in scenes]
         self.neighbours = [nbrs[id(s)] for s in scenes]
         self.scenes = [turned[id(s)] for s in scenes]
@@ -118,11 +119,14 @@ class VolumeDataset(Dataset):
     def __len__(self) -> int:
         return len(self.scenes) * self.samples_per_scene
 
+    def scene_of_sample(self, i: int) -> int:
+        return i // self.samples_per_scene
+
     def set_epoch(self, epoch: int) -> None:
         self.epoch = epoch
 
     def __getitem__(self, i: int) -> dict[str, torch.Tensor]:
-        si = i // self.samples_per_scene
+        si = self.scene_of_sample(i)
         scene, gt, surface = self.scenes[si], self.gt[si], self.surface[si]
         s1, s2 = self.cfg.stage1, self.cfg.stage2
         rng = np.random.default_rng([self.seed, self.epoch, i] if self.new_crops_each_epoch else [self.seed, i])
