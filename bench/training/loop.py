@@ -382,17 +382,13 @@ class Trainer:
         counts: dict[str, float] = {}
         for label, part in parts_of:
             loader, n_batches = self._loader(part, epoch, shuffle=False)
-            part_sums: dict[str, float] = {}
-            part_counts: dict[str, float] = {}
             for batch in tqdm(loader, total=n_batches, desc=f"validation {label}".strip(), unit="batch",
                               disable=not self.progress, leave=False):
                 batch = _to_device(batch, self.device)
                 with autocast(self.device, self.precision):
                     loss, parts = self.task.compute_loss(module, batch, self.cfg)
-                add_finite(part_sums, part_counts, {"loss": float(loss), **parts})
-            for k in part_sums:
-                sums[k] = sums.get(k, 0.0) + part_sums[k]
-                counts[k] = counts.get(k, 0.0) + part_counts[k]
+                values = {"loss": float(loss), **parts}
+                add_finite(sums, counts, values)
                 if label:
-                    sums[f"{label}_{k}"], counts[f"{label}_{k}"] = part_sums[k], part_counts[k]
+                    add_finite(sums, counts, {f"{label}_{k}": v for k, v in values.items()})
         return self._reduce_sums(sums, counts)[0]
