@@ -164,7 +164,8 @@ def check_writable_dir(path: str | os.PathLike, what: str = "--out") -> Path:
         raise ValueError(f"{what} {p}: cannot create the folder ({e.strerror or e})") from None
     from geometry import files
 
-    probe = p / ".reconbench-write-test"
+    # one probe per process: DDP ranks check the same --out at once
+    probe = p / f".reconbench-write-test.{os.getpid()}"
     try:
         files.atomic_write(probe, lambda f: None)  # the very way every result file is written
         probe.unlink()
