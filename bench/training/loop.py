@@ -111,12 +111,60 @@ def add_finite(sums: dict[str, float], counts: dict[str, float], values: dict[st
         counts[k] = counts.get(k, 0.0) + (1.0 if ok else 0.0)
 
 
+def epoch_row(epoch: float, step: int, lr: float, train: dict[str, float], val: dict[str, float],
+              seconds: float, samples: float) -> dict:
+    """log.csv's row of an epoch (`epoch` counts a part up to a --max-steps stop as a
+    fraction): the train and validation means of all ranks and the samples per second."""
+    row = {"epoch": epoch, "step": step, "lr": lr, "train_loss": train.get("loss", math.nan)}
+    row.update({f"train_{k}": v for k, v in train.items() if k != "loss"})
+    row["val_loss"] = val.get("loss", math.nan)
+    row.update({f"val_{k}": v for k, v in val.items() if k != "loss"})
+    row["seconds"] = round(seconds, 3)
+    row["samples_per_s"] = round(samples / seconds, 4) if seconds > 0 else math.nan
+    return row
+
+
 def _to_device(batch, device):
     if isinstance(batch, dict):
         return {k: _to_device(v, device) for k, v in batch.items()}
     if torch.is_tensor(batch):
         return batch.to(device, non_blocking=True)
     return batch
+
+
+@dataclasses.dataclass
+class _Run:
+    """One training run's state between its parts: the model and what trains it, and
+    where the run is (the position a checkpoint records)."""
+
+    model: torch.nn.Module
+    net: torch.nn.Module  # what the steps call: the model, or its DDP wrapper under torchrun
+    ema: object | None  # torch.optim.swa_utils.AveragedModel of the model, or None
+    optimizer: torch.optim.Optimizer
+    scaler: torch.amp.GradScaler
+    frozen: list[torch.nn.Module]
+    train_ds: object
+    val_ds: object
+    epoch: int = 0
+    skip: int = 0  # batches of `epoch` already trained (a mid-epoch resume)
+    step: int = 0
+    best: float = math.inf  # the lowest validation value of the task's select_metric so far
+    rows: list[dict] = dataclasses.field(default_factory=list)  # log.csv
+    total_steps: int = 0
+    last_save: float = 0.0  # time.monotonic() of the last last.pt
+    stopped: bool = False  # by --max-steps
+    summary: dict = dataclasses.field(default_factory=dict)
+
+
+@dataclasses.dataclass
+class _EpochTally:
+    """Running sums of one epoch's training steps."""
+
+    batch: int  # batches of the epoch done, those of a resumed checkpoint included
+    lr: float  # the last step's
+    seen: int = 0  # samples trained on this rank
+    sums: dict[str, float] = dataclasses.field(default_factory=dict)
+    counts: dict[str, float] = dataclasses.field(default_factory=dict)
 
 
 class Trainer:
@@ -181,25 +229,28 @@ class Trainer:
         return loader, n_batches
 
     # ------------------------------------------------------------------ checkpoints
-    def _save(self, name: str, model, ema, optimizer, scaler, epoch: int, batch_in_epoch: int, step: int,
-              best: float):
+    def _save(self, name: str, run: _Run, epoch: int, batch_in_epoch: int):
+        """Write `name` under the output folder: the weights (the averaged ones as `model`
+        under EMA), the optimiser, scaler and RNG states, and where the next step starts."""
         extra = {
-            "optimizer": optimizer.state_dict(),
-            "scaler": scaler.state_dict(),
+            "optimizer": run.optimizer.state_dict(),
+            "scaler": run.scaler.state_dict(),
             "epoch": epoch,
             "batch_in_epoch": batch_in_epoch,
-            "step": step,
-            "best_val": best,
+            "step": run.step,
+            "best_val": run.best,
             "rng_cpu": torch.get_rng_state(),
         }
         if self.device.type == "cuda":
             extra["rng_cuda"] = torch.cuda.get_rng_state(self.device)
-        weights = model.state_dict()
-        if ema is not None:  # `model` is what inference loads: the averaged weights
-            extra["ema"] = ema.state_dict()
+        weights = run.model.state_dict()
+        if run.ema is not None:  # `model` is what inference loads: the averaged weights
+            extra["ema"] = run.ema.state_dict()
             extra["train_model"] = weights
-            weights = ema.module.state_dict()
+            weights = run.ema.module.state_dict()
         save_checkpoint(self.out / name, task=self.task.name, config=plain_config(self.cfg), model=weights, **extra)
+        if name == "last.pt":
+            run.last_save = time.monotonic()
 
     def _check_fits(self, ckpt: dict, path: Path) -> None:
         fields = getattr(self.task, "arch_fields", None)
@@ -208,29 +259,42 @@ class Trainer:
             fields = {s: tuple(v) for s, v in current.items() if s != "train" and isinstance(v, dict)}
         check_config(path, ckpt["config"], current, fields)
 
+    @property
+    def _last(self) -> Path:
+        return self.out / "last.pt"
+
+    def _resuming(self) -> bool:
+        return self.resume and self._last.exists()
+
     # ------------------------------------------------------------------ the loop
     def run(self) -> dict:
-        cfg = self.cfg
         self._init_distributed()
         try:
-            return self._run(cfg)
+            return self._run()
         finally:
             if self.world > 1 and dist.is_initialized():
                 dist.destroy_process_group()
 
-    def _run(self, cfg) -> dict:
+    def _run(self) -> dict:
+        run = self._setup()
+        self._restore(run)
+        self._distribute(run)
+        while run.epoch < self.cfg.train.epochs and not run.stopped:
+            self._epoch(run)
+        return self._finish(run)
+
+    def _setup(self) -> _Run:
+        """config.yaml, the seeded model (warm-started from train.init unless resuming,
+        train.freeze applied), its optimiser, scaler and EMA, and the two splits."""
+        cfg = self.cfg
         if self.rank == 0:
             self.out.mkdir(parents=True, exist_ok=True)
             atomic_write_bytes(self.out / "config.yaml", yaml.safe_dump(plain_config(cfg), sort_keys=False).encode())
         torch.manual_seed(cfg.train.seed)  # same initial weights on every rank
         train_ds, val_ds = self.task.build_datasets(cfg, self.data)
         model = self.task.build_model(cfg)
-        if cfg.train.init and not (self.resume and (self.out / "last.pt").exists()):
-            for path in init_checkpoints(cfg.train.init):
-                n, prefix = load_matching_state(model, load_checkpoint(path, map_location="cpu")["model"], path)
-                if self.rank == 0:
-                    print(f"initialised {n} of {len(model.state_dict())} tensors from {path}"
-                          + (f" (as {prefix}*)" if prefix else ""))
+        if cfg.train.init and not self._resuming():
+            self._warm_start(model, init_checkpoints(cfg.train.init))
         frozen = freeze_modules(model, cfg.train.freeze)
         model = model.to(self.device)
         optimizer = torch.optim.Adam([p for p in model.parameters() if p.requires_grad], lr=cfg.train.lr)
@@ -240,127 +304,146 @@ class Trainer:
             from torch.optim.swa_utils import AveragedModel, get_ema_multi_avg_fn
 
             ema = AveragedModel(model, multi_avg_fn=get_ema_multi_avg_fn(cfg.train.ema_decay), use_buffers=True)
-        val_ds = even_subset(val_ds, cfg.train.val_samples)
-        select = getattr(self.task, "select_metric", "loss")
-        epoch, skip, step, best = 0, 0, 0, math.inf
-        rows: list[dict] = []
-        last = self.out / "last.pt"
-        if self.resume and last.exists():
-            ckpt = load_checkpoint(last, task=self.task.name, map_location=self.device)
-            self._check_fits(ckpt, last)
-            load_model_state(model, ckpt.get("train_model", ckpt["model"]), last)
-            if ema is not None:
-                if "ema" not in ckpt:
-                    raise ValueError(f"{last} was trained without train.ema_decay: resume it with the same config")
-                ema.load_state_dict(ckpt["ema"])
-            optimizer.load_state_dict(ckpt["optimizer"])
-            scaler.load_state_dict(ckpt["scaler"])
-            epoch, skip, step = int(ckpt["epoch"]), int(ckpt["batch_in_epoch"]), int(ckpt["step"])
-            best = float(ckpt["best_val"])
-            torch.set_rng_state(ckpt["rng_cpu"].cpu())
-            if self.device.type == "cuda" and "rng_cuda" in ckpt:
-                torch.cuda.set_rng_state(ckpt["rng_cuda"].cpu(), self.device)
-            rows = read_csv(self.out / "log.csv")
-            if self.progress:
-                print(f"resuming from {last}: epoch {epoch}, step {step}")
-        elif self.resume and self.rank == 0:
-            print(f"--resume: no {last} yet, starting from scratch")
-        net = model
-        if self.world > 1:
-            net = torch.nn.parallel.DistributedDataParallel(
-                model, device_ids=[self.device.index] if self.device.type == "cuda" else None
-            )
-        summary = {"steps": step, "epochs_done": epoch}
-        stopped = False
-        total_steps = cfg.train.epochs * self._loader(train_ds, 0, shuffle=True)[1]
-        last_save = time.monotonic()
-        while epoch < cfg.train.epochs and not stopped:
-            loader, n_batches = self._loader(train_ds, epoch, shuffle=True, skip_batches=skip)
-            net.train()
-            for m in frozen:  # fixed weights behave as at test time (BatchNorm statistics too)
-                m.eval()
-            lr = lr_at_step(cfg, epoch, step, total_steps)
-            sums: dict[str, float] = {}
-            counts: dict[str, float] = {}
-            count, seen = 0, 0
-            t0 = time.perf_counter()
-            bar = tqdm(loader, total=n_batches, initial=skip, desc=f"epoch {epoch + 1}/{cfg.train.epochs}",
-                       unit="batch", disable=not self.progress, leave=False)
-            b = skip
-            for batch in bar:
-                lr = lr_at_step(cfg, epoch, step, total_steps)
-                for g in optimizer.param_groups:
-                    g["lr"] = lr
-                batch = _to_device(batch, self.device)
-                with autocast(self.device, self.precision):
-                    loss, parts = self.task.compute_loss(net, batch, cfg)
-                if not torch.isfinite(loss):
-                    raise FloatingPointError(f"non-finite training loss at step {step} (epoch {epoch + 1})")
-                optimizer.zero_grad(set_to_none=True)
-                scaler.scale(loss).backward()
-                if cfg.train.grad_clip > 0:
-                    scaler.unscale_(optimizer)
-                    torch.nn.utils.clip_grad_norm_(model.parameters(), cfg.train.grad_clip)
-                scaler.step(optimizer)
-                scaler.update()
-                if ema is not None:
-                    ema.update_parameters(model)
-                step += 1
-                b += 1
-                n = int(next(iter(batch.values())).shape[0])
-                seen += n
-                add_finite(sums, counts, {"loss": float(loss.detach()), **parts})
-                count += 1
-                bar.set_postfix(loss=f"{float(loss.detach()):.4f}", lr=f"{lr:.2e}")
-                if self.max_steps and step >= self.max_steps:
-                    stopped = True
-                    break
-                minutes = cfg.train.checkpoint_minutes
-                if minutes and time.monotonic() - last_save > 60 * minutes and b < n_batches and self.rank == 0:
-                    self._save("last.pt", model, ema, optimizer, scaler, epoch, b, step, best)
-                    last_save = time.monotonic()
-            bar.close()
-            seconds = time.perf_counter() - t0
-            train_means, _ = self._reduce_sums(sums, counts)
-            _, total_seen = self._reduce_mean({"n": 1.0}, float(seen))  # samples of all ranks
-            epoch_done = b >= n_batches
-            val = self.validate(ema.module if ema is not None else net, val_ds, epoch)
-            row = {"epoch": epoch + (1 if epoch_done else b / n_batches), "step": step, "lr": lr,
-                   "train_loss": train_means.get("loss", math.nan)}
-            row.update({f"train_{k}": v for k, v in train_means.items() if k != "loss"})
-            row["val_loss"] = val.get("loss", math.nan)
-            row.update({f"val_{k}": v for k, v in val.items() if k != "loss"})
-            row["seconds"] = round(seconds, 3)
-            row["samples_per_s"] = round(total_seen / seconds, 4) if seconds > 0 else math.nan
-            rows.append(row)
-            next_epoch, next_skip = (epoch + 1, 0) if epoch_done else (epoch, b)
-            score = val.get(select, math.nan)
-            improved = math.isfinite(score) and score < best
-            if improved:
-                best = score
+        return _Run(model=model, net=model, ema=ema, optimizer=optimizer, scaler=scaler, frozen=frozen,
+                    train_ds=train_ds, val_ds=even_subset(val_ds, cfg.train.val_samples))
+
+    def _warm_start(self, model: torch.nn.Module, paths: tuple[str, ...]) -> None:
+        for path in paths:
+            n, prefix = load_matching_state(model, load_checkpoint(path, map_location="cpu")["model"], path)
             if self.rank == 0:
-                self._save("last.pt", model, ema, optimizer, scaler, next_epoch, next_skip, step, best)
-                last_save = time.monotonic()
-                if improved:
-                    self._save("best.pt", model, ema, optimizer, scaler, next_epoch, next_skip, step, best)
-                write_csv(self.out / "log.csv", rows)
-                plot_curves(self.out / "curves.png", rows)
-                if self.progress:
-                    print(f"epoch {row['epoch']:.2f}: train {row['train_loss']:.4f} val {row['val_loss']:.4f} "
-                          f"({row['samples_per_s']:.2f} samples/s)")
-            epoch, skip = next_epoch, next_skip
-            summary.update(steps=step, epochs_done=epoch, train_loss=row["train_loss"], val_loss=row["val_loss"],
-                           samples_per_s=row["samples_per_s"])
+                print(f"initialised {n} of {len(model.state_dict())} tensors from {path}"
+                      + (f" (as {prefix}*)" if prefix else ""))
+
+    def _restore(self, run: _Run) -> None:
+        """With --resume and an out/last.pt: its weights, EMA, optimiser, scaler, RNG states,
+        position (epoch, batch in epoch, step), best value and log rows."""
+        last = self._last
+        if not self._resuming():
+            if self.resume and self.rank == 0:
+                print(f"--resume: no {last} yet, starting from scratch")
+            return
+        ckpt = load_checkpoint(last, task=self.task.name, map_location=self.device)
+        self._check_fits(ckpt, last)
+        load_model_state(run.model, ckpt.get("train_model", ckpt["model"]), last)
+        if run.ema is not None:
+            if "ema" not in ckpt:
+                raise ValueError(f"{last} was trained without train.ema_decay: resume it with the same config")
+            run.ema.load_state_dict(ckpt["ema"])
+        run.optimizer.load_state_dict(ckpt["optimizer"])
+        run.scaler.load_state_dict(ckpt["scaler"])
+        run.epoch, run.skip, run.step = int(ckpt["epoch"]), int(ckpt["batch_in_epoch"]), int(ckpt["step"])
+        run.best = float(ckpt["best_val"])
+        torch.set_rng_state(ckpt["rng_cpu"].cpu())
+        if self.device.type == "cuda" and "rng_cuda" in ckpt:
+            torch.cuda.set_rng_state(ckpt["rng_cuda"].cpu(), self.device)
+        run.rows = read_csv(self.out / "log.csv")
+        if self.progress:
+            print(f"resuming from {last}: epoch {run.epoch}, step {run.step}")
+
+    def _distribute(self, run: _Run) -> None:
+        """The DDP wrapper under torchrun (after the restore: every rank holds the same
+        weights), the run's total steps (the cosine schedule's length) and first summary."""
+        if self.world > 1:
+            run.net = torch.nn.parallel.DistributedDataParallel(
+                run.model, device_ids=[self.device.index] if self.device.type == "cuda" else None
+            )
+        run.summary = {"steps": run.step, "epochs_done": run.epoch}
+        run.total_steps = self.cfg.train.epochs * self._loader(run.train_ds, 0, shuffle=True)[1]
+        run.last_save = time.monotonic()
+
+    def _epoch(self, run: _Run) -> None:
+        """One epoch (the rest of it after a mid-epoch resume), to a --max-steps stop or its end."""
+        cfg = self.cfg
+        loader, n_batches = self._loader(run.train_ds, run.epoch, shuffle=True, skip_batches=run.skip)
+        run.net.train()
+        for m in run.frozen:  # fixed weights behave as at test time (BatchNorm statistics too)
+            m.eval()
+        tally = _EpochTally(batch=run.skip, lr=lr_at_step(cfg, run.epoch, run.step, run.total_steps))
+        t0 = time.perf_counter()
+        bar = tqdm(loader, total=n_batches, initial=run.skip, desc=f"epoch {run.epoch + 1}/{cfg.train.epochs}",
+                   unit="batch", disable=not self.progress, leave=False)
+        for batch in bar:
+            loss = self._step(run, batch, tally)
+            bar.set_postfix(loss=f"{loss:.4f}", lr=f"{tally.lr:.2e}")
+            if self.max_steps and run.step >= self.max_steps:
+                run.stopped = True
+                break
+            minutes = cfg.train.checkpoint_minutes
+            if (minutes and time.monotonic() - run.last_save > 60 * minutes and tally.batch < n_batches
+                    and self.rank == 0):
+                self._save("last.pt", run, run.epoch, tally.batch)
+        bar.close()
+        self._end_epoch(run, tally, n_batches, time.perf_counter() - t0)
+
+    def _step(self, run: _Run, batch, tally: _EpochTally) -> float:
+        """One optimiser step on `batch` at the schedule's lr; returns its loss."""
+        cfg = self.cfg
+        tally.lr = lr_at_step(cfg, run.epoch, run.step, run.total_steps)
+        for g in run.optimizer.param_groups:
+            g["lr"] = tally.lr
+        batch = _to_device(batch, self.device)
+        with autocast(self.device, self.precision):
+            loss, parts = self.task.compute_loss(run.net, batch, cfg)
+        if not torch.isfinite(loss):
+            raise FloatingPointError(f"non-finite training loss at step {run.step} (epoch {run.epoch + 1})")
+        run.optimizer.zero_grad(set_to_none=True)
+        run.scaler.scale(loss).backward()
+        if cfg.train.grad_clip > 0:
+            run.scaler.unscale_(run.optimizer)
+            torch.nn.utils.clip_grad_norm_(run.model.parameters(), cfg.train.grad_clip)
+        run.scaler.step(run.optimizer)
+        run.scaler.update()
+        if run.ema is not None:
+            run.ema.update_parameters(run.model)
+        run.step += 1
+        value = float(loss.detach())
+        tally.batch += 1
+        tally.seen += int(next(iter(batch.values())).shape[0])
+        add_finite(tally.sums, tally.counts, {"loss": value, **parts})
+        return value
+
+    def _end_epoch(self, run: _Run, tally: _EpochTally, n_batches: int, seconds: float) -> None:
+        """Validate, log the epoch's row, write last.pt (and best.pt when the task's
+        select_metric improved), log.csv and curves.png, and move the run on."""
+        train_means, _ = self._reduce_sums(tally.sums, tally.counts)
+        _, total_seen = self._reduce_mean({"n": 1.0}, float(tally.seen))  # samples of all ranks
+        val = self.validate(run.ema.module if run.ema is not None else run.net, run.val_ds, run.epoch)
+        epoch_done = tally.batch >= n_batches
+        row = epoch_row(run.epoch + (1 if epoch_done else tally.batch / n_batches), run.step, tally.lr,
+                        train_means, val, seconds, total_seen)
+        run.rows.append(row)
+        next_epoch, next_skip = (run.epoch + 1, 0) if epoch_done else (run.epoch, tally.batch)
+        score = val.get(getattr(self.task, "select_metric", "loss"), math.nan)
+        improved = math.isfinite(score) and score < run.best
+        if improved:
+            run.best = score
+        if self.rank == 0:
+            self._save("last.pt", run, next_epoch, next_skip)
+            if improved:
+                self._save("best.pt", run, next_epoch, next_skip)
+            write_csv(self.out / "log.csv", run.rows)
+            plot_curves(self.out / "curves.png", run.rows)
+            if self.progress:
+                print(f"epoch {row['epoch']:.2f}: train {row['train_loss']:.4f} val {row['val_loss']:.4f} "
+                      f"({row['samples_per_s']:.2f} samples/s)")
+        run.epoch, run.skip = next_epoch, next_skip
+        run.summary.update(steps=run.step, epochs_done=run.epoch, train_loss=row["train_loss"],
+                           val_loss=row["val_loss"], samples_per_s=row["samples_per_s"])
+
+    def _finish(self, run: _Run) -> dict:
+        """The summary with the weight digest (each rank's, gathered into ddp_replicas.json,
+        under DDP); `self.model` is then what inference would load."""
+        summary = run.summary
         if self.world > 1:
             digests = [None] * self.world
-            dist.all_gather_object(digests, state_digest(model))
+            dist.all_gather_object(digests, state_digest(run.model))
             if self.rank == 0:
                 atomic_write_bytes(self.out / "ddp_replicas.json", json.dumps({"digests": digests}).encode())
                 if len(set(digests)) != 1:
                     print(f"warning: DDP replicas disagree: {digests}")
             summary["replica_digests"] = digests
-        summary["digest"] = state_digest(model)
-        self.model = ema.module if ema is not None else model
+        summary["digest"] = state_digest(run.model)
+        self.model = run.ema.module if run.ema is not None else run.model
         return summary
 
     @torch.no_grad()
