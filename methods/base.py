@@ -8,6 +8,9 @@ third-party package adds one by declaring
     [project.entry-points."reconbench.methods"]
     my-method = "my_package.module:MyMethod"
 
+and a program that embeds reconbench (or a test) registers one in its own process with
+`register_method(name, cls)`, or for a block with `with registered_methods({name: cls}):`.
+
 A name may carry a variant after a colon (`volumefusion:conv3d`): the part before the
 colon is looked up and the variant is passed to the constructor.
 
@@ -21,9 +24,10 @@ from __future__ import annotations
 import hashlib
 import json
 from abc import ABC, abstractmethod
+from contextlib import contextmanager
 from dataclasses import asdict, dataclass, field, is_dataclass
 from importlib.metadata import entry_points
-from typing import Sequence
+from typing import Callable, Iterator, Mapping, Sequence
 
 import numpy as np
 
@@ -163,17 +167,61 @@ class Method(ABC):
         except for oracles, which say so in their description)."""
 
 
-def _entry_points() -> dict:
-    return {ep.name: ep for ep in entry_points(group=ENTRY_POINT_GROUP)}
+# methods registered in this process (register_method, registered_methods), over the
+# installed entry points; `_only_registered`: the installed ones are hidden
+_registered: dict[str, type[Method]] = {}
+_only_registered = False
+
+
+def _check_registration(name: str, cls) -> None:
+    if not isinstance(name, str) or not name or ":" in name:
+        raise ValueError(f"a method name is a non-empty string without ':' (the variant separator), got {name!r}")
+    if not (isinstance(cls, type) and issubclass(cls, Method)):
+        raise TypeError(f"method {name!r}: {cls!r} is not a subclass of methods.base.Method")
+
+
+def register_method(name: str, cls: type[Method]) -> None:
+    """Make `cls` the method `name` for the rest of this process, as if it were installed
+    under the entry-point group (it hides an installed method of that name). For a program
+    that embeds reconbench, or a notebook; a test uses `registered_methods`, which undoes
+    itself. In-process only: a method another process must find is declared as an entry point."""
+    _check_registration(name, cls)
+    _registered[name] = cls
+
+
+@contextmanager
+def registered_methods(methods: Mapping[str, type[Method]], only: bool = False) -> Iterator[None]:
+    """Within the block, `methods` ({name: Method subclass}) are registered as by
+    `register_method`; only=True hides every other method, installed or registered
+    before. The registry is as it was after the block."""
+    global _registered, _only_registered
+    for name, cls in methods.items():
+        _check_registration(name, cls)
+    saved = _registered, _only_registered
+    _registered = {**({} if only else _registered), **methods}
+    _only_registered = _only_registered or only
+    try:
+        yield
+    finally:
+        _registered, _only_registered = saved
+
+
+def _registry() -> dict[str, Callable[[], type[Method]]]:
+    """name -> a loader of its class: the installed entry points, then this process's registrations."""
+    out: dict[str, Callable[[], type[Method]]] = {}
+    if not _only_registered:
+        out.update({ep.name: ep.load for ep in entry_points(group=ENTRY_POINT_GROUP)})
+    out.update({name: (lambda cls=cls: cls) for name, cls in _registered.items()})
+    return out
 
 
 def available_methods() -> dict[str, type[Method] | Exception]:
     """Every registered method class by name. A plug-in that fails to import maps to its
     exception, so that one broken package is reported rather than hiding the others."""
     out: dict[str, type[Method] | Exception] = {}
-    for name, ep in sorted(_entry_points().items()):
+    for name, load in sorted(_registry().items()):
         try:
-            out[name] = ep.load()
+            out[name] = load()
         except Exception as e:  # noqa: BLE001 - a third party's import error, reported
             out[name] = e
     return out
@@ -187,9 +235,9 @@ def split_name(name: str) -> tuple[str, str | None]:
 def load_method(name: str, **kwargs) -> Method:
     """Instantiate a method by registered name, e.g. 'planesweep-tsdf' or 'volumefusion:conv3d'."""
     base, variant = split_name(name)
-    eps = _entry_points()
-    if base not in eps:
-        known = ", ".join(sorted(eps)) or "none (is reconbench installed? `pip install -e .`)"
+    registry = _registry()
+    if base not in registry:
+        known = ", ".join(sorted(registry)) or "none (is reconbench installed? `pip install -e .`)"
         raise KeyError(f"unknown method {name!r}; registered methods: {known}")
-    cls = eps[base].load()
+    cls = registry[base]()
     return cls(variant=variant, **kwargs)

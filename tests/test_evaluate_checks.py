@@ -121,21 +121,14 @@ def test_good_output_passes_the_checks():
     assert check_reconstruction(None, scene) == "method returned NoneType, not a Reconstruction"
 
 
-def test_a_nan_mesh_plug_in_is_not_the_best_row_of_the_leaderboard(tmp_path, monkeypatch):
-    """Through `run` with a plug-in registered by entry point, beside the oracle: the NaN
-    mesh used to get the bold best RMSE (0.050, above the oracle) with status ok."""
+def test_a_nan_mesh_plug_in_is_not_the_best_row_of_the_leaderboard(tmp_path):
+    """Through `run` with a plug-in method registered beside the oracle: the NaN mesh used
+    to get the bold best RMSE (0.050, above the oracle) with status ok."""
     import pandas as pd
 
-    import methods.base as base
     from bench.cli import main
     from helpers import write_scannet_scene
-
-    class _EP:
-        def __init__(self, obj):
-            self.obj = obj
-
-        def load(self):
-            return self.obj
+    from methods.base import registered_methods
 
     class NanMesh(Method):
         name = "nan-mesh"
@@ -147,12 +140,11 @@ def test_a_nan_mesh_plug_in_is_not_the_best_row_of_the_leaderboard(tmp_path, mon
             v[0] = np.nan
             return Reconstruction(mesh=trimesh.Trimesh(v, gt.faces, process=False))
 
-    eps = dict(base._entry_points(), **{"nan-mesh": _EP(NanMesh)})
-    monkeypatch.setattr(base, "_entry_points", lambda: eps)
     write_scannet_scene(tmp_path / "data" / "scans", "scene0707_00", n=3, bad=None)
     out = tmp_path / "out"
-    code = main(["run", "--dataset", "scannet", "--root", str(tmp_path / "data"), "--scenes", "scene0707_00",
-                 "--methods", "nan-mesh", "--out", str(out), "--no-progress"])
+    with registered_methods({"nan-mesh": NanMesh}):
+        code = main(["run", "--dataset", "scannet", "--root", str(tmp_path / "data"), "--scenes", "scene0707_00",
+                     "--methods", "nan-mesh", "--out", str(out), "--no-progress"])
     assert code == 1
     rows = pd.read_csv(out / "scenes.csv")
     r = rows[rows["method"] == "nan-mesh"].iloc[0]

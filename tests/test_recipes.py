@@ -81,17 +81,22 @@ def test_training_tasks_come_from_the_methods_that_declare_them():
     assert set(training_tasks()) == set(declared)
 
 
-def test_a_plug_in_method_brings_its_own_training_task(monkeypatch):
+def test_a_plug_in_method_brings_its_own_training_task():
     import bench.training as training
     from bench.training.stage1_task import Stage1Task
+    from methods.base import Method, Reconstruction, registered_methods
 
-    class Mine:
+    class Mine(Method):
+        name = "mine"
         training_tasks = {"mine": "bench.training.stage1_task:Stage1Task"}
 
-    monkeypatch.setattr("methods.base.available_methods", lambda: {"mine": Mine})
-    assert isinstance(training.get_task("mine"), Stage1Task)
-    with pytest.raises(KeyError, match="unknown training task 'atlas'; known: mine"):
-        training.get_task("atlas")
+        def reconstruct(self, scene, progress=False):
+            return Reconstruction()
+
+    with registered_methods({"mine": Mine}, only=True):
+        assert isinstance(training.get_task("mine"), Stage1Task)
+        with pytest.raises(KeyError, match="unknown training task 'atlas'; known: mine"):
+            training.get_task("atlas")
 
 
 def test_a_bad_recipe_is_a_one_line_error_naming_the_file(tmp_path):

@@ -1,5 +1,6 @@
 """`reconbench run` under faults: one scene never stops the run, no stale row is ever
 reported, OS errors and bad options are one line, one writer per results folder."""
+import contextlib
 import dataclasses
 import errno
 import importlib
@@ -15,23 +16,15 @@ import pytest
 from bench.cli import main
 from bench.evaluate import EvalConfig
 from bench.runner import run_benchmark
-from methods.base import Method, Reconstruction
+from methods.base import Method, Reconstruction, registered_methods
 
 
-class _EntryPoint:
-    def __init__(self, obj):
-        self.obj = obj
-
-    def load(self):
-        return self.obj
-
-
-def register(monkeypatch, **classes):
-    import methods.base as base
-
-    eps = {name: _EntryPoint(cls) for name, cls in classes.items()}
-    real = base._entry_points()
-    monkeypatch.setattr(base, "_entry_points", lambda: {**real, **eps})
+@pytest.fixture
+def register():
+    """register(**{name: Method subclass}): methods registered beside the installed ones
+    until the test ends (methods.base.registered_methods)."""
+    with contextlib.ExitStack() as stack:
+        yield lambda **classes: stack.enter_context(registered_methods(classes))
 
 
 class GTMesh(Method):
@@ -138,14 +131,14 @@ def test_a_method_returning_none_or_calling_sys_exit_fails_its_scene_and_the_run
         assert rows["gt-mesh", s]["status"] == "ok"
 
 
-def test_cli_run_writes_its_report_when_methods_exit_or_return_none(quick_data, tmp_path, monkeypatch):
+def test_cli_run_writes_its_report_when_methods_exit_or_return_none(quick_data, tmp_path, register):
     class ExitsQuick(Exits):
         def reconstruct(self, scene, progress=False):
             if scene.name == "synth_test_0000":
                 sys.exit("giving up")
             return Reconstruction(mesh=scene.mesh())
 
-    register(monkeypatch, exits=ExitsQuick, **{"returns-none": ReturnsNone})
+    register(exits=ExitsQuick, **{"returns-none": ReturnsNone})
     code = main(["run", "--quick", "--data-dir", str(quick_data), "--out", str(tmp_path), "--no-progress",
                  "--eval-stride", "10", "--methods", "exits,returns-none"])
     assert code == 1
@@ -240,8 +233,8 @@ def test_a_change_of_the_methods_code_or_checkpoint_reruns_its_scenes(small_root
     assert _run(a, out, [mod.Plugin(checkpoint=str(ckpt))]).ran == 2  # the checkpoint's hash is in the key
 
 
-def test_cli_run_without_max_frames_after_one_with_it_reports_fresh_rows(quick_data, tmp_path, monkeypatch, capsys):
-    register(monkeypatch, **{"gt-mesh": GTMesh})
+def test_cli_run_without_max_frames_after_one_with_it_reports_fresh_rows(quick_data, tmp_path, register, capsys):
+    register(**{"gt-mesh": GTMesh})
     args = ["run", "--quick", "--data-dir", str(quick_data), "--out", str(tmp_path), "--no-progress",
             "--eval-stride", "10", "--methods", "gt-mesh"]
     assert main(args + ["--max-frames", "3"]) == 0
@@ -290,13 +283,13 @@ def test_out_that_is_a_file_or_cannot_be_written_is_refused_before_any_work(tmp_
     _one_line_error(capsys, "is not writable", "Read-only file system")
 
 
-def test_a_full_disk_mid_run_is_one_line(quick_data, tmp_path, monkeypatch, capsys):
+def test_a_full_disk_mid_run_is_one_line(quick_data, tmp_path, monkeypatch, register, capsys):
     import bench.results as results
 
     def full(path, *a, **k):
         raise OSError(errno.ENOSPC, "No space left on device", str(path))
 
-    register(monkeypatch, **{"gt-mesh": GTMesh})
+    register(**{"gt-mesh": GTMesh})
     monkeypatch.setattr(results, "write_text", full)
     monkeypatch.setattr(results, "atomic_write", full)
     code = main(["run", "--quick", "--data-dir", str(quick_data), "--out", str(tmp_path), "--no-progress",

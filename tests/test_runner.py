@@ -297,16 +297,8 @@ def test_the_cli_exits_0_when_every_scene_has_a_row_empty_ones_included(tiny, tm
     assert (tmp_path / "b" / "report.md").is_file()  # the report is still written
 
 
-class _EntryPoint:
-    def __init__(self, obj):
-        self.obj = obj
-
-    def load(self):
-        return self.obj
-
-
-def test_cli_run_exit_code_says_a_scene_failed(quick_data, tmp_path, monkeypatch):
-    import methods.base as base
+def test_cli_run_exit_code_says_a_scene_failed(quick_data, tmp_path):
+    from methods.base import registered_methods
 
     class Flaky(GTMesh):
         name = "flaky"
@@ -318,10 +310,9 @@ def test_cli_run_exit_code_says_a_scene_failed(quick_data, tmp_path, monkeypatch
         name = "cuda-only"
         needs_cuda = True
 
-    eps = {"flaky": _EntryPoint(Flaky), "cuda-only": _EntryPoint(CudaOnly)}
-    monkeypatch.setattr(base, "_entry_points", lambda: eps)
-    code = main(["run", "--quick", "--data-dir", str(quick_data), "--out", str(tmp_path), "--no-progress",
-                 "--eval-stride", "5"])
+    with registered_methods({"flaky": Flaky, "cuda-only": CudaOnly}, only=True):  # the run's default: every method
+        code = main(["run", "--quick", "--data-dir", str(quick_data), "--out", str(tmp_path), "--no-progress",
+                     "--eval-stride", "5"])
     assert code == 1
     rows = pd.read_csv(tmp_path / "scenes.csv")
     assert set(rows["method"]) == {"flaky"}  # the CUDA-only method was skipped on CPU, not run
