@@ -178,3 +178,32 @@ def load_config(cls, path=None, overrides: typing.Sequence[str] = (), where: str
             raise ConfigError(f"override {item!r}: {raw!r} is not a value ({' '.join(str(e).split())})") from None
         _set_dotted(data, key.strip(), value)
     return from_dict(cls, data, where=where or source)
+
+
+# A config field says where its default comes from, in the field itself: `paper(value, "where
+# the paper gives it")` or `ours(value, "why")`; `field_label` reads it back (tests/test_paper_config.py).
+LABEL_KEY = "label"
+
+
+def _labelled(source: str, default, note: str, factory) -> dataclasses.Field:
+    if not note:
+        raise ValueError(f"a {source}(...) field needs a note: where the paper gives it, or why it is ours")
+    metadata = {LABEL_KEY: (source, note)}
+    if factory is not dataclasses.MISSING:
+        return dataclasses.field(default_factory=factory, metadata=metadata)
+    return dataclasses.field(default=default, metadata=metadata)
+
+
+def paper(default=dataclasses.MISSING, note: str = "", *, factory=dataclasses.MISSING) -> dataclasses.Field:
+    """A field whose default is the paper's value; `note` says where the paper gives it."""
+    return _labelled("paper", default, note, factory)
+
+
+def ours(default=dataclasses.MISSING, note: str = "", *, factory=dataclasses.MISSING) -> dataclasses.Field:
+    """A field whose default the paper does not give; `note` says why it is what it is."""
+    return _labelled("ours", default, note, factory)
+
+
+def field_label(f: dataclasses.Field) -> tuple[str, str] | None:
+    """('paper' or 'ours', its note) of a field made by `paper` / `ours`; None for another field."""
+    return f.metadata.get(LABEL_KEY)

@@ -1,15 +1,14 @@
 """The shipped volumefusion/paper.yaml is the contract with the paper: every value the
 paper gives is held here with the section that gives it (docs/paper-readings.md has the
 readings), and each equals the dataclass default it restates (the defaults are the paper's
-settings: paper.yaml overrides nothing). Every other field of the stages is labelled "ours"
-where it is defined, in methods/volumefusion/config.py."""
-import inspect
+settings: paper.yaml overrides nothing). Every field of the stages is declared `paper(...)` or
+`ours(...)` where it is defined, in methods/volumefusion/config.py."""
 import re
 from dataclasses import asdict, fields
 
 import yaml
 
-from methods.config import load_config, shipped_configs
+from methods.config import field_label, load_config, shipped_configs
 from methods.volumefusion.config import Stage1Config, Stage2Config, VolumeFusionConfig
 
 PAPER_YAML = shipped_configs() / "volumefusion" / "paper.yaml"
@@ -58,19 +57,10 @@ def yaml_labels() -> dict[str, str]:
 
 
 def dataclass_labels(cls) -> dict[str, str]:
-    """{field: its comment} in the source of a config dataclass: the comment on the field's
-    line, else the comment lines just above it."""
-    out, above = {}, []
-    for line in inspect.getsource(cls).splitlines():
-        comment = re.match(r"^\s*#\s*(.*)$", line)
-        if comment:
-            above.append(comment.group(1))
-            continue
-        field = re.match(r"^    (\w+): [^=]+=[^#]*(?:#\s*(.*))?$", line)
-        if field:
-            out[field.group(1)] = field.group(2) or " ".join(above)
-        above = []
-    return out
+    """{field: 'paper: <where>' / 'ours: <why>' ('' when unlabelled)}, as each field of a
+    config dataclass declares it (`methods.config.paper` / `ours`)."""
+    labels = {f.name: field_label(f) for f in fields(cls)}
+    return {name: f"{label[0]}: {label[1]}" if label else "" for name, label in labels.items()}
 
 
 def test_paper_yaml_sets_every_value_the_paper_gives_and_nothing_else():
@@ -88,7 +78,6 @@ def test_paper_yaml_sets_every_value_the_paper_gives_and_nothing_else():
 def test_every_stage_field_is_labelled_paper_or_ours_where_it_is_defined():
     for section, cls in (("stage1", Stage1Config), ("stage2", Stage2Config)):
         labels = dataclass_labels(cls)
-        assert set(labels) == {f.name for f in fields(cls)}
         unlabelled = [k for k, c in labels.items() if not c.startswith(("paper: ", "ours: "))]
         assert not unlabelled, f"{cls.__name__} fields without a 'paper: ' / 'ours: ' label: {unlabelled}"
         paper = {f"{section}.{k}" for k, c in labels.items() if c.startswith("paper")}

@@ -1,8 +1,8 @@
 """Typed configuration of VolumeFusion and the Atlas-style baseline.
 
 The defaults are the paper's settings, which the shipped volumefusion/paper.yaml names
-(methods/configs/; tested equal): each comment says "paper" with the section that gives the
-value, or "ours" with the reason (readings of the paper: docs/paper-readings.md). The
+(methods/configs/; tested equal): each stage field is `paper(value, the section that gives
+it)` or `ours(value, the reason)` (readings of the paper: docs/paper-readings.md). The
 shipped volumefusion/cpu.yaml shrinks them for two CPU cores.
 """
 from __future__ import annotations
@@ -10,32 +10,34 @@ from __future__ import annotations
 from dataclasses import dataclass, field
 
 from geometry.frame_selection import NeighbourRule
+from methods.config import ours, paper
 
 NEIGHBOUR_SELECTIONS = ("pose", "index")
 
 
 @dataclass
 class Stage1Config:
-    image_height: int = 480  # paper: input 480 (H) x 640 (W), Sec. 4.1
-    image_width: int = 640  # paper: Sec. 4.1
-    feature_stride: int = 4  # paper: features, depth and mask at 1/4 resolution (120 x 160), Sec. 4.1
-    feature_channels: int = 32  # paper: C = 32 (cost volume 96 = 3C), supplement C
-    depth_planes: int = 48  # paper: D = 48, Sec. 3.1
-    z_min: float = 0.5  # paper: z_min (m), plane d at z_min * D / d, Sec. 3.1
-    neighbours: tuple[int, ...] = (-1, 1)  # paper: views n-1 and n+1 beside the reference n, Sec. 3.1
-    # ours: how those len(neighbours) views are found: pose (by baseline, view angle and overlap,
-    # neighbour_rule; on key frames the paper's n-1 and n+1 are such frames) | index (n + offset).
-    # By pose the network sees the spacing it was trained at whatever the capture rate or stride
-    neighbour_selection: str = "pose"
-    # ours: target baseline 0.1 m = the key-frame spacing of the training triplets (ScanNet's rule)
-    neighbour_rule: NeighbourRule = field(default_factory=NeighbourRule)
-    hourglass_channels: int = 32  # ours: the cost-aggregation hourglass's width is not given; C
-    hourglass_stacks: int = 3  # ours: stacked hourglass (PSMNet style), no count given
-    mask_threshold: float = 0.5  # ours: Z^ = Z~ where M~ > threshold; the paper gives no value
-    alpha_depth: float = 1.0  # paper: alpha, weight of L_Z, Sec. 3.4
-    beta_mask: float = 0.5  # paper: beta, weight of L_M, Sec. 3.4
-    norm: str = "group"  # ours: BatchNorm has no CPU sync for DDP; GroupNorm works everywhere
-    smooth_l1_beta: float = 1.0  # ours: smooth L1 of L_Z (Sec. 3.1) has no threshold given: the usual 1.0
+    image_height: int = paper(480, "input 480 (H) x 640 (W), Sec. 4.1")
+    image_width: int = paper(640, "Sec. 4.1")
+    feature_stride: int = paper(4, "features, depth and mask at 1/4 resolution (120 x 160), Sec. 4.1")
+    feature_channels: int = paper(32, "C = 32 (cost volume 96 = 3C), supplement C")
+    depth_planes: int = paper(48, "D = 48, Sec. 3.1")
+    z_min: float = paper(0.5, "z_min (m), plane d at z_min * D / d, Sec. 3.1")
+    neighbours: tuple[int, ...] = paper((-1, 1), "views n-1 and n+1 beside the reference n, Sec. 3.1")
+    neighbour_selection: str = ours(
+        "pose", "how those len(neighbours) views are found: pose (by baseline, view angle and overlap, "
+        "neighbour_rule; on key frames the paper's n-1 and n+1 are such frames) | index (n + offset). "
+        "By pose the network sees the spacing it was trained at whatever the capture rate or stride")
+    neighbour_rule: NeighbourRule = ours(
+        factory=NeighbourRule, note="target baseline 0.1 m = the key-frame spacing of the training triplets "
+        "(ScanNet's rule)")
+    hourglass_channels: int = ours(32, "the cost-aggregation hourglass's width is not given; C")
+    hourglass_stacks: int = ours(3, "stacked hourglass (PSMNet style), no count given")
+    mask_threshold: float = ours(0.5, "Z^ = Z~ where M~ > threshold; the paper gives no value")
+    alpha_depth: float = paper(1.0, "alpha, weight of L_Z, Sec. 3.4")
+    beta_mask: float = paper(0.5, "beta, weight of L_M, Sec. 3.4")
+    norm: str = ours("group", "BatchNorm has no CPU sync for DDP; GroupNorm works everywhere")
+    smooth_l1_beta: float = ours(1.0, "smooth L1 of L_Z (Sec. 3.1) has no threshold given: the usual 1.0")
 
     def __post_init__(self):
         if self.neighbour_selection not in NEIGHBOUR_SELECTIONS:
@@ -44,34 +46,37 @@ class Stage1Config:
 
 @dataclass
 class Stage2Config:
-    voxel_size: float = 0.04  # paper: 4 cm, Sec. 4.1
-    # paper: Vx, Vy, Vz with z up (ScanNet's axes): the supplement's 160 x 160 x 48 (supplement C;
+    voxel_size: float = paper(0.04, "4 cm, Sec. 4.1")
+    # Vx, Vy, Vz with z up (ScanNet's axes): the supplement's 160 x 160 x 48 (supplement C;
     # Sec. 4.1 prints 160 x 64 x 160, y up); the test volume is Sec. 4.1's 416 x 128 x 416 in
     # the same order (supplement C: 640 x 640 x 128), a cap: test grids follow the scene
-    train_volume: tuple[int, int, int] = (160, 160, 48)  # paper: supplement C (above)
-    test_volume: tuple[int, int, int] = (416, 416, 128)  # paper: Sec. 4.1 (above)
-    views_per_volume: int = 15  # paper: references per training sample (15 refs + 30 neighbours), supplement C
-    kernel_size: int = 3  # ours: w, odd (Sec. 3.3 gives no value); 3 as a plain 3D conv
-    rotation: str = "discrete"  # paper: discrete (Sec. 3.3, supplement D) | interp | none (Rot interp / 3D Conv ablations)
-    use_depth: bool = True  # paper: depth embedding channel, Sec. 3.2 (ablation: without depth)
-    use_mask: bool = True  # paper: embed masked depth Z^, Sec. 3.2 (ablation: without overlap mask embeds Z~)
-    depth_splat: str = "hard"  # paper: hard count, +1 per voxel hit, Sec. 3.2 | trilinear (ours, an option)
-    hourglass_channels: int = 32  # ours: TSDF head width, not given
-    hourglass_stacks: int = 3  # ours: stacked hourglass TSDF head (Sec. 3.4), no count given
-    trunc_voxels: float = 3.0  # ours: GT TSDF truncation in voxels, as Atlas (whom Sec. 4.1 follows)
-    gamma_tsdf: float = 2.0  # paper: gamma, weight of L_TSDF, Sec. 3.4
-    # ours: voxels L_TSDF averages over (the paper is silent): all (every voxel of the crop) | atlas
-    # (observed voxels and columns never observed along the vertical z axis, one mean, as
-    # Atlas's TSDFHead) | balanced (those two sets averaged apart, then summed with equal weight)
-    tsdf_loss_voxels: str = "atlas"
-    chunk_voxels: int = 96  # ours: test-time chunk edge (voxels) for bounded memory
-    chunk_overlap: int = 8  # ours: overlap between chunks (voxels)
-    view_mean: str = "observed"  # ours: mean over views: observed (views whose frustum holds the voxel, as Atlas) | all (N, Sec. 3.2 literally)
-    frustum_max_depth: float = 0.0  # ours: back-projection depth limit (m); 0 = the whole frustum (the paper sets none)
-    bounds_margin: float = 0.2  # ours: test volume: predicted-depth / camera box grown by this (m)
-    depth_max: float = 5.0  # ours: predicted depth beyond this is left out of the test bounds, and training views see crops nearer (m)
-    frames_stride: int = 1  # paper: test time, every k-th frame is a reference view; 1 = "all images", supplement C
-    norm: str = "group"  # ours: as Stage1Config.norm
+    train_volume: tuple[int, int, int] = paper((160, 160, 48), "supplement C (above)")
+    test_volume: tuple[int, int, int] = paper((416, 416, 128), "Sec. 4.1 (above)")
+    views_per_volume: int = paper(15, "references per training sample (15 refs + 30 neighbours), supplement C")
+    kernel_size: int = ours(3, "w, odd (Sec. 3.3 gives no value); 3 as a plain 3D conv")
+    rotation: str = paper("discrete", "discrete (Sec. 3.3, supplement D) | interp | none (Rot interp / 3D Conv "
+                          "ablations)")
+    use_depth: bool = paper(True, "depth embedding channel, Sec. 3.2 (ablation: without depth)")
+    use_mask: bool = paper(True, "embed masked depth Z^, Sec. 3.2 (ablation: without overlap mask embeds Z~)")
+    depth_splat: str = paper("hard", "hard count, +1 per voxel hit, Sec. 3.2 | trilinear (ours, an option)")
+    hourglass_channels: int = ours(32, "TSDF head width, not given")
+    hourglass_stacks: int = ours(3, "stacked hourglass TSDF head (Sec. 3.4), no count given")
+    trunc_voxels: float = ours(3.0, "GT TSDF truncation in voxels, as Atlas (whom Sec. 4.1 follows)")
+    gamma_tsdf: float = paper(2.0, "gamma, weight of L_TSDF, Sec. 3.4")
+    tsdf_loss_voxels: str = ours(
+        "atlas", "voxels L_TSDF averages over (the paper is silent): all (every voxel of the crop) | atlas "
+        "(observed voxels and columns never observed along the vertical z axis, one mean, as Atlas's TSDFHead) | "
+        "balanced (those two sets averaged apart, then summed with equal weight)")
+    chunk_voxels: int = ours(96, "test-time chunk edge (voxels) for bounded memory")
+    chunk_overlap: int = ours(8, "overlap between chunks (voxels)")
+    view_mean: str = ours("observed", "mean over views: observed (views whose frustum holds the voxel, as Atlas) | "
+                          "all (N, Sec. 3.2 literally)")
+    frustum_max_depth: float = ours(0.0, "back-projection depth limit (m); 0 = the whole frustum (the paper sets none)")
+    bounds_margin: float = ours(0.2, "test volume: predicted-depth / camera box grown by this (m)")
+    depth_max: float = ours(5.0, "predicted depth beyond this is left out of the test bounds, and training views "
+                            "see crops nearer (m)")
+    frames_stride: int = paper(1, "test time, every k-th frame is a reference view; 1 = \"all images\", supplement C")
+    norm: str = ours("group", "as Stage1Config.norm")
 
 
 LR_SCHEDULES = ("halve", "cosine")

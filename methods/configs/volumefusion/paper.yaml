@@ -2,7 +2,7 @@
 # The dataclass defaults (methods/volumefusion/config.py) are the paper's settings, so this
 # file overrides nothing: it names every value the paper gives, with the section that gives
 # it, and tests/test_paper_config.py checks each against the default it restates. The other
-# fields are ours (their defaults say why, labelled "ours:" in config.py).
+# fields are ours (declared `ours(value, why)` in config.py).
 stage1:
   image_height: 480        # paper: input 480 (H) x 640 (W), Sec. 4.1
   image_width: 640         # paper: Sec. 4.1
