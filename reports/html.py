@@ -43,9 +43,10 @@ document.querySelectorAll("table").forEach(function (t) {
 """
 
 
-def markdown_page(md: str, title: str) -> str:
-    """The HTML page of markdown text `md`, titled `title`."""
-    body = markdown.markdown(md, extensions=["tables", "sane_lists"], output_format="html")
+def markdown_page(md: str, title: str, extra_html: str = "") -> str:
+    """The HTML page of markdown text `md`, titled `title`; `extra_html` (the 3D views of
+    reports.viewer) follows the text."""
+    body = markdown.markdown(md, extensions=["tables", "sane_lists"], output_format="html") + extra_html
     return (f"<!doctype html>\n<html lang=\"en\"><head><meta charset=\"utf-8\">"
             f"<meta name=\"viewport\" content=\"width=device-width\"><title>{html.escape(title)}</title>"
             f"<style>{STYLE}</style></head>\n<body>\n{body}\n<script>{SORT_JS}</script>\n</body></html>\n")

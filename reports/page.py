@@ -14,6 +14,7 @@ from reports.io import load_rows, write_text
 from reports.layout import REPORT_HTML, REPORT_MD
 from reports.leaderboard import CI_LEVEL, md_cell, write_leaderboard
 from reports.plots import make_plots
+from reports.viewer import views_html
 
 
 def _ci_table(board: pd.DataFrame) -> str:
@@ -108,7 +109,13 @@ def write_report(out: str | os.PathLike, *more: str | os.PathLike, renderer: str
     if pictures_md:
         parts.append(pictures_md)
     parts.append("Per scene: scenes.csv. Per method and scene: `<method>/<scene>/metrics.json` (with frames.csv).\n")
+    views = {scene: info["view"] for scene, info in plots["scenes"].items() if info.get("view")}
+    if views:
+        parts.append("## 3D views\n")
+        parts.append("report.html shows each scene in 3D: every method's mesh coloured by its accuracy beside the GT "
+                     "coloured by its completeness, one camera for all (data: "
+                     + ", ".join(_link(p, out) for p in views.values()) + ").\n")
     text = "\n".join(parts)
     write_text(out / REPORT_MD, text)
-    write_text(out / REPORT_HTML, markdown_page(text, "reconbench report"))
+    write_text(out / REPORT_HTML, markdown_page(text, "reconbench report", views_html(views, out)))
     return {"leaderboard_md": md, "figures": plots["figures"], "scenes": plots["scenes"], "notes": notes, "rows": rows}

@@ -221,6 +221,21 @@ def mesh_pictures(df: pd.DataFrame, plots: Path, dataset: str, scene: str, folde
                           dataset, scene, cams, renderer)
 
 
+def mesh_view(df: pd.DataFrame, plots: Path, dataset: str, scene: str, folder: Path) -> Path | None:
+    """plots/<scene>/view.js, the scene's interactive 3D view (reports.viewer.scene_view), or
+    None without a GT mesh, a preview camera or a surface."""
+    from reports.render import up_axis
+    from reports.viewer import scene_view
+
+    rows = df[(df["dataset"] == dataset) & (df["scene"] == scene) & (df["status"] == "ok")]
+    cams = read_preview_cameras(folder)
+    if not (folder / GT_MESH_FILE).exists() or not cams or rows.empty:
+        return None
+    view = scene_view([r.to_dict() for _, r in rows.iterrows()], folder / GT_MESH_FILE, plots, dataset, scene, cams,
+                      up_axis(cams))
+    return view["view"] if view else None
+
+
 def make_plots(df: pd.DataFrame, out: Path, renderer: str = "raycast", more: list[Path] = (),
                pictures: bool = True) -> dict:
     """Every plot; returns {'figures': [(title, path)], 'notes': [str], 'scenes': {scene:
@@ -250,7 +265,8 @@ def make_plots(df: pd.DataFrame, out: Path, renderer: str = "raycast", more: lis
         cached = _cached_pictures(plots / scene, key, df[sel])
         if cached is not None:
             figures += cached["figures"]
-            scenes[scene] = {"meshes": cached["meshes"], "seconds": 0.0, "cpu_seconds": 0.0, "cached": True}
+            scenes[scene] = {"meshes": cached["meshes"], "view": cached["view"], "seconds": 0.0, "cpu_seconds": 0.0,
+                             "cached": True}
             kept.append(scene)
             continue
         t0, c0 = time.perf_counter(), time.process_time()
@@ -264,8 +280,10 @@ def make_plots(df: pd.DataFrame, out: Path, renderer: str = "raycast", more: lis
             renderers.setdefault(pics["renderer"], []).append(scene)
         figures += scene_figures
         meshes = pics["meshes"] if pics else {}
-        scenes[scene] = {"meshes": meshes, "seconds": time.perf_counter() - t0, "cpu_seconds": time.process_time() - c0}
-        _stamp_pictures(plots / scene, key, scene_figures, meshes, pics["renderer"] if pics else "")
+        view = mesh_view(df, plots, dataset, scene, folder)
+        scenes[scene] = {"meshes": meshes, "view": view, "seconds": time.perf_counter() - t0,
+                         "cpu_seconds": time.process_time() - c0}
+        _stamp_pictures(plots / scene, key, scene_figures, meshes, pics["renderer"] if pics else "", view)
     for used, names in renderers.items():
         if used:
             notes.append(f"mesh pictures of {', '.join(names)}: {used}")
@@ -295,17 +313,21 @@ def _pictures_key(rows: pd.DataFrame, folder: Path, renderer: str) -> str:
         except OSError:
             return None
 
-    key = {"renderer": renderer,
+    from reports.viewer import VIEW_FORMAT
+
+    key = {"renderer": renderer, "view": VIEW_FORMAT,
            "rows": sorted([str(r["method"]), stat(Path(r["result_dir"]) / METRICS_FILE)] for _, r in rows.iterrows()),
            "preview": [[p.relative_to(folder).as_posix(), stat(p)] for p in sorted(folder.rglob("*")) if p.is_file()]}
     return json.dumps(key, sort_keys=True)
 
 
-def _stamp_pictures(scene_plots: Path, key: str, figures: list, meshes: dict, renderer: str) -> None:
+def _stamp_pictures(scene_plots: Path, key: str, figures: list, meshes: dict, renderer: str,
+                    view: Path | None = None) -> None:
     from reports.io import write_text
 
     write_text(scene_plots / STAMP, json.dumps({
         "key": key, "renderer": renderer, "figures": [[t, Path(p).name] for t, p in figures],
+        "view": Path(view).name if view else None,
         "meshes": {m: {k: Path(v).name for k, v in d.items() if k != "mesh"} for m, d in meshes.items()}}))
 
 
@@ -321,5 +343,6 @@ def _cached_pictures(scene_plots: Path, key: str, rows: pd.DataFrame) -> dict | 
     dirs = {str(r["method"]): Path(r["result_dir"]) for _, r in rows.iterrows()}
     meshes = {m: {"mesh": dirs[m] / MESH_FILE, **{k: scene_plots / n for k, n in d.items()}}
               for m, d in stamp["meshes"].items() if m in dirs}
-    files = [p for _, p in figures] + [p for d in meshes.values() for p in d.values()]
-    return {"figures": figures, "meshes": meshes} if all(p.exists() for p in files) else None
+    view = scene_plots / stamp["view"] if stamp.get("view") else None
+    files = [p for _, p in figures] + [p for d in meshes.values() for p in d.values()] + ([view] if view else [])
+    return {"figures": figures, "meshes": meshes, "view": view} if all(p.exists() for p in files) else None
