@@ -119,16 +119,18 @@ def _shapes(gt, preds: list, clip_m: float, max_triangles: int) -> tuple[dict, l
     MAX_POINTS), coloured, packed. preds: (surface, ...) in the order of the methods."""
     def reduce(surface):
         v, f = surface
-        return decimate(v, f, max_triangles) if f is not None else (subsample(v, MAX_POINTS * max_triangles
-                                                                              // MAX_TRIANGLES), None)
+        if f is None:
+            return subsample(v, MAX_POINTS * max_triangles // MAX_TRIANGLES), None
+        return decimate(v, f, max_triangles)
 
     gt_v, gt_f = reduce(gt)
     gt_values = {f"_ERROR_{i}": error_levels(distance_to(gt_v, p), clip_m) for i, p in enumerate(preds)}
     shapes = []
     for p in preds:
         v, f = reduce(p)
+        points = f is None
         shapes.append({"glb": _packed(v, f, {"_ERROR_0": error_levels(distance_to(v, gt), clip_m)}),
-                       "kind": "mesh" if f is not None else "points", "count": int(len(f) if f is not None else len(v))})
+                       "kind": "points" if points else "mesh", "count": int(len(v) if points else len(f))})
     return {"glb": _packed(gt_v, gt_f, gt_values), "count": int(len(gt_f))}, shapes
 
 

@@ -7,7 +7,6 @@ import gzip
 import io
 import json
 import os
-import re
 import shutil
 import subprocess
 import time
@@ -20,7 +19,7 @@ from PIL import Image
 from reports.glb import glb_bytes, quantize_positions, spatial_order
 from reports.page import write_report
 from reports.pictures import CLIP_FACTOR, error_colors
-from reports.viewer import MAX_SCENE_BYTES, VIEW_FILE, error_levels, scene_view
+from reports.viewer import VIEW_FILE, error_levels, scene_view
 from test_reports_pictures import FLAGS, THRESHOLD, camera, results, room
 
 CHROMIUM = shutil.which("chromium") or shutil.which("chromium-browser")
@@ -151,19 +150,33 @@ def test_big_meshes_are_decimated_to_fit_the_scene_budget(tmp_path, monkeypatch)
         scene_view(rows, tmp_path / "gt.ply", tmp_path / "plots", "tiny", "big", [camera()], (2, 1.0))
 
 
-def test_a_point_cloud_result_is_drawn_as_points(tmp_path):
-    results(tmp_path)
+def add_cloud(out) -> trimesh.PointCloud:
+    """A row 'cloud' as `reconbench score` stores a PLY without faces: points on the GT room."""
     pts = trimesh.PointCloud(room().sample(2000, seed=0))
-    d = tmp_path / "cloud" / "s0"
+    d = out / "cloud" / "s0"
     d.mkdir(parents=True)
     (d / "mesh.ply").write_bytes(pts.export(file_type="ply"))
-    row = json.loads((tmp_path / "good" / "s0" / "metrics.json").read_text())
+    row = json.loads((out / "good" / "s0" / "metrics.json").read_text())
     row["row"].update(method="cloud", label="cloud (external)", external=True)
     (d / "metrics.json").write_text(json.dumps(row))
-    write_report(tmp_path)
-    doc = _view_doc(tmp_path / "plots" / "s0" / VIEW_FILE)
+    return pts
+
+
+def test_a_point_cloud_result_is_drawn_as_points_and_a_second_report_keeps_the_view(tmp_path):
+    results(tmp_path)
+    pts = add_cloud(tmp_path)
+    first = write_report(tmp_path)
+    path = tmp_path / "plots" / "s0" / VIEW_FILE
+    doc = _view_doc(path)
     cloud = next(m for m in doc["methods"] if m["method"] == "cloud")
     assert cloud["kind"] == "points" and cloud["count"] == len(pts.vertices)
+    back = _glb(cloud["glb"])
+    assert back["faces"] is None and np.round(back["_ERROR_0"] * 255).max() == 0  # on the GT: the bottom colour
+    written = path.stat().st_mtime_ns
+    again = write_report(tmp_path)  # `reconbench report` on the same rows: the view kept, still on the page
+    assert again["scenes"]["s0"]["cached"] and again["scenes"]["s0"]["view"] == first["scenes"]["s0"]["view"]
+    assert path.stat().st_mtime_ns == written
+    assert 'data-src="plots/s0/view.js"' in (tmp_path / "report.html").read_text()
 
 
 def test_no_pictures_writes_no_view(tmp_path):
@@ -297,32 +310,36 @@ def _has_colour(panel: np.ndarray, rgb, tol=0.03) -> bool:
 def test_the_3d_view_draws_every_panel_moves_together_and_jumps_to_a_key_frame(tmp_path):
     out = tmp_path / "results"
     results(out, external={"floater"})
+    add_cloud(out)
     write_report(out)
     browser = DevTools(tmp_path / "profile")
     try:
         browser.call("Page.navigate", session=True, url=(out / "report.html").as_uri())
         browser.wait("document.readyState === 'complete'")
         browser.js("document.querySelector('.rb-view').scrollIntoView()")
-        browser.wait("window.reconbenchViews.s0 && (window.reconbenchViews.s0.ready || window.reconbenchViews.s0.error)")
+        browser.wait("(v => v && (v.ready || v.error))(window.reconbenchViews.s0)")
         state = browser.js("window.reconbenchViews.s0")
         assert state["error"] is None and state["keyFrames"] == ["0"]
         browser.js("document.querySelector('.rb-view').scrollIntoView()")  # now at its full height
         state["panels"] = browser.js("window.reconbenchViews.s0.panelRects()")
         assert [p["title"] for p in state["panels"]] == [
+            "cloud (external): accuracy (points)", "GT: completeness against cloud (external)",
             "floater (external): accuracy", "GT: completeness against floater (external)",
             "good: accuracy", "GT: completeness against good"]
         shot = browser.screenshot()
         Image.fromarray(shot).save(tmp_path / "view.png")  # for a reader of a failure
         before = _panels(shot, state["panels"])
         top, bottom = error_colors(np.array([0.0, 1.0]), 1.0)[:, :3].tolist()
-        for panel in before:  # drawn: not blank, the error colours present
-            assert (panel.reshape(-1, 3) < 250).any(axis=1).mean() > 0.2
-        assert _has_colour(before[0], bottom) and _has_colour(before[0], top)  # the floater's plate, the room
-        assert not _has_colour(before[3], bottom)  # the overview cuts the ceiling away, as the top picture
-        browser.js("var s = document.querySelector('.rb-cut input'); s.value = 100; s.dispatchEvent(new Event('input'))")
+        for panel, share in zip(before, [0.05] + [0.2] * 5):  # drawn, not blank (2 px points cover less)
+            assert (panel.reshape(-1, 3) < 250).any(axis=1).mean() > share
+        assert _has_colour(before[2], bottom) and _has_colour(before[2], top)  # the floater's plate, the room
+        assert _has_colour(before[0], top) and not _has_colour(before[0], bottom)  # points on the GT
+        assert not _has_colour(before[5], bottom)  # the overview cuts the ceiling away, as the top picture
+        browser.js("var s = document.querySelector('.rb-cut input'); s.value = 100; "
+                   "s.dispatchEvent(new Event('input'))")
         whole = _panels(browser.screenshot(), state["panels"])
-        assert _has_colour(whole[3], bottom)  # the ceiling 'good' lacks, seen from above
-        p = state["panels"][0]
+        assert _has_colour(whole[5], bottom)  # the ceiling 'good' lacks, seen from above
+        p = state["panels"][2]
         browser.drag(p["x"] + p["w"] / 2, p["y"] + p["h"] / 2, 120, 40)
         browser.wait(f"window.reconbenchViews.s0.draws > {state['draws']}")
         moved = browser.js("window.reconbenchViews.s0")
@@ -339,7 +356,7 @@ def test_the_3d_view_draws_every_panel_moves_together_and_jumps_to_a_key_frame(t
         target = np.asarray(framed["camera"]["target"])
         assert target[0] > 0.4 and np.allclose(target[1:], [0.0, 1.2], atol=1e-6)  # looking along +x
         through = _panels(browser.screenshot(), framed["panels"])
-        assert np.abs(through[0].astype(int) - after[0].astype(int)).max(axis=2).mean() > 5
+        assert np.abs(through[2].astype(int) - after[2].astype(int)).max(axis=2).mean() > 5
         assert browser.problems() == []
     finally:
         browser.close()

@@ -11,6 +11,8 @@
   var CEILING_CUT = 0.75;  // the overview keeps what lies below this share of the GT's height (reports/pictures.py)
   var LABEL_PX = 38, MIN_PANEL_PX = 300, ASPECT = 0.75, POINT_PX = 2.0;
   var pending = {};  // scene -> the view waiting for its data script
+  var shared = null;  // one WebGL renderer draws every view and each copies its picture: a browser
+                      // keeps only about 16 WebGL contexts a page, a benchmark has more scenes
   window.reconbenchViews = {};  // scene -> state, read by tests/test_viewer.py
 
   window.reconbenchScene = function (doc) {
@@ -143,9 +145,10 @@
     this.dom(lut);
     this.camera = new THREE.PerspectiveCamera(60, 1 / ASPECT, 0.02, 500);
     this.camera.up.copy(this.up);
-    this.renderer = new THREE.WebGLRenderer({canvas: this.canvas, antialias: true});
-    this.renderer.setPixelRatio(window.devicePixelRatio);
-    this.renderer.setClearColor(0xffffff, 1);
+    if (!shared) {
+      shared = new THREE.WebGLRenderer({antialias: true});
+      shared.setClearColor(0xffffff, 1);
+    }
     this.controls = new THREE.OrbitControls(this.camera, this.canvas);
     this.controls.addEventListener("change", function () { self.draw(); });
     window.addEventListener("resize", function () { self.layout(); self.draw(); });
@@ -225,7 +228,12 @@
     var rows = Math.ceil(this.panels.length / cols), self = this;
     this.size = {w: w, h: h, height: rows * (h + LABEL_PX)};
     this.stage.style.height = this.size.height + "px";
-    this.renderer.setSize(cols * w, this.size.height);
+    this.size.width = cols * w;
+    var dpr = window.devicePixelRatio || 1;
+    this.canvas.width = Math.round(this.size.width * dpr);
+    this.canvas.height = Math.round(this.size.height * dpr);
+    this.canvas.style.width = this.size.width + "px";
+    this.canvas.style.height = this.size.height + "px";
     this.panels.forEach(function (p, i) {
       p.x = (i % cols) * w; p.y = Math.floor(i / cols) * (h + LABEL_PX) + LABEL_PX;
       var label = self.labels[i];
@@ -236,7 +244,9 @@
   };
 
   View.prototype.draw = function () {
-    var r = this.renderer, H = this.size.height, s = this.size, self = this;
+    var r = shared, H = this.size.height, s = this.size, self = this;
+    r.setPixelRatio(window.devicePixelRatio || 1);
+    r.setSize(s.width, H, false);
     r.setScissorTest(false);
     r.clear();
     r.setScissorTest(true);
@@ -245,6 +255,9 @@
       r.setScissor(p.x, H - p.y - s.h, s.w, s.h);
       r.render(p.scene, self.camera);
     });
+    var ctx = this.canvas.getContext("2d");  // in the same task as the render: the picture is still there
+    ctx.clearRect(0, 0, this.canvas.width, this.canvas.height);
+    ctx.drawImage(r.domElement, 0, 0, this.canvas.width, this.canvas.height);
     this.state.draws += 1;
     this.state.camera = {position: this.camera.position.toArray(), target: this.controls.target.toArray()};
   };
