@@ -23,7 +23,6 @@ import html
 import json
 import math
 import os
-import shutil
 import time
 from importlib import resources
 from pathlib import Path
@@ -204,11 +203,10 @@ def scene_view(rows: list[dict], gt_mesh_path: Path, plots: Path, dataset: str, 
 def copy_assets(plots: Path) -> Path:
     """three.js and the viewer's script and style into plots/viewer/ (what the page loads)."""
     target = plots / ASSET_DIR
-    target.mkdir(parents=True, exist_ok=True)
     static = resources.files("reports") / "static"
     for name in ASSETS:
-        with resources.as_file(static / name) as src:
-            shutil.copyfile(src, target / name)
+        data = (static / name).read_bytes()
+        atomic_write(target / name, lambda f: f.write(data))
     return target
 
 
