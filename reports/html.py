@@ -48,5 +48,7 @@ def markdown_page(md: str, title: str, extra_html: str = "") -> str:
     reports.viewer) follows the text."""
     body = markdown.markdown(md, extensions=["tables", "sane_lists"], output_format="html") + extra_html
     return (f"<!doctype html>\n<html lang=\"en\"><head><meta charset=\"utf-8\">"
-            f"<meta name=\"viewport\" content=\"width=device-width\"><title>{html.escape(title)}</title>"
+            f"<meta name=\"viewport\" content=\"width=device-width\">"
+            f"<link rel=\"icon\" href=\"data:,\">"  # no favicon request: a served page's console stays clean
+            f"<title>{html.escape(title)}</title>"
             f"<style>{STYLE}</style></head>\n<body>\n{body}\n<script>{SORT_JS}</script>\n</body></html>\n")
