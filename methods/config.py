@@ -150,10 +150,19 @@ def merge_config(base: dict, extra: dict) -> dict:
     return _merge(base, extra)
 
 
+def upgraded(cls, data: dict) -> dict:
+    """`data` in `cls`'s own layout: `cls.upgrade(data)` where the class declares one (a
+    config whose layout changed reads the dicts of its old one: saved checkpoints, YAML
+    files, overrides), else `data` itself."""
+    upgrade = getattr(cls, "upgrade", None)
+    return upgrade(data) if upgrade is not None else data
+
+
 def load_config(cls, path=None, overrides: typing.Sequence[str] = (), where: str | None = None):
     """Defaults of `cls` < `path` (a YAML path or the name of a shipped config, a dict, an
     instance of cls, or of another config dataclass with fields cls knows) < overrides
-    like 'stage1.depth_planes=32'. Errors name `where` (default: the file, else the class)."""
+    like 'stage1.depth_planes=32', read through `upgraded` (a class's old layout still
+    loads). Errors name `where` (default: the file, else the class)."""
     data = dataclasses.asdict(cls())
     source = cls.__name__
     if isinstance(path, cls):
@@ -168,6 +177,7 @@ def load_config(cls, path=None, overrides: typing.Sequence[str] = (), where: str
         p = resolve_config_path(path)
         source = str(p)
         data = _merge(data, read_config_file(p))
+    data = upgraded(cls, data)  # each layer in the class's layout before the next lands on it
     for item in overrides:
         if "=" not in item:
             raise ConfigError(f"override {item!r} must look like key=value")
@@ -177,4 +187,5 @@ def load_config(cls, path=None, overrides: typing.Sequence[str] = (), where: str
         except yaml.YAMLError as e:
             raise ConfigError(f"override {item!r}: {raw!r} is not a value ({' '.join(str(e).split())})") from None
         _set_dotted(data, key.strip(), value)
+        data = upgraded(cls, data)
     return from_dict(cls, data, where=where or source)

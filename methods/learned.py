@@ -1,6 +1,6 @@
 """What the learned methods (volumefusion, vf-stage1-tsdf, atlas) share: their shipped
-checkpoints, the config resolution against a checkpoint, the reference views of a scene
-and the Reconstruction of a predicted TSDF.
+checkpoints, the config resolution against a checkpoint, and the Reconstruction of a
+predicted TSDF (their volume toolkit is methods.volumetric).
 
 Config order of a learned method (`LearnedMethod.config_source`): the `config` it is given
 (an instance, a dict or a YAML path); else its checkpoint's own; else `default_config`.
@@ -9,20 +9,20 @@ the checkpoint on every architecture field (`arch_fields`).
 """
 from __future__ import annotations
 
-from dataclasses import asdict, dataclass
+from dataclasses import asdict
 from pathlib import Path
 from typing import Sequence
 
 import numpy as np
-import torch
 
 from geometry.mesh import is_empty_mesh
 from geometry.tsdf import tsdf_to_mesh
 from geometry.types import Scene, TSDFVolume
 from methods.base import Method, Reconstruction
 from methods.checkpoint import check_config, load_checkpoint
+from methods.config import upgraded
 from methods.precision import resolve_precision
-from methods.volumefusion.volume import VoxelGrid, chunks
+from methods.volumetric.grid import VoxelGrid
 
 CHECKPOINT_DIR = Path(__file__).resolve().parent / "checkpoints"  # package data (pyproject.toml)
 
@@ -51,7 +51,7 @@ class LearnedMethod(Method):
         self._saved = (str(path), ckpt["config"]) if ckpt is not None else None
         super().__init__(variant, device, str(path) if ckpt is not None else None, config, overrides)
         if ckpt is not None:
-            check_config(path, ckpt["config"], self.arch_config(), self.arch_fields)
+            check_config(path, upgraded(self.config_cls, ckpt["config"]), self.arch_config(), self.arch_fields)
         self.state = ckpt["model"] if ckpt is not None else None
         self.precision = resolve_precision(precision, device)
 
@@ -77,45 +77,6 @@ class LearnedMethod(Method):
             where, saved = self._saved
             return self.saved_config(saved, where)
         return self.default_config
-
-
-@dataclass
-class Views:
-    """The reference views of a scene at the network's input size: images V x 3 x H x W in
-    [0, 1], K V x 3 x 3 at H x W (torch and numpy), cam_to_world V x 4 x 4 (float64)."""
-
-    frame_ids: list[str]
-    images: torch.Tensor
-    K: torch.Tensor
-    K_np: np.ndarray
-    cam_to_world: torch.Tensor
-    hw: tuple[int, int]
-
-
-def load_views(scene: Scene, cfg, device: str, stride: int | None = None) -> Views:
-    """Every `stride`-th frame (default cfg.stage2.frames_stride) of a VolumeFusionConfig's
-    input size cfg.stage1.image_height x image_width."""
-    stride = stride or cfg.stage2.frames_stride
-    idx = list(range(0, len(scene), max(stride, 1)))
-    if len(idx) < 1 + len(cfg.stage1.neighbours):
-        raise ValueError(f"scene {scene.name}: {len(idx)} frames, VolumeFusion needs at least {1 + len(cfg.stage1.neighbours)}")
-    hw = (cfg.stage1.image_height, cfg.stage1.image_width)
-    imgs, Ks, poses, ids = [], [], [], []
-    for i in idx:
-        f = scene.frame(i)
-        img, K = f.color_at(hw)
-        imgs.append(torch.tensor(np.asarray(img)).permute(2, 0, 1).float() / 255.0)
-        Ks.append(K)
-        poses.append(f.cam_to_world)
-        ids.append(f.frame_id)
-    K_np = np.stack(Ks)
-    return Views(ids, torch.stack(imgs).to(device), torch.from_numpy(K_np).float().to(device), K_np,
-                 torch.from_numpy(np.stack(poses)).to(device), hw)
-
-
-def scene_chunks(grid: VoxelGrid, s2):
-    """The overlapping test-time chunks of a grid (a Stage2Config's chunk_voxels / overlap)."""
-    return chunks(grid.shape, s2.chunk_voxels, s2.chunk_overlap)
 
 
 def finish(grid: VoxelGrid, out: dict, info: dict, depths: dict | None = None) -> Reconstruction:

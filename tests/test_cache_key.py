@@ -61,4 +61,6 @@ def test_code_files_follow_imports_not_whole_subpackages():
     assert "methods/volumefusion/stage1_tsdf.py" not in rel["volumefusion"] | rel["atlas"]
     assert "methods/volumefusion/volumefusion.py" not in rel["vf-stage1-tsdf"] | rel["atlas"]
     assert "methods/volumefusion/stage1.py" in rel["vf-stage1-tsdf"] & rel["volumefusion"]  # shared code is in both
-    assert "methods/volumefusion/__init__.py" in rel["atlas"]  # a package its imports run
+    assert "methods/volumetric/__init__.py" in rel["atlas"]  # a package its imports run
+    assert "methods/volumetric/tsdf_head.py" in rel["atlas"] & rel["volumefusion"]  # the toolkit both use
+    assert not any(f.startswith("methods/volumefusion/") for f in rel["atlas"])  # Atlas runs none of VolumeFusion

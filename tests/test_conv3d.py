@@ -1,10 +1,10 @@
-"""The slab-split 3D convolution (methods/volumefusion/conv3d.py) computes F.conv3d exactly:
+"""The slab-split 3D convolution (methods/volumetric/conv3d.py) computes F.conv3d exactly:
 values and gradients, for stride 1 and 2, even and odd sizes, with and without bias."""
 import pytest
 import torch
 import torch.nn.functional as F
 
-from methods.volumefusion.conv3d import Conv3d, conv3d
+from methods.volumetric.conv3d import Conv3d, conv3d
 
 
 @pytest.mark.parametrize("shape,stride,bias", [

@@ -3,7 +3,7 @@ import torch
 
 from bench.evaluate import EvalConfig, evaluate
 from methods.learned import finish
-from methods.volumefusion.volume import VoxelGrid
+from methods.volumetric.grid import VoxelGrid
 
 
 def _finish(tsdf: torch.Tensor, count: torch.Tensor):

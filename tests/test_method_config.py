@@ -25,7 +25,7 @@ SETTINGS = {
     "vf-stage1-tsdf": ("fusion.voxel_size", 0.08),
     "volumefusion": ("stage2.chunk_voxels", 40),
     "volumefusion:conv3d": ("stage2.chunk_voxels", 40),
-    "atlas": ("stage2.chunk_overlap", 4),
+    "atlas": ("volume.chunk_overlap", 4),
 }
 
 

@@ -5,7 +5,7 @@ settings: paper.yaml overrides nothing). Every other field of the stages is labe
 where it is defined, in methods/volumefusion/config.py."""
 import inspect
 import re
-from dataclasses import asdict, fields
+from dataclasses import asdict, fields, is_dataclass
 
 import yaml
 
@@ -58,8 +58,17 @@ def yaml_labels() -> dict[str, str]:
 
 
 def dataclass_labels(cls) -> dict[str, str]:
-    """{field: its comment} in the source of a config dataclass: the comment on the field's
+    """{field: its comment} in the source of a config dataclass and of the config parts it
+    is made of (its dataclass bases, methods.volumetric.config): the comment on the field's
     line, else the comment lines just above it."""
+    out: dict[str, str] = {}
+    for part in reversed([c for c in cls.__mro__ if is_dataclass(c)]):
+        out.update(own_labels(part))
+    return out
+
+
+def own_labels(cls) -> dict[str, str]:
+    """{field: its comment} of the fields written in the class body of `cls`."""
     out, above = {}, []
     for line in inspect.getsource(cls).splitlines():
         comment = re.match(r"^\s*#\s*(.*)$", line)

@@ -8,7 +8,7 @@ from bench.training import get_task, training_tasks
 from bench.training.recipes import load_recipe, stage_config
 from helpers import TINY_STAGE1
 from methods.checkpoint import load_checkpoint
-from methods.config import ConfigError, shipped_config_names
+from methods.config import ConfigError, shipped_config_names, upgraded
 from methods.learned import CHECKPOINT_DIR
 from methods.volumefusion.config import translate_saved
 
@@ -51,7 +51,7 @@ def test_a_shipped_checkpoint_was_trained_with_what_its_recipe_produces(name, tm
     saved = load_checkpoint(CHECKPOINT_DIR / recipe.checkpoint, task=recipe.task)["config"]
     last = recipe.stages[-1]
     produced = dataclasses.asdict(stage_config(recipe, last, task.config_cls, tmp_path / "out"))
-    want = dict(leaves(translate_saved(saved)))
+    want = dict(leaves(upgraded(task.config_cls, translate_saved(saved))))  # Atlas's old layout in its own
     got = dict(leaves(json.loads(json.dumps(produced))))
     differ = {k: (want.get(k), got.get(k)) for k in set(want) | set(got)
               if want.get(k) != got.get(k)

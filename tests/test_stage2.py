@@ -8,7 +8,8 @@ import torch
 from methods.config import load_config
 from methods.volumefusion.config import VolumeFusionConfig
 from methods.volumefusion.stage2 import Stage2Net
-from methods.volumefusion.volume import VoxelGrid, chunks
+from methods.volumetric.chunks import chunks
+from methods.volumetric.grid import VoxelGrid
 
 torch.set_num_threads(1)
 
@@ -39,7 +40,7 @@ def test_unified_volume_is_mean_posedconv_features_and_the_mean_depth_hits():
     assert set(torch.unique(d).tolist()) == {0.0, 0.5}  # +1 per hit, divided by N = 2
     assert torch.all(d[..., :8] == 0) and torch.all(d[..., 9:] == 0) and d[..., 8].sum() > 0
     # same orientations: the feature part is Conv3d of the view sum with W, over N
-    from methods.volumefusion.volume import backproject_features
+    from methods.volumetric.grid import backproject_features
 
     vols = torch.stack([backproject_features(feats[n], K[n].double(), two_cameras()[n], GRID)[0] for n in range(2)])
     want = torch.nn.functional.conv3d(vols.sum(0, keepdim=True), net.posed_conv.weight, net.posed_conv.bias * 2, padding=1)[0] / 2
@@ -134,14 +135,14 @@ def test_the_depth_use_diagnostic_embeds_gt_depth_or_nothing_in_place_of_stage_1
     from methods.base import load_method
     from methods.checkpoint import save_checkpoint
     from methods.volumefusion.model import VolumeFusionNet
-    from methods.learned import load_views
     from methods.volumefusion.volumefusion import VolumeFusion
+    from methods.volumetric.views import load_views
 
     cfg = load_config(VolumeFusionConfig, "volumefusion/cpu.yaml", TINY)
     torch.manual_seed(0)
     path = save_checkpoint(tmp_path / "vf.pt", task="volumefusion", config=asdict(cfg), model=VolumeFusionNet(cfg).state_dict())
     scene = make_scene(seed=3, n_frames=5, hw=(48, 64))
-    views = load_views(scene, cfg, "cpu")
+    views = load_views(scene, cfg.stage1, "cpu")
     K_feat = torch.from_numpy(np.stack([scale_intrinsics(k, (48, 64), (12, 16)) for k in views.K_np]))
     stage1 = torch.rand(len(views.frame_ids), 12, 16)
     gt = VolumeFusion._diagnostic_depths(scene, views, K_feat, stage1, "gt")
@@ -156,7 +157,7 @@ def test_the_depth_use_diagnostic_embeds_gt_depth_or_nothing_in_place_of_stage_1
 
 
 def test_tsdf_loss_averages_over_the_voxels_each_reading_names():
-    from methods.volumefusion.losses import tsdf_loss
+    from methods.volumetric.tsdf_head import tsdf_loss
 
     # a 2 x 1 x 4 crop (z last): column 0 observed (free space -1, then the surface), column 1 never observed
     gt = torch.tensor([[[-1.0, -1.0, 0.0, 1.0]], [[1.0, 1.0, 1.0, 1.0]]])

@@ -137,7 +137,7 @@ def test_warm_start_copies_stage1_weights_into_volumefusion_and_the_backbone_int
     assert (n, prefix) == (len(s1.state_dict()), "stage1.")
     for k, v in s1.state_dict().items():
         assert torch.equal(vf.state_dict()["stage1." + k], v)
-    atlas = AtlasNet(cfg)
+    atlas = AtlasNet(load_config(get_task("atlas").config_cls, "volumefusion/cpu.yaml", TINY))  # read in Atlas's layout
     n, prefix = load_matching_state(atlas, state, path)
     feats = {k: v for k, v in s1.state_dict().items() if k.startswith("features.")}
     assert prefix == "" and n == len(feats) > 0
@@ -185,7 +185,7 @@ STAGE2_TINY = TINY + ["stage2.hourglass_stacks=1", "stage2.hourglass_channels=4"
 @pytest.mark.parametrize("task", ["volumefusion", "atlas"])
 def test_stage2_and_atlas_training_give_the_same_loss_at_step_k_with_one_seed(tmp_path, task):
     torch.set_num_threads(1)
-    cfg = load_config(VolumeFusionConfig, "volumefusion/cpu.yaml", STAGE2_TINY)
+    cfg = load_config(get_task(task).config_cls, "volumefusion/cpu.yaml", STAGE2_TINY)  # Atlas reads it in its own layout
     data = DataArgs(dataset="synthetic-memory", scenes=1, max_frames=6, extra={"samples_per_scene": 3})
     runs = []
     for name in ("a", "b"):

@@ -3,7 +3,10 @@ import numpy as np
 import pytest
 import torch
 
-from methods.volumefusion.volume import VoxelGrid, backproject_features, chunks, depth_hits, scene_grid
+from methods.volumefusion.depth_embedding import depth_hits
+from methods.volumetric.bounds import scene_grid
+from methods.volumetric.chunks import chunks
+from methods.volumetric.grid import VoxelGrid, backproject_features
 
 torch.set_num_threads(1)
 

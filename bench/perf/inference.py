@@ -75,7 +75,8 @@ def stage2_on_grid(cfg, shape, n_views: int, max_chunks: int, device: str):
     from bench.runner import PeakMemory
     from bench.perf.posedconv import intrinsics, look_at
     from methods.volumefusion.stage2 import Stage2Net
-    from methods.volumefusion.volume import VoxelGrid, chunks
+    from methods.volumetric.chunks import chunks
+    from methods.volumetric.grid import VoxelGrid
 
     s1, s2 = cfg.stage1, cfg.stage2
     torch.manual_seed(0)

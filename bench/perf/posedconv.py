@@ -67,7 +67,7 @@ def _timed(fn, repeats: int) -> float:
 def main(args) -> int:
     from methods.precision import autocast, resolve_precision
     from methods.volumefusion.posed_conv import PosedConv
-    from methods.volumefusion.volume import VoxelGrid, project_voxels
+    from methods.volumetric.grid import VoxelGrid, project_voxels
 
     torch.set_num_threads(args.threads)
     torch.manual_seed(args.seed)
@@ -92,7 +92,7 @@ def main(args) -> int:
 def table(args, precision, autocast, layer, x_full, poses, masks, view) -> None:
     """One table: the timings with the forward pass in `precision`."""
     from bench.runner import PeakMemory
-    from methods.volumefusion.conv3d import conv3d
+    from methods.volumetric.conv3d import conv3d
 
     shape, dev, C = tuple(x_full.shape[2:]), x_full.device, x_full.shape[1]
     ns = [int(n) for n in args.views.split(",")]

@@ -9,7 +9,7 @@ from bench.training.frozen_cache import FrozenFrameCache, frozen
 from bench.training.stage2_task import volume_datasets
 from bench.training.volume_data import bare_model, batch_grid, model_dtype, unbatch
 from methods.atlas import ARCH_FIELDS, AtlasConfig, AtlasNet
-from methods.volumefusion.losses import tsdf_loss
+from methods.volumetric.tsdf_head import tsdf_loss
 
 
 class AtlasTask:
@@ -45,5 +45,5 @@ class AtlasTask:
             cached = self.cache.gather(b["scene"], b["refs"].tolist(), compute, images.device)
             known = (cached["features"].to(dtype), cached["K_feat"].to(dtype))
         out = model(images, K, b["cam_to_world"][:, 0], batch_grid(b), image_features=known)
-        lt = tsdf_loss(out["tsdf"], b["gt_tsdf"], cfg.stage2.tsdf_loss_voxels)
-        return cfg.stage2.gamma_tsdf * lt, {"loss_tsdf": float(lt.detach())}
+        lt = tsdf_loss(out["tsdf"], b["gt_tsdf"], cfg.volume.tsdf_loss_voxels)
+        return cfg.volume.gamma_tsdf * lt, {"loss_tsdf": float(lt.detach())}

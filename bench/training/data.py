@@ -97,7 +97,7 @@ def sample_sources(dataset) -> list[str] | None:
 
 def ref_to_src_transforms(ref_cam_to_world: np.ndarray, src_cam_to_world: list[np.ndarray]) -> np.ndarray:
     """S x 4 x 4 float64: world_to_src @ ref_to_world for each neighbour."""
-    return np.stack([np.linalg.inv(T) @ ref_cam_to_world for T in src_cam_to_world])
+    return np.array([np.linalg.inv(T) @ ref_cam_to_world for T in src_cam_to_world], np.float64).reshape(-1, 4, 4)
 
 
 def stage1_sample(ref, srcs, image_hw: tuple[int, int], stride: int) -> dict[str, torch.Tensor]:

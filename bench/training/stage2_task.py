@@ -8,7 +8,7 @@ import torch
 from bench.training import DataArgs
 from bench.training.data import training_scenes
 from bench.training.frozen_cache import FrozenFrameCache, frozen
-from bench.training.volume_data import VolumeDataset, bare_model, batch_grid, model_dtype, unbatch
+from bench.training.volume_data import VolumeDataset, bare_model, batch_grid, model_dtype, sample_parts, unbatch
 from methods.volumefusion.config import VolumeFusionConfig
 from methods.volumefusion.model import VolumeFusionNet, volumefusion_loss
 from methods.volumefusion.volumefusion import VolumeFusion
@@ -21,7 +21,8 @@ STAGE1_KEYS = ("features", "K_feat", "depth", "mask_prob", "masked_depth")  # wh
 
 
 def volume_datasets(cfg, data: DataArgs, cache: FrozenFrameCache | None = None):
-    hw = (cfg.stage1.image_height, cfg.stage1.image_width)
+    image, _, _ = sample_parts(cfg)
+    hw = (image.image_height, image.image_width)
     train_scenes = training_scenes(data, "train", hw)
     if not train_scenes:
         raise ValueError(f"{data.dataset} split {data.split_train}: no scenes to train on")

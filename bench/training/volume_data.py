@@ -9,8 +9,9 @@ voxel size, so the target trained on is the one scored against. Crops are centre
 random surface voxel; voxels of a crop outside the GT volume are unobserved (1).
 Scenes whose world is not z-up are first turned upright (geometry.upright), as inference does.
 A frame looks into a crop when the crop's centre projects inside its image, in front of it
-and nearer than `Stage2Config.depth_max`; the references are spread evenly over those, each
-with the neighbours inference gives it (`stage1.scene_neighbours`: by pose, or by index).
+and nearer than the volume's `depth_max`; the references are spread evenly over those, each
+with the neighbours inference gives it (`stage1.scene_neighbours`: by pose, or by index) for
+VolumeFusion, alone for Atlas (which reads no neighbour).
 """
 from __future__ import annotations
 
@@ -25,6 +26,7 @@ from bench.training.data import SOURCE_KEY, stage1_sample
 from geometry.camera import invert_pose, project_points, scale_intrinsics
 from geometry.types import Scene, TSDFVolume
 from geometry.upright import upright_scene
+from methods.atlas import AtlasConfig
 from methods.volumefusion.stage1 import scene_neighbours
 
 
@@ -55,6 +57,15 @@ def crop_tsdf(gt: TSDFVolume, start: np.ndarray, shape: tuple[int, int, int]) ->
     return out
 
 
+def sample_parts(cfg):
+    """(image: FeatureConfig, volume: VolumeConfig, stereo: Stage1Config or None) of a
+    VolumeFusionConfig (stage1, stage2: references with stage 1's neighbours) or an
+    AtlasConfig (image, volume: references alone)."""
+    if isinstance(cfg, AtlasConfig):
+        return cfg.image, cfg.volume, None
+    return cfg.stage1, cfg.stage2, cfg.stage1
+
+
 def views_into(scene: Scene, point: np.ndarray, depth_max: float) -> list[int]:
     """Frames whose image holds `point` (world xyz) in front of the camera, nearer than depth_max."""
     h, w = scene.depth_hw
@@ -78,7 +89,7 @@ class VolumeDataset(Dataset):
     """`samples_per_scene` crops per scene; item i is the same sample whenever it is read
     in the same epoch (seeded by cfg.train.seed, i and, when `new_crops_each_epoch`, the
     epoch the training loop sets: the training split sees new crops every epoch, the
-    validation split the same ones). cfg: VolumeFusionConfig.
+    validation split the same ones). cfg: VolumeFusionConfig or AtlasConfig (sample_parts).
 
     Items: images V x (1 + S) x 3 x H x W in [0, 1] (reference then neighbours); K V x 3 x 3
     at H x W; cam_to_world V x (1 + S) x 4 x 4 (float64); gt_depth V x h x w at the
@@ -96,15 +107,17 @@ class VolumeDataset(Dataset):
         self.samples_per_scene = samples_per_scene
         self.seed = cfg.train.seed + seed_offset
         self.cached = None
-        s2 = cfg.stage2
+        self.image, self.volume, stereo = sample_parts(cfg)
+        volume = self.volume
         turned, fused, nbrs = {}, {}, {}  # a scene listed twice (DataArgs.repeat) is turned and fused once
         for s in scenes:
             if id(s) not in turned:
                 # in a z-up world, as inference runs them (methods.learned.reconstruct_upright):
                 # crops, GT and PosedConv's camera rotations then mean what they mean on ScanNet
                 u = turned[id(s)] = upright_scene(s)[0]
-                fused[id(s)] = scene_gt_tsdf(u, s2.voxel_size, s2.trunc_voxels)
-                nbrs[id(s)] = scene_neighbours(u.poses, u.K_color, u.color_hw, cfg.stage1)
+                fused[id(s)] = scene_gt_tsdf(u, volume.voxel_size, volume.trunc_voxels)
+                nbrs[id(s)] = (scene_neighbours(u.poses, u.K_color, u.color_hw, stereo) if stereo is not None
+                               else [[] for _ in range(len(u))])
         self.scene_sources = [s.meta.get(SOURCE_KEY) for s in scenes]
         self.gt = [fused[id(s)] for s in scenes]
         self.neighbours = [nbrs[id(s)] for s in scenes]
@@ -128,34 +141,34 @@ class VolumeDataset(Dataset):
     def __getitem__(self, i: int) -> dict[str, torch.Tensor]:
         si = self.scene_of_sample(i)
         scene, gt, surface = self.scenes[si], self.gt[si], self.surface[si]
-        s1, s2 = self.cfg.stage1, self.cfg.stage2
+        image, volume = self.image, self.volume
         rng = np.random.default_rng([self.seed, self.epoch, i] if self.new_crops_each_epoch else [self.seed, i])
-        shape = tuple(int(v) for v in s2.train_volume)
+        shape = tuple(int(v) for v in volume.train_volume)
         views: list[int] = []
         for _ in range(20):  # a centre that some frame looks at (always true for surface voxels seen by GT)
             centre_idx = surface[rng.integers(len(surface))]
             centre = gt.origin + centre_idx * gt.voxel_size
-            views = views_into(scene, centre, s2.depth_max)
+            views = views_into(scene, centre, volume.depth_max)
             if views:
                 break
         if not views:
             raise ValueError(f"scene {scene.name}: no frame looks into the training crop")
-        refs = spread(views, s2.views_per_volume)
+        refs = spread(views, volume.views_per_volume)
         start = centre_idx - np.asarray(shape) // 2
         tsdf = crop_tsdf(gt, start, shape)
-        hw = (s1.image_height, s1.image_width)
+        hw = (image.image_height, image.image_width)
         imgs, Ks, poses, depths = [], [], [], []
         for n in refs:
             nbrs = self.neighbours[si][n]
             if self._cached(scene.name, n):  # the cache holds its outputs and GT depth: no decoding
-                h, w = hw[0] // s1.feature_stride, hw[1] // s1.feature_stride
+                h, w = hw[0] // image.feature_stride, hw[1] // image.feature_stride
                 imgs.append(torch.zeros(1 + len(nbrs), 3, *hw))
                 Ks.append(torch.from_numpy(scale_intrinsics(scene.K_color, scene.color_hw, hw).astype(np.float32)))
                 depths.append(torch.zeros(h, w))
                 poses.append(torch.from_numpy(np.stack([scene.poses[j] for j in [n] + nbrs])))
                 continue
             ref, srcs = scene.frame(n), [scene.frame(j) for j in nbrs]
-            sample = stage1_sample(ref, srcs, hw, s1.feature_stride)
+            sample = stage1_sample(ref, srcs, hw, image.feature_stride)
             imgs.append(torch.cat([sample["ref_img"][None], sample["src_imgs"]]))
             Ks.append(sample["K"])
             depths.append(sample["gt_depth"])
@@ -178,7 +191,7 @@ class VolumeDataset(Dataset):
 
 def batch_grid(batch: dict):
     """The VoxelGrid of a (collated, batch size 1) sample."""
-    from methods.volumefusion.volume import VoxelGrid
+    from methods.volumetric.grid import VoxelGrid
 
     origin = batch["grid_origin"].reshape(-1, 3)[0]
     vs = batch["voxel_size"].reshape(-1)[0]

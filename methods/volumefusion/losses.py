@@ -1,5 +1,5 @@
-"""The losses (Sec. 3.1, 3.4): stage 1's L_Z and L_M with the ground-truth overlapping
-mask, and L_TSDF (stage 2 and Atlas).
+"""Stage 1's losses (Sec. 3.1, 3.4): L_Z and L_M with the ground-truth overlapping mask
+(L_TSDF, which stage 2 shares with Atlas, is methods.volumetric.tsdf_head's).
 
 GT mask (this project's reading of the paper, docs/paper-readings.md): a reference pixel
 overlaps when it has valid GT depth and its back-projection lands inside BOTH neighbour
@@ -74,31 +74,3 @@ def depth_accuracy(depth: torch.Tensor, gt_depth: torch.Tensor, gt_mask: torch.T
     z, gt = depth[m].double(), gt_depth[m].double()
     ratio = torch.maximum(z / gt, gt / z)
     return {"abs_rel": float(((z - gt).abs() / gt).mean()), "within_5pct": float((ratio < 1.05).double().mean())}
-
-
-TSDF_LOSS_VOXELS = ("all", "atlas", "balanced")
-
-
-def tsdf_loss(pred: torch.Tensor, gt: torch.Tensor, voxels: str = "atlas") -> torch.Tensor:
-    """L_TSDF = mean |TSDF~ - TSDF| over the chosen voxels of an X x Y x Z crop (a mean, so
-    that gamma keeps its balance at any crop size). GT in Atlas's convention (1 unobserved).
-
-    all: every voxel. atlas: observed voxels (GT < 1) and the columns along z (vertical)
-    that no camera observed at all, i.e. outside the room, as Atlas's TSDFHead; voxels
-    behind surfaces that nothing saw are left out. balanced: the mean over the observed
-    voxels plus the mean over those outside columns, so that a crop that is mostly outside
-    (a crop at a wall) does not teach "everything is empty"."""
-    if pred.dtype in (torch.bfloat16, torch.float16):
-        pred = pred.float()  # a mean over 10^5 voxels: never in 8 bits of mantissa
-    err = (pred - gt.to(pred.dtype)).abs()
-    if voxels == "all":
-        return err.mean()
-    if voxels not in TSDF_LOSS_VOXELS:
-        raise ValueError(f"stage2.tsdf_loss_voxels must be one of {TSDF_LOSS_VOXELS}, got {voxels!r}")
-    observed = gt < 1
-    outside = (gt >= 1).all(dim=-1, keepdim=True).expand_as(gt)
-    if voxels == "atlas":
-        mask = observed | outside
-        return err[mask].mean() if bool(mask.any()) else err.sum() * 0
-    parts = [err[m].mean() for m in (observed, outside) if bool(m.any())]
-    return sum(parts) if parts else err.sum() * 0

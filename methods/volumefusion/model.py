@@ -11,10 +11,11 @@ import torch
 import torch.nn as nn
 
 from methods.volumefusion.config import VolumeFusionConfig
-from methods.volumefusion.losses import stage1_loss, tsdf_loss
+from methods.volumefusion.losses import stage1_loss
 from methods.volumefusion.stage1 import Stage1Net
 from methods.volumefusion.stage2 import Stage2Net
-from methods.volumefusion.volume import VoxelGrid
+from methods.volumetric.grid import VoxelGrid
+from methods.volumetric.tsdf_head import tsdf_loss
 
 
 class VolumeFusionNet(nn.Module):

@@ -43,7 +43,7 @@ import torch
 import torch.nn as nn
 import torch.nn.functional as F
 
-from methods.volumefusion.conv3d import conv3d
+from methods.volumetric.conv3d import conv3d
 
 ROTATIONS = ("discrete", "interp", "none")
 _SNAP = 1e-6

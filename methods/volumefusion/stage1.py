@@ -19,8 +19,8 @@ from geometry.frame_selection import pose_neighbours
 from methods.volumefusion.config import Stage1Config
 from methods.precision import geometry_dtype
 from methods.volumefusion.cost_volume import build_cost_volume
-from methods.volumefusion.features import FeatureExtractor
-from methods.volumefusion.hourglass import StackedHourglass3D
+from methods.volumetric.features import FeatureExtractor
+from methods.volumetric.hourglass import StackedHourglass3D
 
 # the Stage1Config fields that shape the network's weights or their meaning: a checkpoint
 # must agree with the config on all of them

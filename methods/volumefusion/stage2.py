@@ -4,9 +4,8 @@ Per view n: the reference features F_n (C x h x w) are back-projected into the g
 (V^F_n, zero outside the frustum), convolved with PosedConv's kernel rotated for camera n,
 and averaged over views; the masked stage-1 depth Z^_n is embedded as +1 per voxel hit,
 averaged over views. The unified volume V^U (C + 1 channels, or C without the depth
-embedding) goes through a stacked hourglass 3D CNN whose 1-channel head is squashed by
-tanh into Atlas's TSDF range [-1, 1] (-1 observed free space, 0 surface, 1 unobserved /
-behind): tanh keeps gradients everywhere, where a clamp would stop them at the bounds.
+embedding) goes through the TSDF head Atlas has too (methods.volumetric.tsdf_head: a
+stacked hourglass 3D CNN, tanh into Atlas's TSDF range [-1, 1]).
 
 The view mean (docs/paper-readings.md: the paper averages V^R_n and the hits over views)
 divides by `Stage2Config.view_mean`: `all` = N, the paper's literal text; `observed`
@@ -23,9 +22,10 @@ import torch.nn as nn
 
 from geometry.camera import scale_K_torch
 from methods.volumefusion.config import Stage2Config
-from methods.volumefusion.hourglass import StackedHourglass3D
+from methods.volumefusion.depth_embedding import depth_hits
 from methods.volumefusion.posed_conv import PosedConv
-from methods.volumefusion.volume import VoxelGrid, backproject_features, depth_hits, views_seeing
+from methods.volumetric.grid import VoxelGrid, backproject_features
+from methods.volumetric.tsdf_head import TSDFHead, infer_tsdf
 
 # Stage2Config fields that shape the weights or their meaning (checked against checkpoints)
 ARCH_FIELDS = ("kernel_size", "rotation", "use_depth", "hourglass_channels", "hourglass_stacks", "norm", "view_mean", "depth_splat")
@@ -46,7 +46,7 @@ class Stage2Net(nn.Module):
         self.cfg = cfg
         self.posed_conv = PosedConv(feature_channels, feature_channels, cfg.kernel_size, cfg.rotation)
         in_ch = feature_channels + (1 if cfg.use_depth else 0)
-        self.head = StackedHourglass3D(in_ch, cfg.hourglass_channels, cfg.hourglass_stacks, {"tsdf": 1}, cfg.norm)
+        self.head = TSDFHead(in_ch, cfg)
 
     def unified_volume(self, features, K_feat, cam_to_world, depths, grid: VoxelGrid, kernels=None, views: Sequence[int] | None = None):
         """V^U (C(+1) x X x Y x Z) and the per-voxel view count, built view by view so that
@@ -84,29 +84,16 @@ class Stage2Net(nn.Module):
 
     def forward(self, features, K_feat, cam_to_world, depths, grid: VoxelGrid) -> dict:
         vu, count = self.unified_volume(features, K_feat, cam_to_world, depths, grid)
-        tsdf = torch.tanh(self.head(vu.unsqueeze(0))["tsdf"][0, 0].float())
-        return {"tsdf": tsdf, "count": count}
+        return {"tsdf": self.head(vu), "count": count}
 
     @torch.no_grad()
     def infer(self, features, K_feat, cam_to_world, depths, grid: VoxelGrid, chunks, progress: bool = False) -> dict:
-        """The whole scene's TSDF through overlapping chunks (volume.chunks): each chunk is
-        built and run on its own, and only its core is kept, so peak memory depends on the
-        chunk size, not on the scene. A view enters a chunk when any voxel of the chunk
-        sampled at stride 2 lies in its frustum."""
-        from tqdm import tqdm
-
+        """The whole scene's TSDF in chunks (methods.volumetric.tsdf_head.infer_tsdf), the
+        rotated PosedConv kernels computed once for all of them."""
         kernels = self.posed_conv.rotated_kernels(cam_to_world[:, :3, :3])
-        tsdf = torch.ones(grid.shape, dtype=torch.float32)
-        count = torch.zeros(grid.shape, dtype=torch.float32)
-        h, w = features.shape[-2:]
-        for ch in tqdm(chunks, desc="stage 2 chunks", disable=not progress, leave=False):
-            sub = grid.sub(ch.box)
-            views = views_seeing(sub, K_feat, cam_to_world, (h, w), self.cfg.frustum_max_depth)
-            if not views:
-                continue
-            vu, cnt = self.unified_volume(features, K_feat, cam_to_world, depths, sub, kernels, views)
-            out = torch.tanh(self.head(vu.unsqueeze(0))["tsdf"][0, 0].float())
-            tsdf[ch.core] = out[ch.core_in_chunk].float().cpu()
-            count[ch.core] = cnt[ch.core_in_chunk].float().cpu()
-        return {"tsdf": tsdf, "count": count}
 
+        def volume_of(sub, views):
+            return self.unified_volume(features, K_feat, cam_to_world, depths, sub, kernels, views)
+
+        return infer_tsdf(self.head, volume_of, grid, chunks, K_feat, cam_to_world, tuple(features.shape[-2:]),
+                          self.cfg.frustum_max_depth, progress, desc="stage 2 chunks")

@@ -23,12 +23,14 @@ import torch
 from geometry.types import Scene
 from methods.base import DepthPrediction, Reconstruction
 from methods.checkpoint import CheckpointError
-from methods.learned import LearnedMethod, Views, default_checkpoint, finish, load_views, reconstruct_upright, scene_chunks
+from methods.learned import LearnedMethod, default_checkpoint, finish, reconstruct_upright
 from methods.precision import autocast
 from methods.volumefusion.config import Stage2Config, VolumeFusionConfig, saved_config
 from methods.volumefusion.stage1 import ARCH_FIELDS as STAGE1_FIELDS
 from methods.volumefusion.stage2 import ARCH_FIELDS as STAGE2_FIELDS
-from methods.volumefusion.volume import scene_grid
+from methods.volumetric.bounds import scene_grid
+from methods.volumetric.chunks import scene_chunks
+from methods.volumetric.views import Views, load_views
 
 DEFAULT_CONFIG = "volumefusion/cpu.yaml"  # a shipped config (methods/configs/)
 VARIANTS: dict[str | None, dict] = {
@@ -142,7 +144,8 @@ class VolumeFusion(LearnedMethod):
 
         cfg = self.config
         net = self.build()
-        views = load_views(scene, cfg, self.device)
+        views = load_views(scene, cfg.stage1, self.device, cfg.stage2.frames_stride, 1 + len(cfg.stage1.neighbours),
+                           method=self.display_name)
         V = len(views.frame_ids)
         feats, K_feat, depths, masked, stage1_depth = [], [], [], [], []
         neighbours = scene_neighbours(views.cam_to_world.cpu().numpy(), views.K_np[0], views.hw, cfg.stage1)
@@ -165,7 +168,7 @@ class VolumeFusion(LearnedMethod):
         kf = K_feat.double().cpu().numpy()
         grid = scene_grid(T, [(d, k, t) for d, k, t in zip(masked.cpu().numpy(), kf, T)],
                           cfg.stage2.voxel_size, cfg.stage2.bounds_margin, cfg.stage2.depth_max, cfg.stage2.test_volume)
-        out = net.stage2.infer(feats, K_feat, views.cam_to_world.to(feats.dtype), depths, grid, scene_chunks(grid, cfg.stage2), progress)
+        out = net.stage2.infer(feats, K_feat, views.cam_to_world.to(feats.dtype), depths, grid, scene_chunks(grid.shape, cfg.stage2), progress)
         # stage 1's own depth Z~ at the feature resolution: the paper's "before fusion"
         before = {fid: DepthPrediction(d, k) for fid, d, k in zip(views.frame_ids, torch.cat(stage1_depth).float().cpu().numpy(), kf)}
         return finish(grid, out, info={"frames": V, "stage1_masked_fraction": float((masked > 0).float().mean())}, depths=before)

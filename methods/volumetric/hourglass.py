@@ -11,7 +11,7 @@ import torch
 import torch.nn as nn
 import torch.nn.functional as F
 
-from methods.volumefusion.conv3d import Conv3d
+from methods.volumetric.conv3d import Conv3d
 
 
 def make_norm(kind: str, channels: int, dims: int) -> nn.Module:

@@ -7,7 +7,7 @@ import math
 import torch
 import torch.nn as nn
 
-from methods.volumefusion.hourglass import make_norm
+from methods.volumetric.hourglass import make_norm
 
 # ImageNet statistics: a conventional input normalisation, not a paper number
 _MEAN = (0.485, 0.456, 0.406)
