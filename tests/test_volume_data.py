@@ -38,3 +38,19 @@ def test_a_training_sample_holds_views_per_volume_references_each_with_its_neigh
     sample = VolumeDataset([scene], cfg, samples_per_scene=1)[0]
     assert sample["images"].shape[:2] == (views, 3)  # reference, n-1, n+1
     assert sample["cam_to_world"].shape[:2] == (views, 3) and sample["gt_depth"].shape[0] == views
+
+
+def test_atlas_samples_are_volumefusions_references_alone(scene):
+    from methods.atlas import AtlasConfig
+
+    torch.set_num_threads(1)
+    vf = VolumeDataset([scene], load_config(VolumeFusionConfig, "volumefusion/cpu.yaml", TINY), samples_per_scene=2)
+    # the same settings read in Atlas's own layout (image, volume): the same crops, the same references
+    atlas = VolumeDataset([scene], load_config(AtlasConfig, "volumefusion/cpu.yaml", TINY), samples_per_scene=2)
+    for i in range(2):
+        a, v = atlas[i], vf[i]
+        assert a["images"].shape[1] == 1 and v["images"].shape[1] == 3  # Atlas reads no neighbour
+        for key in ("gt_tsdf", "grid_origin", "refs", "gt_depth", "K"):
+            assert torch.equal(a[key], v[key]), key
+        assert torch.equal(a["images"][:, 0], v["images"][:, 0])
+        assert torch.equal(a["cam_to_world"][:, 0], v["cam_to_world"][:, 0])

@@ -39,8 +39,10 @@ def _fresh_checkpoint(method_name: str, cfg, path):
 
     from bench.training import get_task
     from methods.checkpoint import save_checkpoint
+    from methods.config import load_config
 
     task = "atlas" if method_name.startswith("atlas") else "volumefusion"
+    cfg = load_config(get_task(task).config_cls, cfg)  # Atlas reads a VolumeFusion config in its own layout
     torch.manual_seed(0)
     model = get_task(task).build_model(cfg)
     save_checkpoint(path, task=task, config=asdict(cfg), model=model.state_dict())

@@ -31,12 +31,14 @@ def _batch(task_name: str, cfg):
 
     from bench.synthetic import make_scene
 
-    s1 = cfg.stage1
-    scene = make_scene(seed=0, n_frames=N_FRAMES, hw=(s1.image_height, s1.image_width))
+    from bench.training.volume_data import sample_parts
+
+    image, _, stereo = sample_parts(cfg)
+    scene = make_scene(seed=0, n_frames=N_FRAMES, hw=(image.image_height, image.image_width))
     if task_name == "volumefusion-stage1":
         from bench.training.data import TripletDataset
 
-        ds = TripletDataset([scene], s1)
+        ds = TripletDataset([scene], stereo)
     else:
         from bench.training.volume_data import VolumeDataset
 
@@ -55,11 +57,13 @@ def main(args) -> int:
 
     torch.set_num_threads(args.threads)
     cfg = load_config(get_task(args.method).config_cls, args.config, args.overrides)
-    s1, s2 = cfg.stage1, cfg.stage2
+    from bench.training.volume_data import sample_parts
+
+    image, volume, stereo = sample_parts(cfg)
     batch = _to_device(_batch(args.method, cfg), args.device)
-    what = f"{s1.image_height}x{s1.image_width}, D={s1.depth_planes}, C={s1.feature_channels}"
+    what = f"{image.image_height}x{image.image_width}, " + (f"D={stereo.depth_planes}, " if stereo else "") + f"C={image.feature_channels}"
     if args.method != "volumefusion-stage1":
-        what += f", crop {'x'.join(map(str, s2.train_volume))} at {s2.voxel_size * 100:g} cm, {s2.views_per_volume} views"
+        what += f", crop {'x'.join(map(str, volume.train_volume))} at {volume.voxel_size * 100:g} cm, {volume.views_per_volume} views"
     frozen = f", frozen {', '.join(cfg.train.freeze)}" if cfg.train.freeze else ""
     print(f"{args.method} training, {args.config} ({what}{frozen}), batch {cfg.train.batch_size}, {args.device}, "
           f"{args.threads} threads")

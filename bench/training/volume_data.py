@@ -214,6 +214,6 @@ def unbatch(batch: dict) -> dict:
     b = batch["gt_tsdf"]
     if b.dim() == 4:
         if b.shape[0] != 1:
-            raise ValueError(f"stage-2 training takes train.batch_size = 1 volume per step, got {b.shape[0]}")
+            raise ValueError(f"volume training (stage 2, atlas) takes train.batch_size = 1 volume per step, got {b.shape[0]}")
         return {k: v[0] for k, v in batch.items()}
     return batch

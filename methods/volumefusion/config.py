@@ -17,6 +17,7 @@ from methods.volumetric.config import (NEIGHBOUR_SELECTIONS, FeatureConfig, Trai
 __all__ = ["NEIGHBOUR_SELECTIONS", "Stage1Config", "Stage2Config", "TrainConfig", "VolumeFusionConfig",
            "saved_config", "translate_saved"]
 
+
 @dataclass
 class Stage1Config(FeatureConfig):
     """Stage 1: the input size and 2D extractor (FeatureConfig's fields) and the stereo."""

@@ -1,5 +1,6 @@
 """Stacked hourglass 3D CNN (PSMNet style), generic: stage 1 aggregates its cost volume
-with it (heads: cost 1 x D x H x W, overlap 2 x D x H x W), stage 2 regresses the TSDF.
+with it (heads: cost 1 x D x H x W, overlap 2 x D x H x W), and the TSDF head of stage 2
+and Atlas (methods.volumetric.tsdf_head) is one.
 
 Normalisation is GroupNorm by default: SyncBatchNorm is GPU only and BatchNorm breaks with
 batch 1. Inputs of any size are padded up to a multiple of 4 (two stride-2 levels) and
