@@ -125,7 +125,7 @@ class Atlas(LearnedMethod):
     training_tasks = {"atlas": "bench.training.atlas_task:AtlasTask"}
     arch_fields = ARCH_FIELDS
     config_cls = AtlasConfig
-    default_config = "volumefusion/cpu.yaml"  # a shipped config (methods/configs/): VolumeFusion's CPU sizes
+    default_config = "volumefusion/cpu.yaml"  # VolumeFusion's CPU sizes (methods/configs/), read through AtlasConfig.upgrade
 
     @classmethod
     def default_checkpoint(cls, variant: str | None = None) -> Path:

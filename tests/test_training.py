@@ -256,11 +256,11 @@ def test_a_frozen_stage_is_computed_once_per_frame_and_the_cache_changes_no_loss
     from bench.training.loop import freeze_modules
 
     torch.set_num_threads(1)
-    cfg = load_config(VolumeFusionConfig, "volumefusion/cpu.yaml",
+    task = get_task(method)
+    cfg = load_config(task.config_cls, "volumefusion/cpu.yaml",  # Atlas reads it in its own layout
                       TINY + ["stage2.voxel_size=0.32", "stage2.train_volume=[8,8,8]", "stage2.views_per_volume=2",
                               f"train.freeze=[{part}]"])
     data = DataArgs(dataset="synthetic-memory", scenes=1, max_frames=6, extra={"samples_per_scene": 1})
-    task = get_task(method)
     train, _ = task.build_datasets(cfg, data)
     torch.manual_seed(0)
     model = task.build_model(cfg)
