@@ -2,7 +2,7 @@
 paper gives is held here with the section that gives it (docs/paper-readings.md has the
 readings), and each equals the dataclass default it restates (the defaults are the paper's
 settings: paper.yaml overrides nothing). Every field of the stages is declared `paper(...)` or
-`ours(...)` where it is defined, in methods/volumefusion/config.py."""
+`ours(...)` where it is defined (methods/volumefusion/config.py, methods/volumetric/config.py)."""
 import re
 from dataclasses import asdict, fields
 
@@ -58,7 +58,8 @@ def yaml_labels() -> dict[str, str]:
 
 def dataclass_labels(cls) -> dict[str, str]:
     """{field: 'paper: <where>' / 'ours: <why>' ('' when unlabelled)}, as each field of a
-    config dataclass declares it (`methods.config.paper` / `ours`)."""
+    config dataclass, and of the config parts it is made of (methods.volumetric.config),
+    declares it (`methods.config.paper` / `ours`)."""
     labels = {f.name: field_label(f) for f in fields(cls)}
     return {name: f"{label[0]}: {label[1]}" if label else "" for name, label in labels.items()}
 
@@ -78,6 +79,7 @@ def test_paper_yaml_sets_every_value_the_paper_gives_and_nothing_else():
 def test_every_stage_field_is_labelled_paper_or_ours_where_it_is_defined():
     for section, cls in (("stage1", Stage1Config), ("stage2", Stage2Config)):
         labels = dataclass_labels(cls)
+        assert set(labels) == {f.name for f in fields(cls)}
         unlabelled = [k for k, c in labels.items() if not c.startswith(("paper: ", "ours: "))]
         assert not unlabelled, f"{cls.__name__} fields without a 'paper: ' / 'ours: ' label: {unlabelled}"
         paper = {f"{section}.{k}" for k, c in labels.items() if c.startswith("paper")}

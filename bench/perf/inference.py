@@ -39,8 +39,10 @@ def _fresh_checkpoint(method_name: str, cfg, path):
 
     from bench.training import get_task
     from methods.checkpoint import save_checkpoint
+    from methods.config import load_config
 
     task = "atlas" if method_name.startswith("atlas") else "volumefusion"
+    cfg = load_config(get_task(task).config_cls, cfg)  # Atlas reads a VolumeFusion config in its own layout
     torch.manual_seed(0)
     model = get_task(task).build_model(cfg)
     save_checkpoint(path, task=task, config=asdict(cfg), model=model.state_dict())
@@ -75,7 +77,8 @@ def stage2_on_grid(cfg, shape, n_views: int, max_chunks: int, device: str):
     from bench.runner import PeakMemory
     from bench.perf.posedconv import intrinsics, look_at
     from methods.volumefusion.stage2 import Stage2Net
-    from methods.volumefusion.volume import VoxelGrid, chunks
+    from methods.volumetric.chunks import chunks
+    from methods.volumetric.grid import VoxelGrid
 
     s1, s2 = cfg.stage1, cfg.stage2
     torch.manual_seed(0)
