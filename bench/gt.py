@@ -22,21 +22,9 @@ import trimesh
 from tqdm import tqdm
 
 from geometry.files import atomic_write, atomic_write_text
-from geometry.fusion import FusionConfig, fuse_tsdfs, fusion_bounds
+from geometry.fusion import FusionConfig, fuse_tsdfs, fusion_bounds, reference_fusion
 from geometry.tsdf import tsdf_to_mesh
 from geometry.types import Scene, TSDFVolume
-
-
-def gt_fusion() -> FusionConfig:
-    """Atlas's GT fusion (FusionConfig's defaults: 3-voxel truncation, depth beyond 3 m
-    ignored, the training targets too; bounds from the 0.5 / 99.5 % quantiles of the depth
-    points) with a 0.25 m margin around those quantiles: it holds the 4 cm truncation band
-    (0.12 m) behind the outermost surfaces twice over, and the 0.5 % of points clipped by
-    the quantiles. Every voxel is kept (no weight filter). The GT mesh of a dataset without
-    one continues its rims by one voxel, as the oracle (gt-tsdf) meshes the very same volume:
-    the GT TSDF is fused from exact depth; without it every surface stopped one cell before
-    its observed end and the oracle's precision on the 7-Scenes sample was .922 (.983 with it)."""
-    return FusionConfig(bounds_margin=0.25, mesh_extend=1)
 
 
 @dataclass
@@ -44,7 +32,7 @@ class GTConfig:
     """Atlas's ScanNet GT preparation."""
 
     voxel_sizes: tuple[float, ...] = (0.04, 0.08, 0.16)  # Atlas: GT TSDFs at 4, 8, 16 cm
-    fusion: FusionConfig = field(default_factory=gt_fusion)  # its voxel_size is replaced by each of voxel_sizes
+    fusion: FusionConfig = field(default_factory=reference_fusion)  # its voxel_size is replaced by each of voxel_sizes
 
 
 def voxel_tag(voxel_size: float) -> str:

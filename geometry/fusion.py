@@ -4,7 +4,8 @@
 Its users: gt-tsdf (GT depth), planesweep-tsdf (stereo depth), vf-stage1-tsdf (stage-1
 masked depth), GT preparation (bench.gt, several voxel sizes over common bounds), the
 atlas protocol's trim and the mesh-only L1 (depth rendered from a mesh, on a given grid).
-Each declares its own FusionConfig values; the steps are written once, here.
+Each declares its own FusionConfig values; the steps are written once, here. The GT and
+the oracle share one declaration, `reference_fusion`: the oracle meshes what the GT is.
 
 Frames are (depth_m H x W float32 metres, 0 = invalid; K 3 x 3 at H x W; cam_to_world 4 x 4).
 """
@@ -42,6 +43,21 @@ class FusionConfig:
                              f"{self.voxel_size}, {self.trunc_voxels}, {self.depth_max}")
         if not 0.0 <= self.bounds_quantile < 0.5 or self.bounds_margin < 0 or self.min_weight < 0 or self.mesh_extend < 0:
             raise ValueError("bounds_quantile must be in [0, 0.5); bounds_margin, min_weight and mesh_extend >= 0")
+
+
+def reference_fusion() -> FusionConfig:
+    """The fusion of exact (GT) depth, declared once for GT preparation (bench.gt) and the
+    oracle (methods.gt_tsdf), so that the oracle fuses and meshes the GT's very volume.
+
+    Atlas's GT fusion (FusionConfig's defaults: 4 cm, 3-voxel truncation, depth beyond 3 m
+    ignored, the training targets too; bounds from the 0.5 / 99.5 % quantiles of the depth
+    points) with a 0.25 m margin around those quantiles: it holds the 4 cm truncation band
+    (0.12 m) behind the outermost surfaces twice over, and the 0.5 % of points clipped by
+    the quantiles. Every voxel is kept (no weight filter). Rims are continued by one voxel
+    when meshing (ours): the depth is exact, so no holes at frustum edges; without it every
+    surface stopped one cell before its observed end and the oracle's precision on the
+    7-Scenes sample was .922 (.983 with it)."""
+    return FusionConfig(bounds_margin=0.25, mesh_extend=1)
 
 
 def fusion_bounds(frames: Iterable[Frame], cfg: FusionConfig) -> np.ndarray:

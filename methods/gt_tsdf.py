@@ -11,21 +11,14 @@ from dataclasses import dataclass, field
 
 from tqdm.auto import tqdm
 
-from geometry.fusion import FusionConfig, fuse_to_mesh, fusion_bounds
+from geometry.fusion import FusionConfig, fuse_to_mesh, fusion_bounds, reference_fusion
 from geometry.types import Scene
 from methods.base import Method, Reconstruction
 
 
-def oracle_fusion() -> FusionConfig:
-    """Atlas's GT fusion (4 cm, 3 voxels, to 3 m; FusionConfig's defaults) with bench.gt's
-    0.25 m margin (holds the band) and rims continued by one voxel: exact depth, so no holes
-    at frustum edges (ours)."""
-    return FusionConfig(bounds_margin=0.25, mesh_extend=1)
-
-
 @dataclass
 class GTTSDFConfig:
-    fusion: FusionConfig = field(default_factory=oracle_fusion)
+    fusion: FusionConfig = field(default_factory=reference_fusion)  # the GT's fusion (bench.gt), one declaration
 
 
 class GTTSDF(Method):

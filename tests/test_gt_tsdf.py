@@ -79,3 +79,15 @@ def test_oracle_recall_under_the_atlas_protocol_is_above_097(tiny_synthetic_scen
     cameras = [(f.K_depth, f.cam_to_world, f.depth.shape) for f in scene]
     m = mesh_metrics(rec.mesh, scene.mesh(), protocol="atlas", cameras=cameras)
     assert m["recall"] >= 0.97 and m["prec"] >= 0.98, m
+
+
+def test_the_oracle_fuses_the_very_volume_the_gt_preparation_fuses():
+    # one declaration (geometry.fusion.reference_fusion): the oracle meshes the GT's own TSDF
+    from bench.gt import GTConfig, fuse_gt_tsdf
+
+    assert GTTSDFConfig().fusion == GTConfig().fusion
+    scene = plane_scene(z=2.0)
+    oracle = GTTSDF().reconstruct(scene).tsdf
+    gt = fuse_gt_tsdf(scene, GTConfig(voxel_sizes=(0.04,)))[0.04]
+    assert np.array_equal(oracle.origin, gt.origin) and oracle.voxel_size == gt.voxel_size
+    assert np.array_equal(oracle.tsdf, gt.tsdf) and np.array_equal(oracle.weight, gt.weight)
