@@ -11,7 +11,7 @@ from geometry.camera import scale_intrinsics
 from geometry.render import MeshRenderer, distance_to_mesh
 from methods.colmap import Colmap, ColmapConfig
 from methods.colmap.config import stereo_kind
-from methods.colmap.dense import fuse_and_mesh
+from methods.colmap.dense import fusion_stage, load_mesh, poisson_stage
 from methods.colmap.io import Workspace, import_pycolmap, read_dense_map, write_dense_map
 from methods.colmap.sparse import K_from_colmap, colmap_camera_params, sparse_with_known_poses, write_images
 from methods.stereo.zncc import depth_normals
@@ -108,8 +108,9 @@ def test_known_pose_triangulation_lies_within_1cm_of_the_mesh(sparse_scene):
 
 
 def test_fusion_and_meshing_of_given_depth_maps_rebuild_the_room(sparse_scene):
-    """Exact (rendered) depth maps, written in COLMAP's format, through COLMAP's own
-    stereo_fusion and poisson_meshing: the mesh lies on the room."""
+    """Exact (rendered) depth maps, written in COLMAP's format, through the stages the
+    method runs (COLMAP's own stereo_fusion, then poisson_meshing, then the mesh read back):
+    the mesh lies on the room, and fusion names the dense camera of every image."""
     scene, ws, names, K, _, _ = sparse_scene
     pycolmap.undistort_images(ws.dense, ws.sparse, ws.images)
     assert (ws.dense / "stereo" / "fusion.cfg").is_file()
@@ -120,8 +121,13 @@ def test_fusion_and_meshing_of_given_depth_maps_rebuild_the_room(sparse_scene):
         depth = renderer.depth(Kd, scene.poses[i], hw)
         write_dense_map(ws.depth_map(name), depth)
         write_dense_map(ws.normal_map(name), depth_normals(torch.from_numpy(depth), torch.from_numpy(Kd)).numpy())
-    n_fused, mesh = fuse_and_mesh(pycolmap, ws, ColmapConfig())
-    assert n_fused > 1000 and ws.fused.is_file() and ws.meshed.is_file()
+    cfg = ColmapConfig()
+    n_fused, cameras = fusion_stage(str(ws.root), cfg)
+    assert n_fused > cfg.poisson_min_points and ws.fused.is_file()
+    assert set(cameras) == set(names) and all(c[1:] == (480, 640) for c in cameras.values())
+    poisson_stage(str(ws.root), cfg)
+    mesh = load_mesh(ws)
+    assert ws.meshed.is_file() and mesh is not None
     dist = distance_to_mesh(scene.mesh(), mesh.vertices)
     assert np.median(dist) < 0.01
     assert (dist < 0.05).mean() > 0.9

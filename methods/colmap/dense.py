@@ -111,16 +111,6 @@ def load_mesh(ws: Workspace):
     return trimesh.Trimesh(np.asarray(mesh.vertices, np.float64), np.asarray(mesh.faces), process=False)
 
 
-def fuse_and_mesh(pycolmap, ws: Workspace, cfg: ColmapConfig):
-    """fuse, then poisson unless the cloud is smaller than cfg.poisson_min_points.
-    Returns (number of fused points, trimesh.Trimesh or None when there is no surface)."""
-    n = fuse(pycolmap, ws, cfg)
-    if n < max(cfg.poisson_min_points, 1):
-        return n, None
-    poisson(pycolmap, ws, cfg)
-    return n, load_mesh(ws)
-
-
 def patchmatch_stage(root: str, cfg: ColmapConfig) -> dict:  # pragma: no cover - CUDA only
     stage("patch_match_stereo")
     return patchmatch_into_workspace(import_pycolmap(), Workspace(Path(root)), cfg)
