@@ -17,9 +17,10 @@ import numpy as np
 
 from bench.evaluate import EvalConfig
 
-# the code every row passes through besides the method's own: readers' output is
-# fingerprinted per scene, this is the evaluation and the geometry it meshes and renders with
-_PIPELINE_CODE = ("bench/evaluate.py", "bench/gt.py", "reports/layout.py", "metrics", "geometry")
+# the code every row passes through besides the method's own: the runner and every module of
+# this project it imports, transitively (pipeline_code_files), so that no hand-kept list can
+# leave a scoring file out
+_PIPELINE_ENTRY = "bench.runner"
 _ROOT = Path(__file__).resolve().parents[1]
 _file_digests: dict[tuple, str] = {}
 
@@ -113,6 +114,24 @@ def _with_packages(name: str) -> list[str]:
     return [".".join(parts[: i + 1]) for i in range(len(parts))]
 
 
+def _import_closure(start: list[tuple[str, Path]], resolve) -> list[Path]:
+    """The files of the modules `start` ((module name, file) pairs) import, transitively,
+    with the packages each import runs; `resolve(name)` gives a module's file, or None for
+    a module outside the code being followed."""
+    todo, seen = list(start), {}
+    while todo:
+        name, f = todo.pop()
+        if f in seen:
+            continue
+        seen[f] = name
+        for imported in _imported_modules(f, name):
+            for n in _with_packages(imported):
+                g = resolve(n)
+                if g is not None and g not in seen:
+                    todo.append((n, g))
+    return sorted(seen)
+
+
 def method_code_files(method) -> list[Path]:
     """The source files of a method's code: the modules its class and its bases (down to
     methods.base.Method) are defined in, and every module of this project or of the
@@ -131,18 +150,12 @@ def method_code_files(method) -> list[Path]:
             continue
         homes.append(f.parent)
         todo += [(n, g) for n in _with_packages(cls.__module__) if (g := _module_file(n)) is not None]
-    seen: dict[Path, str] = {}
-    while todo:
-        name, f = todo.pop()
-        if f in seen:
-            continue
-        seen[f] = name
-        for imported in _imported_modules(f, name):
-            for n in _with_packages(imported):
-                g = _module_file(n)
-                if g is not None and g not in seen and any(h in g.parents for h in homes) and "site-packages" not in g.parts:
-                    todo.append((n, g))
-    return sorted(seen)
+
+    def ours(name: str) -> Path | None:
+        g = _module_file(name)
+        return g if g is not None and any(h in g.parents for h in homes) and "site-packages" not in g.parts else None
+
+    return _import_closure(todo, ours)
 
 
 def method_code_version(method) -> str:
@@ -152,8 +165,31 @@ def method_code_version(method) -> str:
     return _sources_digest(files) if files else "unknown"
 
 
-def pipeline_code_version() -> str:
-    return _sources_digest(_ROOT / p for p in _PIPELINE_CODE)
+def _tree_module_file(root: Path, name: str) -> Path | None:
+    """The file of module `name` in the source tree at `root` (a module or a package's
+    __init__.py), or None when the tree has none (a third-party or standard module)."""
+    base = root.joinpath(*name.split("."))
+    for f in (base.with_suffix(".py"), base / "__init__.py"):
+        if f.is_file():
+            return f
+    return None
+
+
+def pipeline_code_files(root: Path = _ROOT) -> list[Path]:
+    """The scoring path's source files in the tree at `root`: bench.runner and every module
+    of the tree it imports, transitively (at top level or inside functions; relative
+    imports resolved; the packages each import runs). The evaluation, metrics, geometry,
+    GT preparation, the readers and the row's code, read from the imports themselves."""
+    root = Path(root)
+    start = [(n, f) for n in _with_packages(_PIPELINE_ENTRY) if (f := _tree_module_file(root, n)) is not None]
+    if not any(n == _PIPELINE_ENTRY for n, _ in start):
+        raise ValueError(f"pipeline code: no {_PIPELINE_ENTRY} under {root}")
+    return _import_closure(start, lambda name: _tree_module_file(root, name))
+
+
+def pipeline_code_version(root: Path = _ROOT) -> str:
+    """A version of the scoring path's code: the hash of pipeline_code_files(root)."""
+    return _sources_digest(pipeline_code_files(root))
 
 
 def scene_fingerprint(dataset, scene) -> dict:

@@ -8,7 +8,8 @@ from pathlib import Path
 
 REPO = Path(__file__).resolve().parents[1]
 METHODS = ["gt-tsdf", "planesweep-tsdf", "colmap", "vf-stage1-tsdf", "volumefusion", "atlas"]
-PACKAGES = ("bench", "geometry", "methods", "metrics", "reports")
+# every package of the checkout (a folder with an __init__.py), whatever packages it grows
+PACKAGES = tuple(sorted(p.name for p in REPO.iterdir() if (p / "__init__.py").is_file()))
 
 KEYS = """
 import json
@@ -62,3 +63,41 @@ def test_code_files_follow_imports_not_whole_subpackages():
     assert "methods/volumefusion/volumefusion.py" not in rel["vf-stage1-tsdf"] | rel["atlas"]
     assert "methods/volumefusion/stage1.py" in rel["vf-stage1-tsdf"] & rel["volumefusion"]  # shared code is in both
     assert "methods/volumefusion/__init__.py" in rel["atlas"]  # a package its imports run
+
+
+def test_the_pipeline_code_is_the_runner_and_what_it_imports():
+    from bench.cache_key import pipeline_code_files
+
+    rel = {str(f.relative_to(REPO)) for f in pipeline_code_files()}
+    # the runner itself, the scoring it imports (also inside functions), the row and the readers
+    assert {"bench/runner.py", "bench/evaluate.py", "bench/gt.py", "bench/shared_depth.py", "metrics/depth.py",
+            "metrics/aggregate.py", "geometry/fusion.py", "geometry/render.py", "bench/datasets/base.py"} <= rel
+    # a method's own code is the method's part of the key; tests and scripts are no part of a row
+    assert not {"methods/gt_tsdf.py", "methods/atlas.py"} & rel
+    assert not any(p.startswith(("tests/", "scripts/")) for p in rel)
+
+
+def _edit(path: Path, line: str) -> None:
+    path.write_text(path.read_text() + line)
+
+
+def test_a_change_to_the_runners_scoring_path_moves_the_pipeline_key_and_nothing_else_does(tmp_path):
+    from bench.cache_key import pipeline_code_version
+
+    copy_sources(tmp_path)
+    before = pipeline_code_version(tmp_path)
+    assert before == pipeline_code_version(REPO)  # the same sources, wherever they lie
+    _edit(tmp_path / "methods" / "gt_tsdf.py", "\nUNUSED = 1\n")  # a method's code: its own key
+    assert pipeline_code_version(tmp_path) == before
+    for scoring_file in ("bench/runner.py", "metrics/aggregate.py"):
+        _edit(tmp_path / scoring_file, "\nUNUSED = 1\n")
+        after = pipeline_code_version(tmp_path)
+        assert after != before, scoring_file
+        before = after
+    # a module the runner starts to import joins the key: read from the imports, not a list
+    (tmp_path / "bench" / "new_scoring_step.py").write_text("STEP = 1\n")
+    assert pipeline_code_version(tmp_path) == before
+    _edit(tmp_path / "bench" / "runner.py", "\nfrom bench.new_scoring_step import STEP  # noqa: E402\n")
+    joined = pipeline_code_version(tmp_path)
+    _edit(tmp_path / "bench" / "new_scoring_step.py", "STEP = 2\n")
+    assert pipeline_code_version(tmp_path) not in (before, joined)
