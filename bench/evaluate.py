@@ -1,5 +1,11 @@
 """Scoring one Reconstruction against one Scene, by calling `metrics` (never by copies).
 
+One pass over the frames (`_frames`; each frame read once, only those a scorer needs)
+feeds three scorers, each of which writes its own columns: DepthScorer (2D),
+SurfaceScorer (3D) and TSDFScorer (L1). `empty_reason` is the one policy for what is
+missing; `empty_metrics` makes the row of an empty reconstruction (what a failed scene
+counts as) from the scene's GT alone, with no reconstruction to score.
+
 - 2D: the method's own depths, resampled to the GT depth camera, against the GT depth
   (columns own_abs_rel, own_abs_diff, own_sq_rel, own_rmse, ...); and, for every
   method with a mesh, depth rendered from that mesh at the GT depth camera, the same
@@ -32,7 +38,10 @@ from geometry.fusion import FusionConfig, fusion_integrator
 from geometry.mesh import is_empty_surface, is_point_cloud
 from geometry.render import surface_renderer
 from geometry.types import Scene, TSDFVolume
-from metrics.table import DEPTH_PREFIX, OWN
+from metrics.depth import SceneDepth
+from metrics.mesh import mesh_metrics
+from metrics.table import DEPTH_PREFIX, MESH, OWN
+from metrics.tsdf import empty_l1, tsdf_l1
 
 
 @dataclass
@@ -198,128 +207,197 @@ def _prefixed(d: dict, prefix: str) -> dict:
     return {f"{prefix}{k}": v for k, v in d.items()}
 
 
-def scene_depth(frame_rows: list[dict]) -> dict:
-    """A scene's depth figures from per-frame rows of metrics.depth.evaluate_depth_maps,
-    aggregated as that function aggregates (frame mean, plus '<key>_pooled'), so that
-    frames can stream through one at a time."""
-    from metrics.aggregate import pooled_mean, scene_mean
+def empty_reason(recon) -> str | None:
+    """The one policy for what is missing: why `recon` scores as an empty reconstruction
+    (never dropped), or None when it has a surface."""
+    mesh, depths = recon.mesh, recon.depths or {}
+    if mesh is None and not depths and recon.tsdf is None:
+        return "no output (no mesh, depth or TSDF)"
+    if mesh is not None and _is_empty(mesh):  # a method may say why (Reconstruction.info["empty_reason"])
+        reason = (recon.info or {}).get("empty_reason")
+        return f"empty mesh: {reason}" if reason else "empty mesh"
+    if mesh is None and not any((np.asarray(p.depth_m) > 0).any() for p in depths.values()):
+        return f"no mesh and {len(depths)} depth maps without one valid pixel"
+    return "no mesh" if mesh is None else None
 
-    out = scene_mean(frame_rows)
-    out.update({f"{k}_pooled": v for k, v in pooled_mean(frame_rows).items() if k not in ("n_valid", "n_gt")})
-    return out
+
+def depth_source(recon, has_mesh: bool) -> str:
+    """What the leaderboard's 2D columns show: the Reconstruction's depth_from when set
+    ('method' read as own), else its own depths when it has any, else its mesh's."""
+    return {"method": OWN}.get(recon.depth_from, recon.depth_from) or (
+        OWN if recon.depths else (MESH if has_mesh else "none"))
+
+
+def _camera(frame) -> tuple:
+    return frame.K_depth, frame.cam_to_world, frame.depth.shape
+
+
+def _frames(scene: Scene, cfg: EvalConfig, every_frame: bool = False, progress: bool = False):
+    """The one frame loop: (frame, evaluated) for the evaluated frames, or for every frame
+    when a scorer needs them all (the mesh-only L1 fuses every frame); frames load one at
+    a time."""
+    evaluated = eval_frame_indices(scene, cfg)
+    indices, wanted = (range(len(scene)) if every_frame else evaluated), set(evaluated)
+    for i in tqdm(indices, desc=f"evaluate {scene.name}", leave=False, disable=not progress):
+        frame = scene.frame(i)
+        if frame.depth is None:
+            raise ValueError(f"scene {scene.name} frame {frame.frame_id} has no GT depth: cannot score it")
+        yield frame, i in wanted
+
+
+class DepthScorer:
+    """2D: the method's own depth (resampled to the GT depth camera) and the depth rendered
+    from its mesh, each scored frame by frame (metrics.depth.SceneDepth); without a
+    surface or own depth the mesh's depth is empty (coverage 0), as the policy says."""
+
+    def __init__(self, recon, source: str, has_mesh: bool, cfg: EvalConfig, save_depth=None):
+        self.recon, self.source, self.save_depth = recon, source, save_depth
+        self.own = SceneDepth(cfg.convention, cfg.max_depth) if recon.depths else None
+        self.mesh = SceneDepth(cfg.convention, cfg.max_depth) if has_mesh or source != OWN else None
+        self.n_own = self.n_frames = 0
+
+    def add(self, frame, rendered) -> None:
+        """One evaluated frame; `rendered`: its mesh's depth at the GT camera (None: no mesh)."""
+        fid, gt = frame.frame_id, frame.depth
+        self.n_frames += 1
+        if self.mesh is not None:
+            rendered = np.zeros(gt.shape, np.float32) if rendered is None else rendered
+            self.mesh.add(fid, rendered, gt)
+        own = None
+        if self.own is not None:
+            p = self.recon.depths.get(fid)
+            if p is not None:
+                own = reproject_depth(p.depth_m, p.K, frame.K_depth, gt.shape)
+                self.n_own += 1
+            self.own.add(fid, own, gt)
+        scored = {OWN: own, MESH: rendered}.get(self.source)
+        if self.save_depth is not None and scored is not None:
+            self.save_depth(fid, scored)
+
+    def score(self, ev: Evaluation) -> None:
+        for name, scores in ((OWN, self.own), (MESH, self.mesh)):
+            if scores is not None and scores.rows:
+                ev.metrics.update(_prefixed(scores.scene(), DEPTH_PREFIX[name]))
+                ev.frames.extend(dict(r, source=name) for r in scores.rows)
+            if name == OWN and scores is not None and self.n_own < len(scores.rows):
+                ev.notes.append(f"method predicted depth for {self.n_own} of {len(scores.rows)} evaluated frames "
+                                "(the rest score as empty)")
+        ev.metrics["depth_from"] = self.source
+        ev.metrics["frames_evaluated"] = self.n_frames
+
+
+class SurfaceScorer:
+    """3D: metrics.mesh.mesh_metrics of the mesh against the scene's GT mesh, with the
+    cameras of the evaluated frames (the protocols cull and trim with them)."""
+
+    def __init__(self, mesh, scene: Scene, cfg: EvalConfig, device: str = "cpu"):
+        self.mesh, self.scene, self.cfg, self.device = mesh, scene, cfg, device
+        self.cameras: list[tuple] = []
+
+    def add(self, frame) -> None:
+        self.cameras.append(_camera(frame))
+
+    def score(self, ev: Evaluation) -> None:
+        gt_mesh = self.scene.mesh()
+        if gt_mesh is None:
+            ev.notes.append("dataset has no GT mesh: no 3D metrics")
+            return
+        cfg = self.cfg  # no mesh, an empty one, or one no camera sees: the protocol's empty scores
+        ev.metrics.update(mesh_metrics(self.mesh, gt_mesh, protocol=cfg.protocol, cameras=self.cameras,
+                                       threshold=cfg.threshold, seed=cfg.seed, device=self.device,
+                                       curve=cfg.thresholds))
+        if ev.metrics["n_pred"] == 0 and ev.empty is None:
+            ev.empty = "no point of its mesh survives the protocol"
+
+
+class TSDFScorer:
+    """L1 against the GT TSDF (metrics.tsdf): the method's TSDF when it has the GT voxel
+    size; else, with a mesh, the depth rendered from it at every frame fused on the GT grid;
+    else, without a TSDF, an unobserved volume (metrics.tsdf.empty_l1)."""
+
+    def __init__(self, recon, gt_tsdf: TSDFVolume | None, has_mesh: bool, cfg: EvalConfig, device: str = "cpu"):
+        self.tsdf, self.gt = recon.tsdf, gt_tsdf
+        self.use_tsdf = self.tsdf is not None and gt_tsdf is not None and np.isclose(self.tsdf.voxel_size,
+                                                                                      gt_tsdf.voxel_size)
+        self.integrator = None
+        if gt_tsdf is not None and has_mesh and not self.use_tsdf:
+            fusion = FusionConfig(gt_tsdf.voxel_size, cfg.l1_trunc_voxels, cfg.l1_depth_max)
+            self.integrator = fusion_integrator(grid_bounds(gt_tsdf), fusion, device)
+
+    @property
+    def needs_every_frame(self) -> bool:
+        return self.integrator is not None
+
+    def add(self, frame, rendered) -> None:
+        """Any frame (every one when needs_every_frame) with its mesh's rendered depth."""
+        if self.integrator is not None:
+            self.integrator.integrate(rendered, frame.K_depth, frame.cam_to_world)
+
+    def score(self, ev: Evaluation) -> None:
+        m, gt = ev.metrics, self.gt
+        if gt is None:
+            ev.notes.append("no GT TSDF: no L1")
+            m["l1_source"] = "none"
+        elif self.use_tsdf:
+            m["l1"], m["l1_source"] = tsdf_l1(self.tsdf, gt), "tsdf"
+        elif self.integrator is not None:
+            m["l1"], m["l1_source"] = tsdf_l1(self.integrator.volume(), gt), "mesh-fused"
+            ev.notes.append("L1 from its mesh: no TSDF at the GT voxel size, so its rendered depth was fused on the "
+                            "GT grid")
+        elif self.tsdf is None:  # nothing to compare: an empty volume, every voxel unobserved
+            m["l1"], m["l1_source"] = empty_l1(gt), "empty"
+        else:
+            m["l1_source"] = "none"
+            ev.notes.append(f"TSDF at {self.tsdf.voxel_size} m, GT at {gt.voxel_size} m and no mesh: no L1")
 
 
 def evaluate(recon, scene: Scene, cfg: EvalConfig = EvalConfig(), device: str = "cpu", progress: bool = False,
              save_depth: Callable[[str, np.ndarray], None] | None = None) -> Evaluation:
     """Score `recon` (methods.base.Reconstruction) on `scene` (frames with GT depth, and
-    scene.mesh() / scene.gt_tsdf where the dataset has them). `device` (cpu, cuda, cuda:N)
-    runs the re-fusions: the mesh-only L1's and the atlas protocol's trim. save_depth(frame_id,
-    depth_m) receives the depth each evaluated frame's 2D columns score (H x W metres at
-    the GT depth camera), as the frames stream by."""
-    from metrics.depth import evaluate_depth_maps
-    from metrics.mesh import mesh_metrics
-    from metrics.tsdf import tsdf_l1
-
-    ev = Evaluation()
-    why = check_reconstruction(recon, scene)
-    if why:
-        ev.failure = why
+    scene.mesh() / scene.gt_tsdf where the dataset has them): one pass over the frames
+    feeds the 2D, 3D and TSDF scorers. `device` (cpu, cuda, cuda:N) runs the re-fusions:
+    the mesh-only L1's and the atlas protocol's trim. save_depth(frame_id, depth_m)
+    receives the depth each evaluated frame's 2D columns score (H x W metres at the GT
+    depth camera), as the frames stream by."""
+    ev = Evaluation(failure=check_reconstruction(recon, scene))
+    if ev.failure:
         return ev
-    mesh = recon.mesh
-    has_mesh = not _is_empty(mesh)
-    # the one policy for what is missing: scored as an empty reconstruction, never dropped
-    if mesh is None and not recon.depths and recon.tsdf is None:
-        ev.empty = "no output (no mesh, depth or TSDF)"
-    elif mesh is not None and not has_mesh:  # a method may say why (Reconstruction.info["empty_reason"])
-        reason = (recon.info or {}).get("empty_reason")
-        ev.empty = f"empty mesh: {reason}" if reason else "empty mesh"
-    elif mesh is None and not any((np.asarray(p.depth_m) > 0).any() for p in recon.depths.values()):
-        ev.empty = f"no mesh and {len(recon.depths)} depth maps without one valid pixel"
-    elif mesh is None:
-        ev.empty = "no mesh"
-
-    gt_tsdf = scene.gt_tsdf
-    use_tsdf = recon.tsdf is not None and gt_tsdf is not None and np.isclose(recon.tsdf.voxel_size, gt_tsdf.voxel_size)
-    fuse_mesh = gt_tsdf is not None and has_mesh and not use_tsdf
-    renderer = surface_renderer(mesh) if has_mesh else None
-    integrator = (
-        fusion_integrator(grid_bounds(gt_tsdf), FusionConfig(gt_tsdf.voxel_size, cfg.l1_trunc_voxels, cfg.l1_depth_max), device)
-        if fuse_mesh else None
-    )
-
-    eval_idx = set(eval_frame_indices(scene, cfg))
-    # frames stream through: only per-frame rows are kept, never a scene's depth maps
-    source = {"method": OWN}.get(recon.depth_from, recon.depth_from) or (
-        OWN if recon.depths else ("mesh" if has_mesh else "none"))
-    # no surface and no own depth: the mesh's depth is empty (Cov 0), as the policy says
-    empty_depth = not has_mesh and source != OWN
-    own_rows, mesh_rows, cameras = [], [], []
-    n_own = 0
-    for i, frame in enumerate(tqdm(scene, total=len(scene), desc=f"evaluate {scene.name}", leave=False, disable=not progress)):
-        evaluated = i in eval_idx
-        if not evaluated and integrator is None:
-            continue
-        if frame.depth is None:
-            raise ValueError(f"scene {scene.name} frame {frame.frame_id} has no GT depth: cannot score it")
-        pose = frame.cam_to_world
-        rendered = renderer.depth(frame.K_depth, pose, frame.depth.shape) if renderer is not None else (
-            np.zeros(frame.depth.shape, np.float32) if empty_depth else None)
-        if integrator is not None and renderer is not None:
-            integrator.integrate(rendered, frame.K_depth, pose)
-        if not evaluated:
-            continue
-        fid = frame.frame_id
-        gt = {fid: frame.depth}
-        cameras.append((frame.K_depth, pose, frame.depth.shape))
-        if rendered is not None:
-            mesh_rows += evaluate_depth_maps({fid: rendered}, gt, cfg.convention, cfg.max_depth)[1]
-        if recon.depths:
-            own = {}
-            if fid in recon.depths:
-                p = recon.depths[fid]
-                own[fid] = reproject_depth(p.depth_m, p.K, frame.K_depth, frame.depth.shape)
-                n_own += 1
-            own_rows += evaluate_depth_maps(own, gt, cfg.convention, cfg.max_depth)[1]
-            if save_depth is not None and own and source == OWN:
-                save_depth(fid, own[fid])
-        if save_depth is not None and rendered is not None and source == "mesh":
-            save_depth(fid, rendered)
-
-    m = ev.metrics
-    if own_rows:
-        m.update(_prefixed(scene_depth(own_rows), DEPTH_PREFIX[OWN]))
-        ev.frames.extend(dict(r, source=OWN) for r in own_rows)
-        if n_own < len(own_rows):
-            ev.notes.append(f"method predicted depth for {n_own} of {len(own_rows)} evaluated frames (the rest score as empty)")
-    if mesh_rows:
-        m.update(_prefixed(scene_depth(mesh_rows), DEPTH_PREFIX["mesh"]))
-        ev.frames.extend(dict(r, source="mesh") for r in mesh_rows)
-    m["depth_from"] = source
-    m["frames_evaluated"] = len(cameras)
-
-    gt_mesh = scene.mesh()
-    if gt_mesh is None:
-        ev.notes.append("dataset has no GT mesh: no 3D metrics")
-    else:  # no mesh, an empty one, or one no camera sees: the protocol's empty scores
-        m.update(mesh_metrics(mesh if has_mesh else None, gt_mesh, protocol=cfg.protocol, cameras=cameras,
-                              threshold=cfg.threshold, seed=cfg.seed, device=device, curve=cfg.thresholds))
-        if m["n_pred"] == 0 and ev.empty is None:
-            ev.empty = "no point of its mesh survives the protocol"
-
-    if gt_tsdf is None:
-        ev.notes.append("no GT TSDF: no L1")
-        m["l1_source"] = "none"
-    elif use_tsdf:
-        m["l1"] = tsdf_l1(recon.tsdf, gt_tsdf)
-        m["l1_source"] = "tsdf"
-    elif integrator is not None:
-        m["l1"] = tsdf_l1(integrator.volume(), gt_tsdf)
-        m["l1_source"] = "mesh-fused"
-        ev.notes.append("L1 from its mesh: no TSDF at the GT voxel size, so its rendered depth was fused on the GT grid")
-    elif recon.tsdf is None:  # nothing to compare: an empty volume, every voxel unobserved
-        m["l1"] = tsdf_l1(TSDFVolume(gt_tsdf.origin, gt_tsdf.voxel_size, np.ones(gt_tsdf.shape, np.float32)), gt_tsdf)
-        m["l1_source"] = "empty"
-    else:
-        m["l1_source"] = "none"
-        ev.notes.append(f"TSDF at {recon.tsdf.voxel_size} m, GT at {gt_tsdf.voxel_size} m and no mesh: no L1")
+    ev.empty = empty_reason(recon)
+    has_mesh = not _is_empty(recon.mesh)
+    renderer = surface_renderer(recon.mesh) if has_mesh else None
+    depth = DepthScorer(recon, depth_source(recon, has_mesh), has_mesh, cfg, save_depth)
+    surface = SurfaceScorer(recon.mesh if has_mesh else None, scene, cfg, device)
+    volume = TSDFScorer(recon, scene.gt_tsdf, has_mesh, cfg, device)
+    for frame, evaluated in _frames(scene, cfg, volume.needs_every_frame, progress):
+        rendered = renderer.depth(frame.K_depth, frame.cam_to_world, frame.depth.shape) if renderer else None
+        volume.add(frame, rendered)
+        if evaluated:
+            depth.add(frame, rendered)
+            surface.add(frame)
+    for scorer in (depth, surface, volume):
+        scorer.score(ev)
     return ev
+
+
+def empty_metrics(scene: Scene, cfg: EvalConfig = EvalConfig(), device: str = "cpu") -> dict:
+    """The metric columns of an empty reconstruction on `scene` (what a failed scene counts
+    as), made directly from the scene's GT: each evaluated frame's GT depth counted with no
+    prediction (2D coverage 0), the protocol's empty 3D scores against the GT mesh, and the
+    L1 of an unobserved volume. Nothing is rendered, resampled or fused; equal to
+    evaluate() of an empty Reconstruction."""
+    depth = SceneDepth(cfg.convention, cfg.max_depth)
+    cameras = []
+    for frame, _ in _frames(scene, cfg):
+        depth.add(frame.frame_id, None, frame.depth)
+        cameras.append(_camera(frame))
+    m = _prefixed(depth.scene(), DEPTH_PREFIX[MESH]) if depth.rows else {}
+    m.update(depth_from="none", frames_evaluated=len(cameras))
+    gt_mesh = scene.mesh()
+    if gt_mesh is not None:
+        m.update(mesh_metrics(None, gt_mesh, protocol=cfg.protocol, cameras=cameras, threshold=cfg.threshold,
+                              seed=cfg.seed, device=device, curve=cfg.thresholds))
+    if scene.gt_tsdf is None:
+        m["l1_source"] = "none"
+    else:
+        m["l1"], m["l1_source"] = empty_l1(scene.gt_tsdf), "empty"
+    return m

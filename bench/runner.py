@@ -22,7 +22,7 @@ from pathlib import Path
 from tqdm.auto import tqdm
 
 from bench.cache_key import cache_key, method_key, scene_fingerprint
-from bench.evaluate import EvalConfig, eval_frame_indices, evaluate
+from bench.evaluate import EvalConfig, empty_metrics, eval_frame_indices, evaluate
 from bench.memory import PeakMemory  # noqa: F401 - re-exported (bench.perf)
 from bench.datasets.base import describe_frames, safe_scene_name
 from bench.results import SceneResult, gt_cache_dir, preview_is_current, read_json, save_preview
@@ -84,12 +84,12 @@ def _failed_row(base: dict, message: str, columns: dict | None = None) -> dict:
 
 
 def _empty_columns(eval_cfg: EvalConfig, scene=None, device: str = "cpu") -> dict:
-    """The columns of an empty reconstruction: scored on `scene` where it can be read
-    (2D coverage 0, L1 of an unobserved volume, the protocol's empty 3D scores), else the
-    protocol's empty 3D scores alone."""
+    """The columns of an empty reconstruction: made from `scene`'s GT where it can be read
+    (bench.evaluate.empty_metrics: 2D coverage 0, L1 of an unobserved volume, the
+    protocol's empty 3D scores), else the protocol's empty 3D scores alone."""
     if scene is not None:
         try:
-            return evaluate(_reconstruction_type()(), scene, eval_cfg, device=device).metrics
+            return empty_metrics(scene, eval_cfg, device=device)
         except Exception:  # noqa: BLE001 - e.g. a frame that cannot be read: what the protocol alone says
             pass
     from metrics.mesh import empty_scores

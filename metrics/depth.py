@@ -5,8 +5,10 @@ z~ > 0 (both finite). As printed in the supplement AbsRel and SqRel divide by th
 prediction (`convention="supplement"`, the default); Atlas's evaluation code divides by
 the ground truth (`convention="atlas"`). AbsDiff and RMSE do not depend on it.
 
-A frame without a single valid pixel gives NaN metrics (and n_valid = 0); aggregation
-(metrics/aggregate.py) skips such frames.
+A frame without a single valid pixel gives NaN metrics (and n_valid = 0); a scene's
+figure (`scene_depth`, the one 2D scene aggregation) skips such frames in its frame mean
+and weighs them by their zero pixels in its pooled one. `SceneDepth` scores a scene as its
+frames stream by (the harness); `evaluate_depth_maps` scores a dict of frames at once.
 """
 from __future__ import annotations
 
@@ -70,6 +72,44 @@ def depth_metrics(pred_m, gt_m, convention: str = "supplement", max_depth: float
     return out
 
 
+def scene_depth(frame_rows: list[dict]) -> dict:
+    """A scene's depth figures from its per-frame rows (depth_metrics), the one 2D scene
+    aggregation: the per-frame average of each metric (frames with no valid pixel skipped,
+    as Atlas does; counts summed; n_frames) and the frame-pooled value of each under
+    '<key>_pooled' (every valid pixel of the scene weighted alike)."""
+    out = scene_mean(frame_rows)
+    out.update({f"{k}_pooled": v for k, v in pooled_mean(frame_rows).items() if k not in ("n_valid", "n_gt")})
+    return out
+
+
+class SceneDepth:
+    """A scene's depth scored as its frames stream by, one prediction source at a time:
+    `add` scores a frame (depth_metrics; a missing prediction scores as an empty one),
+    `scene()` aggregates the rows (scene_depth). Only per-frame rows are kept, never a
+    depth map. evaluate_depth_maps is this over a dict of frames."""
+
+    def __init__(self, convention: str = "supplement", max_depth: float = 10.0):
+        if convention not in CONVENTIONS:
+            raise ValueError(f"depth_metrics: convention must be one of {CONVENTIONS}, got {convention!r}")
+        self.convention, self.max_depth = convention, max_depth
+        self.rows: list[dict] = []
+
+    def add(self, frame_id: str, pred_m, gt_m) -> dict:
+        """Score one frame: pred_m (H x W m at the GT camera, or None: no prediction)
+        against gt_m (H x W m); returns its row (with 'frame')."""
+        if pred_m is None:
+            pred_m = np.zeros_like(np.asarray(gt_m), dtype=np.float32)
+        try:
+            row = depth_metrics(pred_m, gt_m, convention=self.convention, max_depth=self.max_depth)
+        except ValueError as e:
+            raise ValueError(f"frame {frame_id}: {e}") from e
+        self.rows.append({"frame": frame_id, **row})
+        return self.rows[-1]
+
+    def scene(self) -> dict:
+        return scene_depth(self.rows)
+
+
 def evaluate_depth_maps(
     pred_by_frame: Mapping[str, np.ndarray],
     gt_by_frame: Mapping[str, np.ndarray],
@@ -83,27 +123,16 @@ def evaluate_depth_maps(
     already be at the GT camera's resolution (the harness resamples them with
     geometry.camera.reproject_depth).
 
-    Returns (scene, rows): rows holds one dict per frame (with 'frame'); scene holds
-    the per-frame average of each metric (frames with no valid pixel skipped, as Atlas
-    does) and the frame-pooled value of each under '<key>_pooled' (every valid pixel of
-    the scene weighted alike), plus n_frames.
+    Returns (scene, rows): rows holds one dict per frame (with 'frame'); scene is their
+    aggregation (scene_depth: frame mean, '<key>_pooled', n_frames).
     """
     extra = sorted(set(pred_by_frame) - set(gt_by_frame))
     if extra:
         raise ValueError(f"evaluate_depth_maps: predictions for frames without ground truth: {extra[:5]}")
-    rows = []
+    scores = SceneDepth(convention, max_depth)
     for frame_id, gt in gt_by_frame.items():
-        pred = pred_by_frame.get(frame_id)
-        if pred is None:
-            pred = np.zeros_like(np.asarray(gt), dtype=np.float32)
-        try:
-            row = depth_metrics(pred, gt, convention=convention, max_depth=max_depth)
-        except ValueError as e:
-            raise ValueError(f"frame {frame_id}: {e}") from e
-        rows.append({"frame": frame_id, **row})
-    scene = scene_mean(rows)
-    scene.update({f"{k}_pooled": v for k, v in pooled_mean(rows).items() if k not in ("n_valid", "n_gt")})
-    return scene, rows
+        scores.add(frame_id, pred_by_frame.get(frame_id), gt)
+    return scores.scene(), scores.rows
 
 
 def evaluate_depth_sources(

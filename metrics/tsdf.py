@@ -83,3 +83,9 @@ def tsdf_l1(pred, gt) -> float:
     if not np.all(np.isfinite(a_pred[mask])):
         raise ValueError(f"tsdf_l1: the prediction has {int((~np.isfinite(a_pred[mask])).sum())} non-finite values in observed voxels")
     return float(np.mean(np.abs(a[mask].astype(np.float64) - a_pred[mask].astype(np.float64))))
+
+
+def empty_l1(gt: TSDFVolume) -> float:
+    """tsdf_l1 of an empty reconstruction on `gt`'s grid: every voxel unobserved (1), so
+    each observed GT voxel scores its distance to 1."""
+    return tsdf_l1(TSDFVolume(gt.origin, gt.voxel_size, np.ones(gt.shape, np.float32)), gt)

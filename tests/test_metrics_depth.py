@@ -99,6 +99,24 @@ def test_pooling_frames_equals_scoring_their_pixels_together(rng):
             assert pooled[key] == pytest.approx(together[key], rel=1e-12), key
 
 
+def test_a_scene_streamed_frame_by_frame_scores_as_the_whole_dict():
+    from metrics.depth import SceneDepth, scene_depth
+
+    pred, gt = _frames()
+    streamed = SceneDepth()
+    row_a = streamed.add("a", pred["a"], gt["a"])
+    assert row_a["frame"] == "a" and row_a["abs_diff"] == pytest.approx(0.1)
+    streamed.add("b", None, gt["b"])  # no prediction: an empty frame
+    del pred["b"]
+    scene, rows = evaluate_depth_maps(pred, gt)
+    np.testing.assert_equal(streamed.rows, rows)  # NaN equals NaN here: the empty frame's error terms
+    np.testing.assert_equal(streamed.scene(), scene)
+    np.testing.assert_equal(scene_depth(rows), scene)
+    assert scene["completeness"] == pytest.approx(0.5) and scene["n_gt"] == 400
+    with pytest.raises(ValueError, match="frame b"):
+        SceneDepth().add("b", np.ones((3, 3)), gt["b"])
+
+
 def test_a_frame_the_method_skipped_scores_as_an_empty_prediction():
     pred, gt = _frames()
     del pred["b"]
