@@ -36,6 +36,7 @@ from bench.training.curves import plot_curves, read_csv, write_csv
 from bench.training.data import sample_sources
 from geometry.files import atomic_write_bytes
 from methods.checkpoint import check_config, load_checkpoint, load_matching_state, load_model_state, save_checkpoint
+from methods.config import upgraded
 from methods.precision import autocast, resolve_precision
 
 
@@ -257,7 +258,8 @@ class Trainer:
         current = plain_config(self.cfg)
         if fields is None:  # no declared architecture fields: every non-training field
             fields = {s: tuple(v) for s, v in current.items() if s != "train" and isinstance(v, dict)}
-        check_config(path, ckpt["config"], current, fields)
+        # a run saved in an older config layout (Atlas's VolumeFusion-layout dicts) resumes in the current one
+        check_config(path, upgraded(self.task.config_cls, ckpt["config"]), current, fields)
 
     @property
     def _last(self) -> Path:
