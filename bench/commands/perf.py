@@ -17,6 +17,7 @@ TARGETS: dict[str, str] = {
     "train": "bench.training.perf",
     "parallax": "bench.perf.parallax",
     "depth-use": "bench.perf.depth_use",
+    "matching": "bench.perf.matching",
 }
 
 
