@@ -1,7 +1,7 @@
 """`atlas`: the single-stage baseline as Atlas (Murez et al., ECCV 2020) builds it, in the
 sizes of VolumeFusion so that the ablation "single stage" is a fair comparison.
 
-2D features of every frame (methods.volumetric's FeatureExtractor, as VolumeFusion's stage
+2D features of every frame (methods.volumetric's extractor, as VolumeFusion's stage
 1 has: C = image.feature_channels at 1/image.feature_stride resolution) are back-projected
 into the voxel grid and averaged over the views whose frustum holds each voxel; a stacked
 hourglass 3D CNN (the TSDF head of volume.hourglass_channels / hourglass_stacks, as
@@ -25,7 +25,7 @@ from methods.precision import autocast, geometry_dtype
 from methods.volumetric.bounds import frustum_grid
 from methods.volumetric.chunks import scene_chunks
 from methods.volumetric.config import FeatureConfig, TrainConfig, TSDFVolumeConfig, translate_train
-from methods.volumetric.features import FeatureExtractor
+from methods.volumetric.features import make_feature_extractor
 from methods.volumetric.grid import VoxelGrid, backproject_features
 from methods.volumetric.tsdf_head import TSDFHead, infer_tsdf
 from methods.volumetric.views import load_views
@@ -69,7 +69,7 @@ class AtlasConfig:
 
 
 ARCH_FIELDS = {
-    "image": ("feature_stride", "feature_channels", "norm"),
+    "image": ("feature_stride", "feature_channels", "norm", "feature_backbone"),
     "volume": ("hourglass_channels", "hourglass_stacks", "norm"),
 }
 
@@ -83,7 +83,7 @@ class AtlasNet(nn.Module):
         super().__init__()
         self.cfg = cfg
         c = cfg.image.feature_channels
-        self.features = FeatureExtractor(c, cfg.image.feature_stride, cfg.image.norm)
+        self.features = make_feature_extractor(c, cfg.image.feature_stride, cfg.image.norm, cfg.image.feature_backbone)
         self.head = TSDFHead(c, cfg.volume)
 
     def image_features(self, images, K):

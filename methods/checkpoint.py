@@ -86,6 +86,16 @@ def config_mismatch(saved: dict, current: dict, fields: dict[str, tuple[str, ...
     return out
 
 
+def with_defaults(saved: dict, defaults: dict) -> dict:
+    """A saved config dict whose sections also hold the fields it lacks (fields added after the
+    checkpoint was trained) at their defaults: the value the checkpoint was trained with."""
+    out = dict(saved)
+    for section, values in defaults.items():
+        if isinstance(values, dict) and isinstance(saved.get(section, {}), dict):
+            out[section] = {**values, **(saved.get(section) or {})}
+    return out
+
+
 def check_config(path, saved: dict, current: dict, fields: dict[str, tuple[str, ...]]) -> None:
     """Raise CheckpointError naming every architecture field where the checkpoint's config
     and the current one disagree."""

@@ -19,7 +19,7 @@ from geometry.mesh import is_empty_mesh
 from geometry.tsdf import tsdf_to_mesh
 from geometry.types import Scene, TSDFVolume
 from methods.base import Method, Reconstruction
-from methods.checkpoint import check_config, load_checkpoint
+from methods.checkpoint import check_config, load_checkpoint, with_defaults
 from methods.config import upgraded
 from methods.precision import resolve_precision
 from methods.volumetric.grid import VoxelGrid
@@ -51,7 +51,8 @@ class LearnedMethod(Method):
         self._saved = (str(path), ckpt["config"]) if ckpt is not None else None
         super().__init__(variant, device, str(path) if ckpt is not None else None, config, overrides)
         if ckpt is not None:
-            check_config(path, upgraded(self.config_cls, ckpt["config"]), self.arch_config(), self.arch_fields)
+            saved = with_defaults(upgraded(self.config_cls, ckpt["config"]), asdict(self.config_cls()))
+            check_config(path, saved, self.arch_config(), self.arch_fields)
         self.state = ckpt["model"] if ckpt is not None else None
         self.precision = resolve_precision(precision, device)
 

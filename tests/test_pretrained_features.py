@@ -50,3 +50,36 @@ def test_feature_extractor_gives_the_stride_at_real_sizes_and_keeps_the_imagenet
     assert torch.equal(fe.stages[-1][-1]._project_conv.weight, full._blocks[10]._project_conv.weight)
     with pytest.raises(ValueError, match="strides"):
         PretrainedFeatureExtractor(channels=16, stride=2)
+
+
+def test_training_keeps_imagenet_statistics_and_the_early_stages_and_slows_the_rest():
+    from bench.training.loop import parameter_groups
+
+    fe = PretrainedFeatureExtractor(channels=8, stride=4).train()
+    bn = [m for m in fe.modules() if isinstance(m, torch.nn.BatchNorm2d)]
+    before = [m.running_mean.clone() for m in bn]
+    out = fe(torch.rand(2, 3, 64, 96))
+    out.square().mean().backward()
+    assert not any(m.training for m in bn)  # BatchNorm in eval whatever train() said
+    assert all(torch.equal(a, m.running_mean) for a, m in zip(before, bn))
+    assert fe.stem[0].weight.grad is None and fe.stages[0][0]._project_conv.weight.grad is None  # stride <= 4: frozen
+    assert fe.stages[1][0]._project_conv.weight.grad is not None and fe.out.weight.grad is not None
+    groups = parameter_groups(fe, 0.1)
+    assert [g["lr_scale"] for g in groups] == [1.0, 0.1]
+    encoder = {id(p) for p in fe.encoder_parameters()}
+    assert all(id(p) not in encoder for p in groups[0]["params"]) and all(id(p) in encoder for p in groups[1]["params"])
+    assert all(p.requires_grad for g in groups for p in g["params"])
+
+
+def test_atlas_and_stage1_build_the_pretrained_extractor_from_their_config():
+    from methods.atlas import AtlasConfig, AtlasNet
+    from methods.config import load_config
+    from methods.volumefusion.config import VolumeFusionConfig
+    from methods.volumefusion.stage1 import Stage1Net
+
+    atlas = AtlasNet(load_config(AtlasConfig, "volumefusion/cpu.yaml", ["image.feature_backbone=efficientnet_lite0"]))
+    stage1 = Stage1Net(load_config(VolumeFusionConfig, "volumefusion/cpu.yaml",
+                                   ["stage1.feature_backbone=efficientnet_lite0"]).stage1)
+    assert isinstance(atlas.features, PretrainedFeatureExtractor) and isinstance(stage1.features, PretrainedFeatureExtractor)
+    with pytest.raises(ValueError, match="feature_backbone"):
+        AtlasNet(load_config(AtlasConfig, "volumefusion/cpu.yaml", ["image.feature_backbone=resnet50"]))

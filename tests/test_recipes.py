@@ -28,7 +28,9 @@ CANNOT_MATTER = {"train.init"}
 INFERENCE_ONLY = ("stage1.neighbour_selection", "stage1.neighbour_rule.")
 # training fields added after the shipped checkpoints were trained, with the value that does
 # what their training did: a saved config without the field was trained so
-ADDED_SINCE = {"train.triplet_neighbours": "index"}
+# (a scratch 2D encoder; with no pretrained encoder its lr scale applies to nothing)
+ADDED_SINCE = {"train.triplet_neighbours": "index", "stage1.feature_backbone": "scratch",
+               "image.feature_backbone": "scratch", "train.encoder_lr_scale": 0.1}
 
 
 def leaves(d, prefix=""):

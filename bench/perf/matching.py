@@ -90,10 +90,7 @@ def _lite0(pretrained: bool, fpn_8: bool):
 
 def _checkpoint_extractor(path: str):
     from methods.checkpoint import load_checkpoint
-    try:
-        from methods.volumetric.features import FeatureExtractor
-    except ImportError:  # TEMP pre-merge
-        from methods.volumefusion.features import FeatureExtractor
+    from methods.volumetric.features import FeatureExtractor
 
     ckpt = load_checkpoint(path)
     s1 = ckpt["config"].get("stage1", ckpt["config"])

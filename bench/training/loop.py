@@ -35,7 +35,8 @@ from bench.training import DataArgs, TrainTask
 from bench.training.curves import plot_curves, read_csv, write_csv
 from bench.training.data import sample_sources
 from geometry.files import atomic_write_bytes
-from methods.checkpoint import check_config, load_checkpoint, load_matching_state, load_model_state, save_checkpoint
+from methods.checkpoint import (check_config, load_checkpoint, load_matching_state, load_model_state, save_checkpoint,
+                                with_defaults)
 from methods.config import upgraded
 from methods.precision import autocast, resolve_precision
 
@@ -91,6 +92,18 @@ def freeze_modules(model: torch.nn.Module, names) -> list[torch.nn.Module]:
     for n in names:
         children[n].requires_grad_(False)
     return [children[n] for n in names]
+
+
+def parameter_groups(model: torch.nn.Module, encoder_lr_scale: float) -> list[dict]:
+    """The trainable parameters in optimiser groups: a pretrained 2D encoder's (any module with
+    `encoder_parameters()`, methods.volumetric.pretrained) at lr x encoder_lr_scale, the rest at lr."""
+    encoder = {id(p) for m in model.modules() if hasattr(m, "encoder_parameters") for p in m.encoder_parameters()}
+    trainable = [p for p in model.parameters() if p.requires_grad]
+    groups = [{"params": [p for p in trainable if id(p) not in encoder], "lr_scale": 1.0}]
+    pretrained = [p for p in trainable if id(p) in encoder]
+    if pretrained:
+        groups.append({"params": pretrained, "lr_scale": encoder_lr_scale})
+    return groups
 
 
 def even_subset(dataset, n: int):
@@ -259,7 +272,8 @@ class Trainer:
         if fields is None:  # no declared architecture fields: every non-training field
             fields = {s: tuple(v) for s, v in current.items() if s != "train" and isinstance(v, dict)}
         # a run saved in an older config layout (Atlas's VolumeFusion-layout dicts) resumes in the current one
-        check_config(path, upgraded(self.task.config_cls, ckpt["config"]), current, fields)
+        saved = with_defaults(upgraded(self.task.config_cls, ckpt["config"]), plain_config(self.task.config_cls()))
+        check_config(path, saved, current, fields)
 
     @property
     def _last(self) -> Path:
@@ -299,7 +313,7 @@ class Trainer:
             self._warm_start(model, init_checkpoints(cfg.train.init))
         frozen = freeze_modules(model, cfg.train.freeze)
         model = model.to(self.device)
-        optimizer = torch.optim.Adam([p for p in model.parameters() if p.requires_grad], lr=cfg.train.lr)
+        optimizer = torch.optim.Adam(parameter_groups(model, cfg.train.encoder_lr_scale), lr=cfg.train.lr)
         scaler = torch.amp.GradScaler("cuda", enabled=self.precision == "fp16")
         ema = None
         if cfg.train.ema_decay > 0:
@@ -382,7 +396,7 @@ class Trainer:
         cfg = self.cfg
         tally.lr = lr_at_step(cfg, run.epoch, run.step, run.total_steps)
         for g in run.optimizer.param_groups:
-            g["lr"] = tally.lr
+            g["lr"] = tally.lr * g.get("lr_scale", 1.0)  # an optimiser saved before lr_scale existed: 1
         batch = _to_device(batch, self.device)
         with autocast(self.device, self.precision):
             loss, parts = self.task.compute_loss(run.net, batch, cfg)

@@ -19,7 +19,7 @@ from geometry.frame_selection import pose_neighbours
 from methods.volumefusion.config import Stage1Config
 from methods.precision import geometry_dtype
 from methods.volumefusion.cost_volume import build_cost_volume
-from methods.volumetric.features import FeatureExtractor
+from methods.volumetric.features import make_feature_extractor
 from methods.volumetric.hourglass import StackedHourglass3D
 
 # the Stage1Config fields that shape the network's weights or their meaning: a checkpoint
@@ -33,6 +33,7 @@ ARCH_FIELDS = (
     "hourglass_channels",
     "hourglass_stacks",
     "norm",
+    "feature_backbone",
 )
 
 
@@ -97,7 +98,7 @@ class Stage1Net(nn.Module):
         self.cfg = cfg
         c = cfg.feature_channels
         s = len(cfg.neighbours)
-        self.features = FeatureExtractor(c, cfg.feature_stride, cfg.norm)
+        self.features = make_feature_extractor(c, cfg.feature_stride, cfg.norm, cfg.feature_backbone)
         self.aggregate = StackedHourglass3D(
             (1 + s) * c, cfg.hourglass_channels, cfg.hourglass_stacks, {"cost": 1, "overlap": 2}, cfg.norm
         )

@@ -26,6 +26,10 @@ class FeatureConfig:
     feature_stride: int = paper(4, "features, depth and mask at 1/4 resolution (120 x 160), Sec. 4.1")
     feature_channels: int = paper(32, "C = 32 (cost volume 96 = 3C), supplement C")
     norm: str = ours("group", "BatchNorm has no CPU sync for DDP; GroupNorm works everywhere")
+    feature_backbone: str = ours(
+        "scratch", "the 2D encoder: scratch (trained from random weights, methods.volumetric.features) | "
+        "efficientnet_lite0 (ImageNet-pretrained EfficientNet-Lite0 + FPN, methods.volumetric.pretrained; the paper "
+        "names none, Atlas uses an ImageNet ResNet-50-FPN: docs/paper-readings.md)")
 
 
 @dataclass
@@ -92,6 +96,9 @@ class TrainConfig:
     warmup_steps: int = 0  # ours: cosine: linear warm-up from 0 over this many steps
     ema_decay: float = 0.0  # ours: exponential moving average of the weights, evaluated and shipped; 0 = off
     augment: bool = False  # ours: colour / exposure jitter per image and neighbour-order swaps
+    # ours: lr multiplier of a pretrained 2D encoder's trainable part (feature_backbone efficientnet_lite0):
+    # small steps keep what ImageNet taught it; 1 = the same lr as the rest
+    encoder_lr_scale: float = 0.1
     precision: str = "auto"  # ours: auto | fp32 | bf16 | fp16 (methods.precision): auto = bf16 where it is fast
     batch_size: int = 1  # paper: one volume per GPU, supplement C
     seed: int = 0

@@ -57,3 +57,17 @@ class FeatureExtractor(nn.Module):
         if h % self.stride or w % self.stride:
             raise ValueError(f"image size {h} x {w} is not a multiple of the feature stride {self.stride}")
         return self.out(self.body((image - self.mean) / self.std))
+
+
+FEATURE_BACKBONES = ("scratch", "efficientnet_lite0")
+
+
+def make_feature_extractor(channels: int, stride: int, norm: str, backbone: str = "scratch") -> nn.Module:
+    """The 2D extractor a FeatureConfig names (`feature_backbone`): same input and output."""
+    if backbone == "scratch":
+        return FeatureExtractor(channels, stride, norm)
+    if backbone == "efficientnet_lite0":
+        from methods.volumetric.pretrained import PretrainedFeatureExtractor
+
+        return PretrainedFeatureExtractor(channels, stride)
+    raise ValueError(f"feature_backbone must be one of {', '.join(FEATURE_BACKBONES)}, got {backbone!r}")

@@ -60,9 +60,15 @@ def pad_to_multiple(image: torch.Tensor, multiple: int = _INPUT_MULTIPLE) -> tor
 class PretrainedFeatureExtractor(nn.Module):
     """EfficientNet-Lite0 to stride `top_stride` (16 by default), then an FPN down to `stride`:
     1x1 laterals on each stage's map from `stride` to `top_stride`, top-down upsampling and sums,
-    and a 3x3 output convolution to `channels`. The encoder's classifier head is dropped."""
+    and a 3x3 output convolution to `channels`. The encoder's classifier head is dropped.
 
-    def __init__(self, channels: int = 32, stride: int = 4, top_stride: int = 16, pretrained: bool = True):
+    Training keeps what the encoder knows: its stem and the stages up to `frozen_stride` are
+    never trained, and every BatchNorm of the encoder keeps ImageNet's statistics (eval mode
+    whatever train() says: CPU batches of one or two images would ruin them); the rest of the
+    encoder is `encoder_parameters()`, for a lower learning rate (TrainConfig.encoder_lr_scale)."""
+
+    def __init__(self, channels: int = 32, stride: int = 4, top_stride: int = 16, pretrained: bool = True,
+                 frozen_stride: int = 4):
         super().__init__()
         if stride not in _STAGES or top_stride not in _STAGES or stride > top_stride:
             raise ValueError(f"efficientnet_lite0 features come at strides {sorted(_STAGES)}; "
@@ -77,9 +83,20 @@ class PretrainedFeatureExtractor(nn.Module):
                                     if s <= top_stride)
         self.laterals = nn.ModuleList(nn.Conv2d(_STAGE_CHANNELS[s], channels, 1) for s in strides)
         self.out = nn.Conv2d(channels, channels, 3, padding=1)
+        frozen = [self.stem, self.block0] + [st for s, st in zip(sorted(_STAGES), self.stages) if s <= frozen_stride]
+        for module in frozen:
+            module.requires_grad_(False)
+
+    def train(self, mode: bool = True):
+        super().train(mode)
+        for module in [self.stem, self.block0, self.stages]:
+            for bn in module.modules():
+                if isinstance(bn, nn.BatchNorm2d):
+                    bn.eval()
+        return self
 
     def encoder_parameters(self):
-        """The pretrained part (for a lower learning rate or freezing), stem first."""
+        """The pretrained part's parameters (the frozen ones among them have no gradient)."""
         yield from self.stem.parameters()
         yield from self.block0.parameters()
         yield from self.stages.parameters()
