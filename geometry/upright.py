@@ -23,6 +23,9 @@ Z_UP = np.array([0.0, 0.0, 1.0])
 # sum x x^T's second-smallest eigenvalue must exceed this multiple of the smallest for its
 # eigenvector to be the up direction; below it the cameras barely turned about the vertical
 AMBIGUOUS_EIGEN_RATIO = 4.0
+# a claimed up farther than this from the cameras' estimate is taken for a mistake (issue 32.4:
+# a y-up world written in ScanNet's z-up layout is 90 degrees off; real z-up scans agree within ~10)
+UP_DISAGREEMENT_DEG = 30.0
 
 
 def estimate_up(cam_to_world: np.ndarray) -> np.ndarray:
@@ -61,14 +64,41 @@ def rotation_to_z_up(up: np.ndarray) -> np.ndarray:
     return T
 
 
+def angle_deg(a: np.ndarray, b: np.ndarray) -> float:
+    """The angle between two 3-vectors, degrees."""
+    a, b = np.asarray(a, np.float64), np.asarray(b, np.float64)
+    cos = float(a @ b / (np.linalg.norm(a) * np.linalg.norm(b)))
+    return float(np.degrees(np.arccos(np.clip(cos, -1.0, 1.0))))
+
+
+def checked_up(claimed, cam_to_world: np.ndarray, max_deg: float = UP_DISAGREEMENT_DEG
+               ) -> tuple[np.ndarray | None, float | None]:
+    """(the up to use, the claim's angle from the cameras' estimate in degrees) for a world
+    whose reader claims `claimed` (a 3-vector, or None for no claim): the claim where it lies
+    within max_deg of `estimate_up(cam_to_world)`, else the estimate; (None, None) without a
+    claim (the methods then estimate it themselves), and the claim with angle None where the
+    poses are too degenerate to estimate from."""
+    if claimed is None:
+        return None, None
+    claim = np.asarray(claimed, dtype=np.float64)
+    try:
+        estimate = estimate_up(cam_to_world)
+    except ValueError:
+        return claim / np.linalg.norm(claim), None
+    angle = angle_deg(claim, estimate)
+    return (claim / np.linalg.norm(claim) if angle <= max_deg else estimate), angle
+
+
 def world_up(scene) -> tuple[np.ndarray, str]:
-    """The scene's up direction and where it came from ("dataset" or "estimated")."""
+    """The scene's up direction and where it came from: meta["world_up_from"] where the
+    harness set it (the cameras, `--up`), else "dataset" for a declared up, "estimated"
+    without one."""
     declared = scene.meta.get("world_up")
     if declared is not None:
         up = np.asarray(declared, dtype=np.float64)
         if up.shape != (3,) or not np.isfinite(up).all() or np.linalg.norm(up) < 1e-9:
             raise ValueError(f"scene {scene.name}: meta world_up must be a non-zero 3-vector, got {declared!r}")
-        return up / np.linalg.norm(up), "dataset"
+        return up / np.linalg.norm(up), str(scene.meta.get("world_up_from", "dataset"))
     return estimate_up(scene.poses), "estimated"
 
 

@@ -2,6 +2,8 @@
 spacing: the operator pauses (0.5 mm between frames), then sweeps fast (5 cm a frame)."""
 from __future__ import annotations
 
+from pathlib import Path
+
 import numpy as np
 import pytest
 import torch
@@ -32,9 +34,13 @@ class MemoryDataset(Dataset):
     """The uneven sequence as a dataset (no files): the base class's frame selection."""
 
     reader = "MemoryDataset"
+    default_name = "memory"
 
     def __init__(self, **kw):
-        super().__init__("memory", "/nowhere", ["room"], **kw)
+        super().__init__("/nowhere", **kw)
+
+    def _find_scenes(self, root: Path) -> tuple[dict[str, Path], str]:
+        return {"room": root}, str(root)
 
     def _read_scene(self, scene_id: str) -> SceneFiles:
         poses = uneven_poses()

@@ -8,9 +8,9 @@ import json
 
 def add_arguments(p) -> None:
     from bench.commands.reader_options import add_reader_options
-    from bench.datasets import DATASET_NAMES
+    from bench.datasets import dataset_names
 
-    p.add_argument("--dataset", required=True, choices=DATASET_NAMES, help="dataset layout")
+    p.add_argument("--dataset", required=True, choices=dataset_names(), help="dataset layout")
     p.add_argument("--root", default=None, help="dataset root (synthetic: optional, generated under --data-dir)")
     p.add_argument("--split", default=None, help="split name (train/val/test) or a text file of scene names")
     p.add_argument("--scenes", default=None, help="comma-separated scene names to select")
@@ -75,9 +75,9 @@ def main(args) -> int:
     from bench.datasets import open_dataset
 
     scenes = [s for s in args.scenes.split(",") if s.strip()] if args.scenes else None
-    extra = {} if args.dataset == "synthetic" else reader_options(args)
+    extra = reader_options(args) if args.root is not None else {}
     ds = open_dataset(args.dataset, root=args.root, split=args.split, scenes=scenes, stride=args.stride,
-                      data_dir=args.data_dir, max_frames=args.max_frames, **extra)
+                      data_dir=args.data_dir, max_frames=args.max_frames, up=args.up, **extra)
     rows = ds.describe()
     if args.json:
         print(json.dumps({"dataset": ds.name, "root": str(ds.root), "scenes": rows}, indent=2))

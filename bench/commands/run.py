@@ -50,9 +50,9 @@ def add_arguments(p) -> None:
 def add_dataset_arguments(p) -> None:
     """The dataset and its frames (shared by run and score)."""
     from bench.commands.reader_options import add_reader_options
-    from bench.datasets import DATASET_NAMES
+    from bench.datasets import dataset_names
 
-    p.add_argument("--dataset", default="synthetic", choices=DATASET_NAMES)
+    p.add_argument("--dataset", default="synthetic", choices=dataset_names())
     p.add_argument("--root", default=None, help="dataset root (synthetic: generated under --data-dir when absent)")
     p.add_argument("--split", default=None,
                    help="split name, 'all' (every scene under --root) or scene-list file (default: test, and all for "
@@ -279,7 +279,7 @@ def open_dataset_from(args):
         split = args.split or default_split(args.dataset)
         dataset = open_dataset(args.dataset, root=args.root, split=split, scenes=args.scenes, stride=args.stride,
                                max_frames=args.max_frames, missing="warn", key_frames=args.key_frames or "default",
-                               **extra)
+                               up=args.up, **extra)
     for w in caught:
         if issubclass(w.category, DatasetWarning):
             print(f"warning: {w.message}", file=sys.stderr)

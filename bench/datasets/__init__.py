@@ -12,47 +12,49 @@ from bench.datasets.base import (
     SCANNET_KEY_FRAMES,
     Dataset,
     DatasetWarning,
+    UP_CHOICES,
     KeyFrameRule,
+    ReaderOption,
     SceneFiles,
     describe_key_frames,
     parse_key_frames,
+    parse_up,
     safe_scene_name,
 )
 from bench.datasets.files import DatasetError
 from bench.datasets.nerfstudio import NerfstudioReader
-from bench.datasets.scannet import ScanNetReader
+from bench.datasets.registry import dataset_names, reader_class, reader_classes
+from bench.datasets.scannet import ScanNetReader, SyntheticReader
 from bench.datasets.scannet_sens import ScanNetSensReader, SensFile
 from bench.datasets.sevenscenes import SevenScenesReader
-from bench.datasets.splits import ALL_SCENES, read_scene_list, resolve_split
+from bench.datasets.splits import read_scene_list, resolve_split
 from bench.datasets.tum import TUMReader
 
-DATASET_NAMES = ("synthetic", "scannet", "scannet-sens", "7scenes", "tum", "nerfstudio")
-
-_READERS = {"scannet": ScanNetReader, "scannet-sens": ScanNetSensReader, "7scenes": SevenScenesReader,
-            "tum": TUMReader, "nerfstudio": NerfstudioReader}
-# options only some readers take: --calibration (TUM), --depth-unit and --gt-mesh (nerfstudio)
-READER_OPTIONS = {"tum": ("calibration",), "nerfstudio": ("depth_unit", "gt_mesh")}
-SYNTHETIC_DEFAULT_SPLIT = "test"
-CAPTURES = ("tum", "nerfstudio")  # a root of one's own captures: no named splits, every scene by default
+SYNTHETIC_DEFAULT_SPLIT = SyntheticReader.default_split
 
 
 def default_split(name: str) -> str:
     """The split `run` reads when none is given: `test` of the benchmarks, every scene of one's own captures."""
-    return ALL_SCENES if name in CAPTURES else "test"
+    return reader_class(name).default_split
 
 
 def default_key_frames(name: str) -> KeyFrameRule | None:
     """The key-frame rule a dataset is read with unless `--key-frames` says otherwise: the
     ScanNet rule for every real dataset; none for the synthetic rooms, whose generator
     already selects its frames by that rule from a dense path (docs/synthetic.md)."""
-    return None if name == "synthetic" else SCANNET_KEY_FRAMES
+    return reader_class(name).key_frame_rule
+
+
+def reader_options_of(name: str) -> tuple[str, ...]:
+    """The keywords (beyond the common ones) that the reader of `name` takes."""
+    return tuple(o.name for o in reader_class(name).options)
 
 
 def open_dataset(name: str, root: str | Path | None = None, split: str | None = None,
                  scenes: Sequence[str] | None = None, stride: int = 1,
                  data_dir: str | Path | None = None, max_frames: int | None = None, missing: str = "error",
-                 key_frames: KeyFrameRule | None | str = None, **kwargs) -> Dataset:
-    """The dataset `name` (one of DATASET_NAMES) at `root`.
+                 key_frames: KeyFrameRule | None | str = None, up: str | None = None, **kwargs) -> Dataset:
+    """The dataset `name` (a registered reader: `dataset_names()`) at `root`.
 
     split: a known split name (ScanNet train/val/test; 7-Scenes test = DVMVS's 13
     sequences; synthetic: `<root>/splits/<split>.txt`), `all` (every scene under the
@@ -63,46 +65,37 @@ def open_dataset(name: str, root: str | Path | None = None, split: str | None = 
     camera moved or turned that much since the last kept one (after the stride), None
     (default) keeps every frame, "default" the dataset's own rule as the harness applies
     it (`default_key_frames`), "0.1,15" / "all" as `--key-frames` spells them; max_frames: at most
-    this many frames per scene (after the key-frame selection).
-    synthetic: without `root`, the built-in benchmark under `data_dir` is generated on
-    first use (`bench.synthetic.ensure_split`; extra kwargs such as `quick` go to it).
-    Other kwargs are reader options (READER_OPTIONS; None = not given): tum
-    `calibration` (a file `fx fy cx cy [k1 k2 p1 p2 [k3]]`), nerfstudio `depth_unit`
-    (mm, cm, m or metres per unit) and `gt_mesh` (a mesh file).
+    this many frames per scene (after the key-frame selection); up: None (default) checks the
+    reader's claim of up against the cameras, or one of UP_CHOICES forces one (`--up`).
+    Without `root`, the reader's `default_root` finds one (synthetic: the built-in benchmark
+    under `data_dir`, generated on first use; extra kwargs such as `quick` go to it); with it,
+    extra kwargs are reader options (a reader's `options`; None = not given), e.g. tum
+    `calibration`, nerfstudio `depth_unit` and `gt_mesh`.
     """
-    if name not in DATASET_NAMES:
-        raise DatasetError(f"unknown dataset {name!r}; known: {', '.join(DATASET_NAMES)}")
-    if name == "synthetic":
-        if root is None:
-            split = split or SYNTHETIC_DEFAULT_SPLIT
-            try:
-                from bench.synthetic import ensure_split
-            except ImportError as e:
-                raise DatasetError(f"the synthetic benchmark generator is not available ({e}); pass --root") from None
-            root = ensure_split(split, data_dir=data_dir, **kwargs)
-        ds = ScanNetReader(root, split=split, scenes=scenes, stride=stride, max_frames=max_frames, name="synthetic",
-                           missing=missing)
-    else:
-        options = {k: v for k, v in kwargs.items() if v is not None}
-        unknown = sorted(set(options) - set(READER_OPTIONS.get(name, ())))
-        if unknown:
-            flag = lambda k: "--" + k.replace("_", "-")  # noqa: E731
-            flags = ", ".join(flag(k) for k in unknown)
-            takers = "; ".join(f"{d}: {', '.join(flag(k) for k in o)}" for d, o in READER_OPTIONS.items())
-            raise DatasetError(f"dataset {name!r} takes no {flags} (reader options: {takers})")
-        if root is None:
-            raise DatasetError(f"dataset {name!r} needs a root folder (--root DIR)")
-        ds = _READERS[name](root, split=split, scenes=scenes, stride=stride, max_frames=max_frames, missing=missing,
-                            **options)
+    cls = reader_class(name)
+    if root is None:
+        root, split = cls.default_root(split, data_dir, **kwargs)
+        kwargs = {}
+    options = {k: v for k, v in kwargs.items() if v is not None}
+    unknown = sorted(set(options) - {o.name for o in cls.options})
+    if unknown:
+        flags = ", ".join("--" + k.replace("_", "-") for k in unknown)
+        takers = "; ".join(f"{d}: {', '.join(o.flag for o in c.options)}" for d, c in reader_classes().items()
+                           if c.options)
+        raise DatasetError(f"dataset {name!r} takes no {flags} (reader options: {takers or 'none'})")
+    ds = cls(root, split=split, scenes=scenes, stride=stride, max_frames=max_frames, name=name, missing=missing,
+             **options)
     if isinstance(key_frames, str):
-        key_frames = default_key_frames(name) if key_frames == "default" else parse_key_frames(key_frames)
+        key_frames = cls.key_frame_rule if key_frames == "default" else parse_key_frames(key_frames)
     ds.key_frames = None if key_frames is None else (float(key_frames[0]), float(key_frames[1]))
+    ds.up = parse_up(up)
     return ds
 
 
 __all__ = [
-    "CAPTURES", "DATASET_NAMES", "Dataset", "DatasetError", "DatasetWarning", "KeyFrameRule", "NerfstudioReader",
-    "READER_OPTIONS", "SceneFiles", "ScanNetReader", "ScanNetSensReader", "SensFile", "SevenScenesReader", "TUMReader",
-    "default_key_frames", "default_split", "describe_key_frames", "open_dataset", "parse_key_frames",
-    "read_scene_list", "resolve_split", "safe_scene_name",
+    "UP_CHOICES", "Dataset", "DatasetError", "DatasetWarning", "KeyFrameRule", "NerfstudioReader", "ReaderOption",
+    "SceneFiles", "ScanNetReader", "ScanNetSensReader", "SensFile", "SevenScenesReader", "SyntheticReader", "TUMReader",
+    "dataset_names", "default_key_frames", "default_split", "describe_key_frames", "open_dataset", "parse_key_frames",
+    "parse_up", "reader_class", "reader_classes", "reader_options_of", "read_scene_list", "resolve_split",
+    "safe_scene_name",
 ]

@@ -1,11 +1,13 @@
 """One generic dataset base; each reader only lists scenes and reads one scene's files.
 
-A reader implements `_read_scene(scene_id) -> SceneFiles` (every frame of the recording,
-poses eager, frames lazy). The base applies the frame stride, drops frames whose pose
-has a non-finite entry (one warning per scene), keeps the key frames (`key_frames`: a new
-frame once the camera moved so many metres or turned so many degrees, as Atlas and
-NeuralRecon select ScanNet's), applies `max_frames`, and builds the `geometry.types.Scene`
-that methods receive.
+A reader implements `_find_scenes(root)` (scene id -> folder) and `_read_scene(scene_id)
+-> SceneFiles` (every frame of the recording, poses eager, frames lazy). The base resolves
+the root, the split and the scenes asked for, applies the frame stride, drops frames
+whose pose has a non-finite entry (one warning per scene), keeps the key frames
+(`key_frames`: a new frame once the camera moved so many metres or turned so many
+degrees, as Atlas and NeuralRecon select ScanNet's), applies `max_frames`, checks the
+reader's claim of the world's up against the cameras (`decide_up`; `--up` forces one),
+and builds the `geometry.types.Scene` that methods receive.
 """
 from __future__ import annotations
 
@@ -20,6 +22,7 @@ from tqdm import tqdm
 
 from bench.datasets.files import DatasetError
 from geometry.frame_selection import path_stats, select_key_frames
+from geometry.upright import UP_DISAGREEMENT_DEG, checked_up, estimate_up
 from geometry.types import Frame, Scene
 
 KeyFrameRule = tuple[float, float]  # (metres, degrees)
@@ -50,6 +53,44 @@ def describe_frames(stride: int, rule: KeyFrameRule | None) -> str:
     """The whole frame selection as rows and table titles name it: "key frames 0.1 m / 15
     deg", "all frames", with ", stride 5" when the stride is not 1."""
     return describe_key_frames(rule) + (f", stride {stride}" if stride and stride > 1 else "")
+
+
+# `--up`: the world's up forced (a 3-vector), or "cameras": estimated from the poses
+UP_CHOICES: dict[str, tuple[float, float, float] | None] = {
+    "z": (0.0, 0.0, 1.0), "y": (0.0, 1.0, 0.0), "-y": (0.0, -1.0, 0.0), "cameras": None,
+}
+
+
+def parse_up(text: str | None) -> str | None:
+    """`--up`: None (check the reader's claim against the cameras) or one of UP_CHOICES."""
+    if text is None or text in UP_CHOICES:
+        return text
+    raise DatasetError(f"--up takes one of {', '.join(UP_CHOICES)}, got {text!r}")
+
+
+def decide_up(claimed, cam_to_world: np.ndarray, forced: str | None) -> dict:
+    """The Scene.meta entries of the world's up: `world_up` (the vector the methods turn
+    upright by), `world_up_from` (why) and `up_check` (a sentence for the run and the rows)
+    where the claim was overruled; {} where there is nothing to say (a claim the cameras
+    agree with keeps `world_up` as it is, with its angle in `up_check_deg`)."""
+    if forced is not None:
+        vec = UP_CHOICES[forced]
+        up = estimate_up(cam_to_world) if vec is None else np.asarray(vec)
+        return {"world_up": [float(v) for v in up], "world_up_from": f"--up {forced}",
+                "up_check": f"up forced by --up {forced}: {_vector(up)}"}
+    up, angle = checked_up(claimed, cam_to_world)
+    if angle is None:
+        return {}
+    if angle <= UP_DISAGREEMENT_DEG:
+        return {"up_check_deg": round(angle, 1)}
+    return {"world_up": [float(v) for v in up], "world_up_from": "cameras",
+            "up_check_deg": round(angle, 1),
+            "up_check": f"the dataset's up {_vector(claimed)} is {angle:.0f} deg from the cameras' "
+                        f"{_vector(up)} (more than {UP_DISAGREEMENT_DEG:g}): using the cameras' (--up to force one)"}
+
+
+def _vector(v) -> str:
+    return "(" + ", ".join(f"{float(x):+.2f}" for x in v) + ")"
 
 
 class DatasetWarning(UserWarning):
@@ -97,30 +138,74 @@ class SceneFiles:
     meta: dict = field(default_factory=dict)
 
 
-class Dataset:
-    """Scenes of one dataset root, loaded one at a time.
+@dataclass(frozen=True)
+class ReaderOption:
+    """A keyword that only some readers take, and its command-line flag (`--<name with dashes>`)."""
 
-    name: dataset name ("scannet", "scannet-sens", "7scenes", "synthetic"); root: Path;
-    scene_names: the selected scene ids in order (7-Scenes ids hold a slash,
-    `chess/seq-01`; the Scene they load is named `chess__seq-01`).
+    name: str  # the constructor's keyword
+    metavar: str
+    help: str
+
+    @property
+    def flag(self) -> str:
+        return "--" + self.name.replace("_", "-")
+
+
+class Dataset:
+    """Scenes of one dataset root, loaded one at a time; the base of every reader.
+
+    A reader (registered under the `reconbench.datasets` entry-point group, docs/datasets.md)
+    sets the class attributes below and implements `_find_scenes(root)` (scene id -> folder)
+    and `_read_scene(scene_id) -> SceneFiles`; reader-specific keywords are declared in
+    `options` and read by its own `__init__` before it calls this one. The base does the
+    rest: the root, the split, the scene selection, the frame selection and the up check.
+
+    name: dataset name ("scannet", "7scenes", ...); root: Path; scene_names: the selected
+    scene ids in order (7-Scenes ids hold a slash, `chess/seq-01`; the Scene they load is
+    named `chess__seq-01`).
     """
 
     reader = "Dataset"  # shown in error messages
+    default_name = "dataset"  # the name it is registered under
+    default_split: str = "test"  # the split `run` reads when none is given ("all" for one's own captures)
+    key_frame_rule: KeyFrameRule | None = SCANNET_KEY_FRAMES  # the frame selection `--key-frames` defaults to
+    world_up: tuple[float, float, float] | None = None  # the up its worlds claim (None: no claim)
+    options: tuple[ReaderOption, ...] = ()
 
-    def __init__(self, name: str, root: Path, scene_names: Sequence[str], stride: int = 1,
-                 max_frames: int | None = None):
+    def __init__(self, root: str | Path, split: str | Path | None = None, scenes: Sequence[str] | None = None,
+                 stride: int = 1, max_frames: int | None = None, name: str | None = None, missing: str = "error"):
         if int(stride) < 1:
             raise DatasetError(f"{self.reader}: stride must be >= 1, got {stride}")
         if max_frames is not None and int(max_frames) < 1:
             raise DatasetError(f"{self.reader}: max_frames must be >= 1, got {max_frames}")
-        self.name = name
-        self.root = Path(root)
-        self.scene_names = list(scene_names)
+        self.name = name or self.default_name
+        self.root = Path(root).expanduser()
         self.stride = int(stride)
         self.max_frames = None if max_frames is None else int(max_frames)
         self.key_frames: KeyFrameRule | None = None  # set by open_dataset (`--key-frames`)
+        self.up: str | None = None  # set by open_dataset (`--up`): None checks the claim against the cameras
+        from bench.datasets.splits import resolve_split, select_scenes
+
+        self._dirs, where = self._find_scenes(self.root)
+        split_names = resolve_split(self.name, split, self.root, who=self.reader)
+        self.scene_names = select_scenes(self.reader, list(self._dirs), where, split_names,
+                                         None if split is None else str(split), scenes,
+                                         self._aliases(split_names), missing=missing)
+
+    @classmethod
+    def default_root(cls, split: str | None, data_dir: str | Path | None = None, **kwargs) -> tuple[Path, str | None]:
+        """(root, split) when no root is given: an error, except where a reader can make its data."""
+        raise DatasetError(f"dataset {cls.default_name!r} needs a root folder (--root DIR)")
 
     # -- what a reader implements
+    def _find_scenes(self, root: Path) -> tuple[dict[str, Path], str]:
+        """(scene id -> its folder, a description of where we looked, for errors)."""
+        raise NotImplementedError
+
+    def _aliases(self, split_names: Sequence[str] | None) -> dict[str, str]:
+        """Other spellings of scene ids -> id (7-Scenes `chess__seq-01` -> `chess/seq-01`)."""
+        return {}
+
     def _read_scene(self, scene_id: str) -> SceneFiles:
         raise NotImplementedError
 
@@ -146,7 +231,10 @@ class Dataset:
         meta = {"dataset": self.name, "scene_id": scene_id, "root": str(self.root),
                 "stride": self.stride, "key_frames": describe_key_frames(self.key_frames),
                 "dropped_frames": dropped, "total_frames": len(files.frame_ids)}
+        if self.world_up is not None:
+            meta["world_up"] = list(self.world_up)
         meta.update(files.meta)
+        meta.update(decide_up(meta.get("world_up"), poses[ids], self.up))
 
         def scene(frame_idx: np.ndarray, reference=None) -> Scene:
             return Scene(

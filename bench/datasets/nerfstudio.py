@@ -30,10 +30,10 @@ from typing import Sequence
 
 import numpy as np
 
-from bench.datasets.base import Dataset, SceneFiles, check_frame_hw, find_capture_dirs
+from bench.datasets.base import Dataset, ReaderOption, SceneFiles, check_frame_hw, find_capture_dirs
 from bench.datasets.distortion import distortion_vector, pinhole_K, undistorter
 from bench.datasets.files import DatasetError, check_intrinsics_fit, image_hw, read_color, read_raw_depth_png, rigid_poses
-from bench.datasets.splits import resolve_split, select_scenes
+from bench.datasets.splits import ALL_SCENES
 from geometry.camera import scale_intrinsics
 from geometry.types import Frame
 
@@ -75,23 +75,28 @@ class NerfstudioReader(Dataset):
 
     reader = "NerfstudioReader"
 
-    def __init__(self, root: str | Path, split: str | Path | None = None, scenes: Sequence[str] | None = None,
-                 stride: int = 1, max_frames: int | None = None, name: str = "nerfstudio", missing: str = "error",
-                 depth_unit: str | float | None = None, gt_mesh: str | Path | None = None):
-        root = Path(root).expanduser()
-        self._dirs, where = find_capture_dirs(root, TRANSFORMS, self.reader)
-        split_names = resolve_split("nerfstudio", split, root, who=self.reader)
-        names = select_scenes(self.reader, list(self._dirs), where, split_names,
-                              None if split is None else str(split), scenes, missing=missing)
+    default_name = "nerfstudio"
+    default_split = ALL_SCENES  # one's own captures: every capture under the root
+    options = (
+        ReaderOption("depth_unit", "UNIT", "nerfstudio: unit of the depth files: mm (default, as nerfstudio), cm, m, "
+                     "or metres per stored unit (0.0002 for 1/5000 m)"),
+        ReaderOption("gt_mesh", "FILE", "nerfstudio: the capture's GT mesh (in the frame of transform_matrix); "
+                     "without depth files the GT depth is rendered from it"),
+    )
+
+    def __init__(self, root: str | Path, *, depth_unit: str | float | None = None, gt_mesh: str | Path | None = None,
+                 **kwargs):
         self.depth_unit_m = depth_unit_m(depth_unit, self.reader)
         self.gt_mesh = None if gt_mesh is None else Path(gt_mesh).expanduser()
-        if self.gt_mesh is not None:
-            if not self.gt_mesh.is_file():
-                raise DatasetError(f"{self.reader}: --gt-mesh {self.gt_mesh} is missing")
-            if len(names) > 1:
-                raise DatasetError(f"{self.reader}: --gt-mesh is one scene's mesh, but {len(names)} captures are "
-                                   f"selected under {root}: pick one with --scenes")
-        super().__init__(name, root, names, stride, max_frames)
+        if self.gt_mesh is not None and not self.gt_mesh.is_file():
+            raise DatasetError(f"{self.reader}: --gt-mesh {self.gt_mesh} is missing")
+        super().__init__(root, **kwargs)
+        if self.gt_mesh is not None and len(self.scene_names) > 1:
+            raise DatasetError(f"{self.reader}: --gt-mesh is one scene's mesh, but {len(self.scene_names)} captures "
+                               f"are selected under {self.root}: pick one with --scenes")
+
+    def _find_scenes(self, root: Path) -> tuple[dict[str, Path], str]:
+        return find_capture_dirs(root, TRANSFORMS, self.reader)
 
     def _read_scene(self, scene_id: str) -> SceneFiles:
         who, d = self.reader, self._dirs[scene_id]

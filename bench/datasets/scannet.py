@@ -24,7 +24,6 @@ from bench.datasets.files import (
     DatasetError, check_image_size, check_intrinsics_fit, image_hw, intrinsics_3x3, read_color, read_raw_depth_png,
     read_matrix, rigid_poses,
 )
-from bench.datasets.splits import resolve_split, select_scenes
 from geometry.camera import scale_intrinsics
 from geometry.types import Frame
 
@@ -61,10 +60,10 @@ def read_scannet_meta(path: Path) -> dict[str, str]:
 
 
 def meta_fields(meta: dict[str, str]) -> dict:
-    """The metadata worth passing on in Scene.meta (JSON-friendly). ScanNet's world is
-    gravity-aligned, z up (its reconstructions' frame; the axis alignment only turns it
-    about z), which the volumetric methods rely on (geometry.upright)."""
-    out = {"world_up": [0.0, 0.0, 1.0]}
+    """The metadata worth passing on in Scene.meta (JSON-friendly). (ScanNet's world is
+    gravity-aligned, z up: its reconstructions' frame, the axis alignment only turns it
+    about z; the readers claim it in their `world_up`, checked against the cameras.)"""
+    out = {}
     if "axisAlignment" in meta:
         vals = meta["axisAlignment"].split()
         if len(vals) == 16:
@@ -126,15 +125,12 @@ class ScanNetReader(Dataset):
 
     reader = "ScanNetReader"
 
-    def __init__(self, root: str | Path, split: str | Path | None = None, scenes: Sequence[str] | None = None,
-                 stride: int = 1, max_frames: int | None = None, name: str = "scannet", missing: str = "error"):
-        root = Path(root).expanduser()
-        self._dirs, where = find_scene_dirs(root, lambda d: (d / "pose").is_dir(), self.reader)
-        where += " (scene folders holding pose/, color/, depth/, intrinsic/)"
-        split_names = resolve_split(name, split, root, who=self.reader)
-        names = select_scenes(self.reader, list(self._dirs), where, split_names,
-                              None if split is None else str(split), scenes, missing=missing)
-        super().__init__(name, root, names, stride, max_frames)
+    default_name = "scannet"
+    world_up = (0.0, 0.0, 1.0)  # ScanNet's reconstructions are gravity-aligned, z up (meta_fields)
+
+    def _find_scenes(self, root: Path) -> tuple[dict[str, Path], str]:
+        found, where = find_scene_dirs(root, lambda d: (d / "pose").is_dir(), self.reader)
+        return found, where + " (scene folders holding pose/, color/, depth/, intrinsic/)"
 
     def _read_scene(self, scene_id: str) -> SceneFiles:
         who, d = self.reader, self._dirs[scene_id]
@@ -191,3 +187,22 @@ def _load_frame(fid: str, *, who, scene_id, d, files, index, poses, color_hw, de
     depth = read_raw_depth_png(d / "depth" / files["depth"][fid], who, drel, DEPTH_SHIFT_MM)
     check_frame_hw(depth, depth_hw, who, drel, "depth")
     return Frame(fid, color, depth, K_color, K_depth, poses[index[fid]].copy())
+
+
+class SyntheticReader(ScanNetReader):
+    """The built-in synthetic benchmark (`--dataset synthetic`): ScanNet's export layout,
+    generated under `data_dir` on first use when no root is given."""
+
+    default_name = "synthetic"
+    key_frame_rule = None  # its generator already selects its frames by the ScanNet rule (docs/synthetic.md)
+
+    @classmethod
+    def default_root(cls, split: str | None, data_dir: str | Path | None = None, **kwargs) -> tuple[Path, str]:
+        """The generated benchmark's root for `split` (default test); kwargs (quick, config, ...)
+        go to bench.synthetic.ensure_split."""
+        split = split or cls.default_split
+        try:
+            from bench.synthetic import ensure_split
+        except ImportError as e:
+            raise DatasetError(f"the synthetic benchmark generator is not available ({e}); pass --root") from None
+        return ensure_split(split, data_dir=data_dir, **kwargs), split

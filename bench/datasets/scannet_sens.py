@@ -30,7 +30,6 @@ from bench.datasets.files import (
     DatasetError, check_image_size, check_intrinsics_fit, depth_from_uint16, intrinsics_3x3, read_color, rigid_poses,
 )
 from bench.datasets.scannet import find_scene_dirs, gt_mesh_loader, meta_fields, read_scannet_meta
-from bench.datasets.splits import resolve_split, select_scenes
 from geometry.types import Frame
 
 SENS_VERSION = 4
@@ -180,15 +179,12 @@ class ScanNetSensReader(Dataset):
 
     reader = "ScanNetSensReader"
 
-    def __init__(self, root: str | Path, split: str | Path | None = None, scenes: Sequence[str] | None = None,
-                 stride: int = 1, max_frames: int | None = None, name: str = "scannet-sens", missing: str = "error"):
-        root = Path(root).expanduser()
-        self._dirs, where = find_scene_dirs(root, lambda d: (d / f"{d.name}.sens").is_file(), self.reader)
-        where += " (scene folders holding <scene>.sens)"
-        split_names = resolve_split("scannet-sens", split, root, who=self.reader)
-        names = select_scenes(self.reader, list(self._dirs), where, split_names,
-                              None if split is None else str(split), scenes, missing=missing)
-        super().__init__(name, root, names, stride, max_frames)
+    default_name = "scannet-sens"
+    world_up = (0.0, 0.0, 1.0)  # as ScanNetReader
+
+    def _find_scenes(self, root: Path) -> tuple[dict[str, Path], str]:
+        found, where = find_scene_dirs(root, lambda d: (d / f"{d.name}.sens").is_file(), self.reader)
+        return found, where + " (scene folders holding <scene>.sens)"
 
     def _read_scene(self, scene_id: str) -> SceneFiles:
         who, d = self.reader, self._dirs[scene_id]

@@ -23,7 +23,6 @@ import numpy as np
 
 from bench.datasets.base import Dataset, SceneFiles, check_frame_hw, safe_scene_name
 from bench.datasets.files import DatasetError, image_hw, read_color, read_raw_depth_png, read_matrix, rigid_poses
-from bench.datasets.splits import resolve_split, select_scenes
 from geometry.types import Frame
 
 
@@ -56,30 +55,31 @@ _SEQ = re.compile(r"^seq-\d+$")
 class SevenScenesReader(Dataset):
     reader = "SevenScenesReader"
 
-    def __init__(self, root: str | Path, split: str | Path | None = None, scenes: Sequence[str] | None = None,
-                 stride: int = 1, max_frames: int | None = None, name: str = "7scenes",
-                 camera: SevenScenesCamera = SevenScenesCamera(), missing: str = "error"):
-        root = Path(root).expanduser()
+    default_name = "7scenes"
+
+    def __init__(self, root: str | Path, *, camera: SevenScenesCamera = SevenScenesCamera(), **kwargs):
+        self.camera = camera
+        super().__init__(root, **kwargs)
+
+    def _find_scenes(self, root: Path) -> tuple[dict[str, Path], str]:
         if not root.is_dir():
             raise DatasetError(f"{self.reader}: dataset root {root} is not a folder")
-        self.camera = camera
-        available, zipped = [], []
+        available, zipped = {}, []
         for scene in sorted(p for p in root.iterdir() if p.is_dir()):
             for seq in sorted(scene.iterdir()):
                 if seq.is_dir() and _SEQ.match(seq.name):
-                    available.append(f"{scene.name}/{seq.name}")
+                    available[f"{scene.name}/{seq.name}"] = seq
                 elif seq.suffix == ".zip" and _SEQ.match(seq.stem) and not (scene / seq.stem).is_dir():
                     zipped.append(f"{scene.name}/{seq.name}")
-        split_names = resolve_split("7scenes", split, root, who=self.reader)
-        aliases = {safe_scene_name(s): s for s in available + list(split_names or [])}
         where = f"{root} (<scene>/seq-XX folders)"
         if not available and any(p.is_dir() and _SEQ.match(p.name) for p in root.iterdir()):
             where += f"; {root} is itself one scene: give its parent folder as the root"
         if zipped:
             where += f"; unzip the sequences first ({', '.join(zipped[:3])}{' ...' if len(zipped) > 3 else ''})"
-        names = select_scenes(self.reader, available, where, split_names,
-                              None if split is None else str(split), scenes, aliases, missing=missing)
-        super().__init__(name, root, names, stride, max_frames)
+        return available, where
+
+    def _aliases(self, split_names: Sequence[str] | None) -> dict[str, str]:
+        return {safe_scene_name(s): s for s in [*self._dirs, *(split_names or [])]}
 
     def _read_scene(self, scene_id: str) -> SceneFiles:
         who, d, cam = self.reader, self.root / scene_id, self.camera

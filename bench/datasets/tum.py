@@ -33,10 +33,10 @@ from typing import Sequence
 import numpy as np
 from scipy.spatial.transform import Rotation, Slerp
 
-from bench.datasets.base import Dataset, DatasetWarning, SceneFiles, check_frame_hw, find_capture_dirs
+from bench.datasets.base import Dataset, DatasetWarning, ReaderOption, SceneFiles, check_frame_hw, find_capture_dirs
 from bench.datasets.distortion import pinhole_K, read_calibration, undistorter
 from bench.datasets.files import DatasetError, check_intrinsics_fit, image_hw, read_color, read_raw_depth_png
-from bench.datasets.splits import resolve_split, select_scenes
+from bench.datasets.splits import ALL_SCENES
 from geometry.camera import scale_intrinsics
 from geometry.types import Frame
 
@@ -174,17 +174,18 @@ class TUMReader(Dataset):
 
     reader = "TUMReader"
 
-    def __init__(self, root: str | Path, split: str | Path | None = None, scenes: Sequence[str] | None = None,
-                 stride: int = 1, max_frames: int | None = None, name: str = "tum", missing: str = "error",
-                 calibration: str | Path | None = None):
-        root = Path(root).expanduser()
-        self._dirs, where = find_capture_dirs(root, "rgb.txt", self.reader)
-        split_names = resolve_split("tum", split, root, who=self.reader)
-        names = select_scenes(self.reader, list(self._dirs), where, split_names,
-                              None if split is None else str(split), scenes, missing=missing)
+    default_name = "tum"
+    default_split = ALL_SCENES  # one's own captures: every sequence under the root
+    options = (ReaderOption("calibration", "FILE", "tum: camera calibration 'fx fy cx cy [k1 k2 p1 p2 [k3]]' in place "
+                            "of TUM's freiburg1/2/3 calibration chosen by the sequence name"),)
+
+    def __init__(self, root: str | Path, *, calibration: str | Path | None = None, **kwargs):
         self.calibration = None if calibration is None else read_calibration(calibration, self.reader)
         self._calibration_rel = None if calibration is None else str(calibration)
-        super().__init__(name, root, names, stride, max_frames)
+        super().__init__(root, **kwargs)
+
+    def _find_scenes(self, root: Path) -> tuple[dict[str, Path], str]:
+        return find_capture_dirs(root, "rgb.txt", self.reader)
 
     def _camera(self, scene_id: str) -> tuple[np.ndarray, np.ndarray, str]:
         if self.calibration is not None:
