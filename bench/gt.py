@@ -8,6 +8,11 @@ Cache layout (the harness passes cache_dir = OUT/gt/<dataset>):
     cache_dir/<scene>/gt.json      the GTConfig and the frames it was fused from (ids, poses,
                                    a hash of the depth content)
     cache_dir/<scene>/mesh_04cm.ply  marching cubes of the TSDF (only for datasets without a mesh)
+
+A scene read with key frames has its GT fused from every frame of their span (its
+`reference`); a GT mesh made here is then cut to what the key frames see (`seen_part`):
+the frames between them see more (at a fast turn, up to a key-frame step of 15 degrees
+beyond the last key frame of a sweep), and no method given the key frames can recall that.
 """
 from __future__ import annotations
 
@@ -155,12 +160,47 @@ def attach_gt(
     volumes = prepare_scene(scene.reference if scene.reference is not None else scene, cache_dir, cfg, device=device)
     scene.gt_tsdf = volumes[match[0]]
     if scene.gt_mesh is None and scene.load_gt_mesh is None:
-        path = Path(cache_dir) / scene.name / f"mesh_{voxel_tag(voxel_size)}.ply"
-        stamp = Path(cache_dir) / scene.name / "gt.json"
-        if path.exists() and path.stat().st_mtime >= stamp.stat().st_mtime:
-            scene.gt_mesh = trimesh.load(path, process=False)
-        else:
-            scene.gt_mesh = tsdf_to_mesh(scene.gt_tsdf, extend=cfg.fusion.mesh_extend)
-            blob = scene.gt_mesh.export(file_type="ply")
-            atomic_write(path, lambda f: f.write(blob))
+        if scene.reference is not None:  # fused over the span: keep what the key frames see
+            fusion = dataclasses.replace(cfg.fusion, voxel_size=match[0])
+            scene.gt_tsdf = seen_part(scene.gt_tsdf, _valid_frames(scene, False, f"{scene.name} key frames"), fusion,
+                                      device)
+        scene.gt_mesh = _cached_mesh(scene, Path(cache_dir) / scene.name, voxel_size, cfg.fusion.mesh_extend)
     return scene
+
+
+def seen_part(volume: TSDFVolume, frames, fusion: FusionConfig, device: str = "cpu") -> TSDFVolume:
+    """`volume` unobserved (TSDF 1, weight 0) wherever the TSDF fusion of `frames` ((depth_m,
+    K_depth, cam_to_world) each; `fusion`'s truncation and depth limit, on volume's grid)
+    observes nothing: the part of a reference that those frames see."""
+    n = np.array(volume.shape)
+    origin, size = np.asarray(volume.origin, dtype=np.float64), float(volume.voxel_size)
+    bounds = np.stack([origin + 0.5 * size, origin + (n - 1.5) * size])  # exactly volume's voxels (TSDFIntegrator)
+    seen = fuse_tsdfs(frames, dataclasses.replace(fusion, min_weight=0.0), bounds, device=device)[size]
+    if seen.shape != volume.shape or not np.allclose(seen.origin, volume.origin):
+        raise ValueError(f"seen_part: the key frames' grid {seen.shape} at {seen.origin} is not the reference's "
+                         f"{volume.shape} at {volume.origin}")
+    keep = seen.observed & volume.observed
+    return TSDFVolume(volume.origin, size, np.where(keep, volume.tsdf, 1.0).astype(np.float32),
+                      np.where(keep, volume.weight, 0.0).astype(np.float32))
+
+
+def _cached_mesh(scene: Scene, folder: Path, voxel_size: float, extend: int) -> trimesh.Trimesh:
+    """Marching cubes of scene.gt_tsdf, cached as mesh_<size>.ply (or mesh_<size>_keyframes.ply
+    for a reference cut to its key frames' view, stamped with those frames) beside gt.json."""
+    name = f"mesh_{voxel_tag(voxel_size)}" + ("" if scene.reference is None else "_keyframes")
+    path, stamp = folder / f"{name}.ply", folder / "gt.json"
+    frames = folder / f"{name}.json"
+    want = json.dumps({"frame_ids_sha1": hashlib.sha1("\n".join(scene.frame_ids).encode()).hexdigest(),
+                       "poses_sha1": hashlib.sha1(np.round(np.asarray(scene.poses, np.float64), 6).tobytes()).hexdigest()})
+    current = path.exists() and path.stat().st_mtime >= stamp.stat().st_mtime
+    if current and scene.reference is not None:
+        current = frames.exists() and frames.read_text() == want
+    if current:
+        return trimesh.load(path, process=False)
+    mesh = tsdf_to_mesh(scene.gt_tsdf, extend=extend)
+    blob = mesh.export(file_type="ply")
+    atomic_write(path, lambda f: f.write(blob))
+    if scene.reference is not None:
+        atomic_write_text(frames, want)
+    return mesh
+

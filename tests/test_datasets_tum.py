@@ -19,8 +19,8 @@ T0 = 1305031102.0  # a TUM-like Unix time
 
 
 def write_sequence(root: Path, name: str = "rgbd_dataset_freiburg1_test", n: int = 10, depth_delay: float = 0.2,
-                   plane_z: float = 1.5, hw=HW, gt_lines: list[str] | None = None) -> Path:
-    """Colour at 30 Hz from T0, depth at 30 Hz from T0 + depth_delay (offset by 7 ms),
+                   plane_z: float = 1.5, hw=HW, gt_lines: list[str] | None = None, stamp_gap: float = 0.007) -> Path:
+    """Colour at 30 Hz from T0, depth at 30 Hz from T0 + depth_delay (offset by stamp_gap),
     ground truth at 100 Hz over the whole span: the camera moves along world x at 0.3 m/s
     and turns about y; every depth map sees a fronto-parallel plane plane_z metres ahead."""
     d = root / name
@@ -31,7 +31,7 @@ def write_sequence(root: Path, name: str = "rgbd_dataset_freiburg1_test", n: int
         t = T0 + i / 30
         Image.fromarray(np.full((*hw, 3), (20 * i) % 256, np.uint8)).save(d / "rgb" / f"{t:.6f}.png")
         rgb.append(f"{t:.6f} rgb/{t:.6f}.png")
-        td = t + depth_delay + 0.007
+        td = t + depth_delay + stamp_gap
         Image.fromarray(np.full(hw, round(plane_z * 5000), np.uint16)).save(d / "depth" / f"{td:.6f}.png")
         dep.append(f"{td:.6f} depth/{td:.6f}.png")
     (d / "rgb.txt").write_text("\n".join(rgb) + "\n")
@@ -44,6 +44,14 @@ def write_sequence(root: Path, name: str = "rgbd_dataset_freiburg1_test", n: int
             gt_lines.append(f"{t:.4f} {0.3 * (t - T0):.6f} 0 0 " + " ".join(f"{v:.6f}" for v in q))
     (d / "groundtruth.txt").write_text("\n".join(gt_lines) + "\n")
     return d
+
+
+def scene_pose(t: float) -> np.ndarray:
+    """write_sequence's camera at time t: along world x at 0.3 m/s, turning 10 deg/s about y."""
+    T = np.eye(4)
+    T[:3, :3] = Rotation.from_euler("y", 10 * (t - T0), degrees=True).as_matrix()
+    T[0, 3] = 0.3 * (t - T0)
+    return T
 
 
 def calib(tmp_path, text=CALIB) -> Path:
@@ -65,13 +73,22 @@ def test_depth_starting_later_pairs_only_the_overlap_and_poses_are_interpolated(
     np.testing.assert_allclose(first.cam_to_world[:3, 3], [0.3 * (t - T0), 0, 0], atol=1e-5)
     angle = Rotation.from_matrix(first.cam_to_world[:3, :3]).as_euler("xyz", degrees=True)
     np.testing.assert_allclose(angle, [0, 10 * (t - T0), 0], atol=1e-3)  # slerped between the 100 Hz samples
-    np.testing.assert_allclose(first.depth, 1.5)  # uint16 7500 / 5000
+    # the depth map, taken 7 ms later (the plane 1.5 m ahead of the camera then: uint16 7500 / 5000),
+    # as the colour camera sees that plane: depth posed at its own time, then reprojected
+    depth_pose = scene_pose(t + 0.007)
+    normal, offset = depth_pose[:3, 2], depth_pose[:3, 2] @ depth_pose[:3, 3] + 1.5
+    v, u = np.mgrid[0 : HW[0], 0 : HW[1]]
+    rays = np.stack([u, v, np.ones_like(u)], -1) @ np.linalg.inv(first.K_depth).T @ first.cam_to_world[:3, :3].T
+    expected = (offset - normal @ first.cam_to_world[:3, 3]) / (rays @ normal)
+    seen = first.depth > 0
+    assert seen.mean() > 0.9 and not np.allclose(expected, 1.5, atol=1e-4)
+    np.testing.assert_allclose(first.depth[seen], expected[seen], atol=1e-4)
 
 
 def test_a_plane_at_known_depth_fuses_to_a_mesh_at_that_depth(tmp_path):
     from methods.gt_tsdf import GTTSDF
 
-    write_sequence(tmp_path, n=9, depth_delay=0.0, plane_z=1.2)
+    write_sequence(tmp_path, n=9, depth_delay=0.0, plane_z=1.2, stamp_gap=0.0)  # colour and depth taken at once
     scene = open_dataset("tum", tmp_path, calibration=calib(tmp_path)).load_scene("rgbd_dataset_freiburg1_test")
     recon = GTTSDF().reconstruct(scene)
     v = np.asarray(recon.mesh.vertices)
@@ -87,8 +104,9 @@ def test_a_plane_at_known_depth_fuses_to_a_mesh_at_that_depth(tmp_path):
 def test_calibration_is_chosen_by_the_sequence_name_and_undistorts(tmp_path):
     assert camera_of_sequence("rgbd_dataset_freiburg2_desk") == "freiburg2"
     assert camera_of_sequence("fr3_office") == "freiburg3" and camera_of_sequence("living_room") is None
-    write_sequence(tmp_path, name="rgbd_dataset_freiburg1_desk", n=2, depth_delay=0.0, hw=(480, 640))
-    write_sequence(tmp_path, name="rgbd_dataset_freiburg3_desk", n=2, depth_delay=0.0, hw=(480, 640))
+    # colour and depth taken at once: the depth is the plane's as read and undistorted, not reprojected
+    write_sequence(tmp_path, name="rgbd_dataset_freiburg1_desk", n=2, depth_delay=0.0, hw=(480, 640), stamp_gap=0.0)
+    write_sequence(tmp_path, name="rgbd_dataset_freiburg3_desk", n=2, depth_delay=0.0, hw=(480, 640), stamp_gap=0.0)
     ds = open_dataset("tum", tmp_path)
     fr1 = ds.load_scene("rgbd_dataset_freiburg1_desk")
     np.testing.assert_allclose(fr1.K_color, [[517.3, 0, 318.6], [0, 516.5, 255.3], [0, 0, 1]])
@@ -181,3 +199,72 @@ def test_info_reports_the_path_and_what_the_key_frame_rule_keeps(tmp_path, capsy
     assert row["path_length_m"] == pytest.approx(0.29, rel=1e-3)
     assert row["median_baseline_m"] == pytest.approx(0.01, rel=1e-3)
     assert row["key_frames"] == 3  # frames 0, 11 (0.11 m), 22
+
+
+def write_fast_turn(root: Path, name: str = "rgbd_dataset_freiburg1_turn", seconds: float = 2.0,
+                    depth_after_s: float = 0.015, hw=(48, 64), f: float = 40.0) -> Path:
+    """A camera at the middle of a 4 x 4 x 2.6 m room (a box of 0.8 m beside it) panning
+    about the vertical, +-60 deg at 0.5 Hz (3.3 rad/s at its fastest, as a hand-held TUM
+    freiburg1 sequence turns), colour at 30 Hz and each depth map taken depth_after_s later,
+    its depth rendered from the room at that later pose; ground truth at 100 Hz."""
+    import trimesh
+
+    from geometry.render import MeshRenderer
+
+    room = trimesh.creation.box((4.0, 4.0, 2.6))
+    room.invert()  # seen from inside
+    block = trimesh.creation.box((0.8, 0.8, 0.8), transform=trimesh.transformations.translation_matrix([1.2, 0.4, -0.9]))
+    renderer = MeshRenderer(trimesh.util.concatenate([room, block]))
+    K = np.array([[f, 0, (hw[1] - 1) / 2], [0, f, (hw[0] - 1) / 2], [0, 0, 1]])
+
+    def pose(t: float) -> np.ndarray:  # camera y (image down) along world -z, looking about the horizon
+        yaw = np.radians(60.0) * np.sin(np.pi * (t - T0))
+        T = np.eye(4)
+        T[:3, :3] = Rotation.from_euler("z", yaw).as_matrix() @ np.array([[0, 0, 1], [-1, 0, 0], [0, -1, 0]])
+        T[:3, 3] = [0.0, 0.0, 0.2]
+        return T
+
+    d = root / name
+    (d / "rgb").mkdir(parents=True)
+    (d / "depth").mkdir()
+    rgb, dep = [], []
+    for i in range(int(seconds * 30)):
+        t = T0 + i / 30
+        Image.fromarray(np.full((*hw, 3), 128, np.uint8)).save(d / "rgb" / f"{t:.6f}.png")
+        rgb.append(f"{t:.6f} rgb/{t:.6f}.png")
+        td = t + depth_after_s
+        depth = renderer.depth(K, pose(td), hw)
+        Image.fromarray(np.rint(depth * 5000).astype(np.uint16)).save(d / "depth" / f"{td:.6f}.png")
+        dep.append(f"{td:.6f} depth/{td:.6f}.png")
+    (d / "rgb.txt").write_text("\n".join(rgb) + "\n")
+    (d / "depth.txt").write_text("\n".join(dep) + "\n")
+    gt = []
+    for k in range(int(seconds * 100) + 10):
+        t = T0 - 0.05 + k / 100
+        T = pose(t)
+        q = Rotation.from_matrix(T[:3, :3]).as_quat()
+        gt.append(f"{t:.4f} " + " ".join(f"{v:.6f}" for v in T[:3, 3]) + " " + " ".join(f"{v:.7f}" for v in q))
+    (d / "groundtruth.txt").write_text("\n".join(gt) + "\n")
+    (root / "calib.txt").write_text(f"{f} {f} {K[0, 2]} {K[1, 2]}\n")
+    return d
+
+
+def test_the_oracle_is_the_ceiling_on_a_fast_turn_with_depth_stamped_after_colour(tmp_path):
+    """Issue 32.3: depth posed at its own timestamp, and the GT kept where the key frames
+    see it: the oracle's P and R >= 0.95 (0.942 / 0.897 with neither, 0.994 / 0.934 with the
+    first alone, 0.942 / 0.942 with the second alone)."""
+    import json
+
+    from bench.cli import main
+
+    write_fast_turn(tmp_path / "data")
+    scene = open_dataset("tum", tmp_path / "data", calibration=tmp_path / "data" / "calib.txt").load_scene(
+        "rgbd_dataset_freiburg1_turn")
+    assert scene.meta["color_depth_offset_ms"] == {"median": 15.0, "max": 15.0}
+    out = tmp_path / "out"
+    code = main(["run", "--dataset", "tum", "--root", str(tmp_path / "data"), "--calibration",
+                 str(tmp_path / "data" / "calib.txt"), "--methods", "gt-tsdf", "--no-pictures", "--no-progress",
+                 "--out", str(out)])
+    assert code == 0
+    row = json.loads((out / "gt-tsdf" / "rgbd_dataset_freiburg1_turn" / "metrics.json").read_text())["row"]
+    assert row["prec"] >= 0.95 and row["recall"] >= 0.95, (row["prec"], row["recall"])

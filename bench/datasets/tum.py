@@ -7,11 +7,14 @@
 
 `--root` is one sequence folder or a folder of them (each a scene). Colour and depth are
 paired as TUM's associate.py pairs them: greedily by smallest time difference, each
-frame used once, at most 0.02 s apart. The pose of each colour frame is interpolated to
-its timestamp (translation linearly, rotation by slerp) between the two ground-truth
-samples around it; a colour frame farther than 0.02 s from every ground-truth sample
-(before or after the motion capture ran, or in one of its gaps) gets no pose and is
-dropped with one warning.
+frame used once, at most 0.02 s apart. The pose of each colour frame and of its depth
+frame is interpolated to that frame's own timestamp (translation linearly, rotation by
+slerp) between the two ground-truth samples around it, and the depth map is reprojected
+into the colour frame's camera, so that the frame's one pose holds for both (at 1.2 rad/s,
+12 ms apart is 0.8 degrees: 4 cm at 3 m; `meta["color_depth_offset_ms"]` says how far
+apart they are). A frame farther than 0.02 s from every ground-truth sample (before or
+after the motion capture ran, or in one of its gaps) gets no pose and is dropped with
+one warning.
 
 Intrinsics: TUM's published calibration of the colour camera of freiburg1/2/3 (chosen by
 the sequence name) or a file the user gives (`--calibration FILE`: `fx fy cx cy [k1 k2
@@ -37,7 +40,7 @@ from bench.datasets.base import Dataset, DatasetWarning, ReaderOption, SceneFile
 from bench.datasets.distortion import pinhole_K, read_calibration, undistorter
 from bench.datasets.files import DatasetError, check_intrinsics_fit, image_hw, read_color, read_raw_depth_png
 from bench.datasets.splits import ALL_SCENES
-from geometry.camera import scale_intrinsics
+from geometry.camera import backproject_depth, scale_intrinsics
 from geometry.types import Frame
 
 ASSOCIATION_TOLERANCE_S = 0.02  # associate.py's --max_difference default
@@ -209,9 +212,11 @@ class TUMReader(Dataset):
                 f"{who}: {scene_id}: no colour frame of rgb.txt ({_span(rgb_t)}) has a depth frame of depth.txt "
                 f"({_span(dep_t)}) within {ASSOCIATION_TOLERANCE_S} s: the streams do not overlap"
             )
-        ci = np.array([i for i, _ in pairs])
+        ci, dj = np.array([i for i, _ in pairs]), np.array([j for _, j in pairs])
         poses = interpolate_poses(rgb_t[ci], gt_t, gt_pos, gt_quat)
-        posed = np.isfinite(poses).all(axis=(1, 2))
+        depth_poses = interpolate_poses(dep_t[dj], gt_t, gt_pos, gt_quat)  # each depth map at its own time
+        posed = np.isfinite(poses).all(axis=(1, 2)) & np.isfinite(depth_poses).all(axis=(1, 2))
+        poses[~posed] = np.nan  # a frame whose depth has no pose is dropped with the others
         if not posed.any():
             raise DatasetError(
                 f"{who}: {scene_id}: no paired colour frame ({_span(rgb_t[ci])}) lies within "
@@ -234,17 +239,40 @@ class TUMReader(Dataset):
         K_depth = scale_intrinsics(K_color, color_hw, depth_hw)  # registered to the colour camera
         index = {fid: k for k, fid in enumerate(ids)}
         load_frame = partial(_load_frame, who=who, scene_id=scene_id, d=d, color_of=color_of, depth_of=depth_of,
-                             index=index, poses=poses, color_hw=color_hw, depth_hw=depth_hw, K_color=K_color,
-                             K_depth=K_depth, dist=dist)
+                             index=index, poses=poses, depth_poses=depth_poses, color_hw=color_hw, depth_hw=depth_hw,
+                             K_color=K_color, K_depth=K_depth, dist=dist)
         meta = {"calibration": source, "distortion": [float(x) for x in dist], "depth_units_per_m": DEPTH_UNITS_PER_M,
                 "color_frames": len(rgb_t), "depth_frames": len(dep_t), "paired_frames": len(pairs),
-                "reference": "tsdf-fusion of sensor depth"}
+                **stamp_offsets(rgb_t[ci], dep_t[dj]), "reference": "tsdf-fusion of sensor depth"}
         return SceneFiles(ids, poses, load_frame, depth_hw, color_hw, K_depth, K_color, load_gt_mesh=None, meta=meta)
 
 
-def _load_frame(fid: str, *, who, scene_id, d, color_of, depth_of, index, poses, color_hw, depth_hw, K_color, K_depth,
-                dist) -> Frame:
-    """One paired, undistorted TUM frame (a module-level function so that scenes pickle)."""
+def stamp_offsets(color_t: np.ndarray, depth_t: np.ndarray) -> dict:
+    """What Scene.meta says of the paired frames' stamps: how far apart colour and depth are
+    (median and largest, ms) and how the reader handles it."""
+    ms = 1000 * np.abs(np.asarray(depth_t) - np.asarray(color_t))
+    return {"color_depth_offset_ms": {"median": round(float(np.median(ms)), 1), "max": round(float(ms.max()), 1)},
+            "depth_posing": "each depth map posed at its own timestamp (groundtruth.txt interpolated) and "
+                            "reprojected into its colour frame's camera"}
+
+
+def depth_in_color_camera(depth_m: np.ndarray, K_depth: np.ndarray, depth_to_world: np.ndarray,
+                          color_to_world: np.ndarray) -> np.ndarray:
+    """A depth map taken at pose depth_to_world, as the camera at color_to_world sees the
+    same points (z-buffered splat, pixels left 0 where no point lands): the frame's one
+    pose (Frame.cam_to_world) then holds for both images. Unchanged where the poses agree."""
+    if np.allclose(depth_to_world, color_to_world, rtol=0.0, atol=1e-9):
+        return depth_m
+    from geometry.render import PointRenderer
+
+    points = backproject_depth(depth_m, K_depth, depth_to_world)
+    return PointRenderer(points).depth(K_depth, color_to_world, depth_m.shape)
+
+
+def _load_frame(fid: str, *, who, scene_id, d, color_of, depth_of, index, poses, depth_poses, color_hw, depth_hw,
+                K_color, K_depth, dist) -> Frame:
+    """One paired, undistorted TUM frame, its depth moved to the colour frame's pose (a
+    module-level function so that scenes pickle)."""
     if fid not in index:
         raise DatasetError(f"{who}: scene {scene_id} has no frame {fid!r}")
     crel, drel = f"{scene_id}/{color_of[fid]}", f"{scene_id}/{depth_of[fid]}"
@@ -254,4 +282,6 @@ def _load_frame(fid: str, *, who, scene_id, d, color_of, depth_of, index, poses,
     check_frame_hw(depth, depth_hw, who, drel, "depth")
     color = undistorter(K_color, dist, color_hw).color(color)
     depth = undistorter(K_depth, dist, depth_hw).depth(depth)
-    return Frame(fid, color, depth, K_color.copy(), K_depth.copy(), poses[index[fid]].copy())
+    k = index[fid]
+    depth = depth_in_color_camera(depth, K_depth, depth_poses[k], poses[k])
+    return Frame(fid, color, depth, K_color.copy(), K_depth.copy(), poses[k].copy())
