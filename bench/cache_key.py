@@ -158,8 +158,8 @@ def pipeline_code_version() -> str:
 
 def scene_fingerprint(dataset, scene) -> dict:
     """What identifies the frames a row was made from: the dataset root, the scene, the
-    frame selection (stride, key frames, max-frames) and the frames themselves (ids, poses,
-    cameras).
+    frame selection (stride, key frames, max-frames), the frames themselves (ids, poses,
+    cameras) and the world's up where the harness overruled the reader's.
     The GT depth content is hashed by bench.gt's own cache."""
     root = getattr(dataset, "root", None)
     poses = np.ascontiguousarray(np.round(np.asarray(scene.poses, dtype=np.float64), 6)) + 0.0  # no -0.0
@@ -175,6 +175,8 @@ def scene_fingerprint(dataset, scene) -> dict:
         "frame_ids_sha1": hashlib.sha1("\n".join(scene.frame_ids).encode()).hexdigest(),
         "poses_sha1": hashlib.sha1(poses.tobytes()).hexdigest(),
         "cameras_sha1": hashlib.sha1(np.round(cams, 6).tobytes()).hexdigest(),
+        # the up the harness chose over the reader's (bench.datasets.base.decide_up): another up, another row
+        **({"world_up": np.round(scene.meta["world_up"], 6).tolist()} if scene.meta.get("world_up_from") else {}),
     }
 
 

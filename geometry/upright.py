@@ -26,6 +26,9 @@ AMBIGUOUS_EIGEN_RATIO = 4.0
 # a claimed up farther than this from the cameras' estimate is taken for a mistake (issue 32.4:
 # a y-up world written in ScanNet's z-up layout is 90 degrees off; real z-up scans agree within ~10)
 UP_DISAGREEMENT_DEG = 30.0
+# an overruling estimate this close to a world axis is taken to be that axis: worlds are written
+# along their axes (y up, -y up), and the estimate's 1-2 degrees of error would tilt every volume
+AXIS_SNAP_DEG = 10.0
 
 
 def estimate_up(cam_to_world: np.ndarray) -> np.ndarray:
@@ -75,7 +78,8 @@ def checked_up(claimed, cam_to_world: np.ndarray, max_deg: float = UP_DISAGREEME
                ) -> tuple[np.ndarray | None, float | None]:
     """(the up to use, the claim's angle from the cameras' estimate in degrees) for a world
     whose reader claims `claimed` (a 3-vector, or None for no claim): the claim where it lies
-    within max_deg of `estimate_up(cam_to_world)`, else the estimate; (None, None) without a
+    within max_deg of `estimate_up(cam_to_world)`, else the estimate (`snap_to_axis`: the world
+    axis it lies within AXIS_SNAP_DEG of, if any); (None, None) without a
     claim (the methods then estimate it themselves), and the claim with angle None where the
     poses are too degenerate to estimate from."""
     if claimed is None:
@@ -86,7 +90,16 @@ def checked_up(claimed, cam_to_world: np.ndarray, max_deg: float = UP_DISAGREEME
     except ValueError:
         return claim / np.linalg.norm(claim), None
     angle = angle_deg(claim, estimate)
-    return (claim / np.linalg.norm(claim) if angle <= max_deg else estimate), angle
+    return (claim / np.linalg.norm(claim) if angle <= max_deg else snap_to_axis(estimate)), angle
+
+
+def snap_to_axis(up: np.ndarray, max_deg: float = AXIS_SNAP_DEG) -> np.ndarray:
+    """`up` (unit 3-vector), or the world axis (+-x, +-y, +-z) it lies within max_deg of."""
+    up = np.asarray(up, dtype=np.float64)
+    k = int(np.argmax(np.abs(up)))
+    axis = np.zeros(3)
+    axis[k] = np.sign(up[k])
+    return axis if angle_deg(up, axis) <= max_deg else up
 
 
 def world_up(scene) -> tuple[np.ndarray, str]:

@@ -126,3 +126,25 @@ def test_stage2_training_crops_of_a_turned_world_are_cut_from_the_upright_room()
     surface = ds.gt[0].origin + ds.surface[0] * ds.gt[0].voxel_size
     z0, z1 = scene.mesh().bounds[:, 2]
     assert np.ptp(surface[:, 2]) <= (z1 - z0) + 2 * cfg.stage2.voxel_size
+
+
+def test_a_claim_within_30_degrees_stands_and_one_beyond_gives_way_to_the_cameras_snapped_to_an_axis():
+    from geometry.upright import checked_up, snap_to_axis
+
+    # cameras level, looking around a y-up world: each camera's x axis horizontal (in x-z)
+    yaws = np.radians([0, 40, 80, 120, 160])
+    poses = np.tile(np.eye(4), (len(yaws), 1, 1))
+    for T, a in zip(poses, yaws):
+        forward = np.array([np.sin(a), 0.0, np.cos(a)])
+        down = np.array([0.0, -1.0, 0.0])
+        T[:3, :3] = np.stack([np.cross(down, forward), down, forward], axis=1)
+    up, angle = checked_up([0, 0, 1], poses)
+    assert angle == pytest.approx(90.0) and np.allclose(up, [0, 1, 0])
+    off = lambda deg: np.array([0.0, np.cos(np.radians(deg)), np.sin(np.radians(deg))])  # noqa: E731 - deg off y
+    up, angle = checked_up(off(32), poses)  # beyond 30: overruled
+    assert angle == pytest.approx(32.0) and np.allclose(up, [0, 1, 0])
+    up, angle = checked_up(off(20), poses)  # within 30: the claim stands, as claimed
+    assert angle == pytest.approx(20.0) and np.allclose(up, off(20))
+    assert checked_up(None, poses) == (None, None)
+    assert np.allclose(snap_to_axis(off(5)), [0, 1, 0]) and np.allclose(snap_to_axis(-off(5)), [0, -1, 0])
+    assert np.allclose(snap_to_axis(off(20)), off(20))

@@ -60,6 +60,12 @@ def _notes(meta: dict) -> str:
     if "paired_frames" in meta:
         out.append(f"{meta['color_frames']} colour, {meta['depth_frames']} depth, {meta['paired_frames']} paired "
                    "within 0.02 s")
+    if "color_depth_offset_ms" in meta:
+        gap = meta["color_depth_offset_ms"]
+        out.append(f"colour and depth stamped {gap['median']:g} ms apart (median; max {gap['max']:g}): depth posed at "
+                   "its own time, reprojected to the colour camera")
+    if meta.get("up_check"):
+        out.append(meta["up_check"])
     if "depth" in meta:
         unit = f" ({meta['depth_unit_m']:g} m a unit)" if meta.get("depth_unit_m") else ""
         out.append(f"depth: {meta['depth']}{unit}")

@@ -300,6 +300,11 @@ def run_and_report(args, methods, shard, out: Path, skipped=(), load_failed: boo
           f"{describe_frames(getattr(dataset, 'stride', 1), getattr(dataset, 'key_frames', None))}; "
           f"methods: {', '.join(m.display_name for m in methods)}"
           + (f"; shard {shard[0]}/{shard[1]}" if shard != (1, 1) else ""), file=sys.stderr)
+    if hasattr(dataset, "up_checks"):  # a claimed up the cameras contradict, or --up: said before any work
+        from bench.runner import shard_scenes
+
+        for scene_id, note in dataset.up_checks(shard_scenes(dataset.scene_names, shard)).items():
+            print(f"up: {note}" if scene_id == "*" else f"up: {scene_id}: {note}", file=sys.stderr)
     summary = run_benchmark(dataset, methods, out, eval_cfg, shard=shard, progress=not args.no_progress, device=args.device)
     report = write_report(out, renderer=args.renderer, skipped=list(skipped), pictures=not args.no_pictures)
     report["dataset"] = dataset.name

@@ -85,8 +85,8 @@ def decide_up(claimed, cam_to_world: np.ndarray, forced: str | None) -> dict:
         return {"up_check_deg": round(angle, 1)}
     return {"world_up": [float(v) for v in up], "world_up_from": "cameras",
             "up_check_deg": round(angle, 1),
-            "up_check": f"the dataset's up {_vector(claimed)} is {angle:.0f} deg from the cameras' "
-                        f"{_vector(up)} (more than {UP_DISAGREEMENT_DEG:g}): using the cameras' (--up to force one)"}
+            "up_check": f"the dataset's up {_vector(claimed)} is {angle:.0f} deg from the cameras' estimate "
+                        f"(more than {UP_DISAGREEMENT_DEG:g}): using the cameras' up {_vector(up)} (--up forces one)"}
 
 
 def _vector(v) -> str:
@@ -286,6 +286,26 @@ class Dataset:
         if self.key_frames is not None:  # every frame; up to the last kept one where max_frames cut
             span = every[every <= idx[-1]] if cut else every
         return idx, poses, dropped, span
+
+    def up_checks(self, scene_names: Sequence[str] | None = None) -> dict[str, str]:
+        """{scene id: what `decide_up` said} for the scenes whose claimed up was overruled by
+        the cameras (reading their poses only); with `--up`, one entry "*" saying so."""
+        if self.up is not None:
+            return {"*": f"up forced by --up {self.up}" + ("" if UP_CHOICES[self.up] is None
+                                                         else f": {_vector(UP_CHOICES[self.up])}")}
+        if self.world_up is None:  # no claim to check: the methods estimate up from the cameras
+            return {}
+        out = {}
+        with warnings.catch_warnings():
+            warnings.simplefilter("ignore", DatasetWarning)  # said again when the scene is run
+            for sid in self.scene_names if scene_names is None else scene_names:
+                try:
+                    note = self.load_scene(sid).meta.get("up_check")
+                except DatasetError:
+                    continue  # the run fails that scene's rows with the reason
+                if note:
+                    out[sid] = note
+        return out
 
     def __iter__(self) -> Iterator[Scene]:
         for name in self.scene_names:
