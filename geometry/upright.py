@@ -33,12 +33,20 @@ AXIS_SNAP_DEG = 10.0
 
 def estimate_up(cam_to_world: np.ndarray) -> np.ndarray:
     """The world's up direction (unit 3-vector) from N x 4 x 4 camera poses (OpenCV axes)."""
+    return _estimate(cam_to_world)[0]
+
+
+def _estimate(cam_to_world: np.ndarray) -> tuple[np.ndarray, bool]:
+    """(estimate_up's vector, whether it came from the cameras turning about the vertical:
+    False where they hardly turned and it is their mean image-up, which a camera looking
+    down tilts)."""
     poses = np.asarray(cam_to_world, dtype=np.float64)
     if poses.ndim != 3 or poses.shape[1:] != (4, 4) or len(poses) == 0:
         raise ValueError(f"estimate_up: poses must be N x 4 x 4 with N >= 1, got shape {poses.shape}")
     right, image_up = poses[:, :3, 0], -poses[:, :3, 1].mean(axis=0)
     values, vectors = np.linalg.eigh(right.T @ right)  # ascending
-    if values[1] > AMBIGUOUS_EIGEN_RATIO * max(values[0], 1e-12):
+    turned = bool(values[1] > AMBIGUOUS_EIGEN_RATIO * max(values[0], 1e-12))
+    if turned:
         up = vectors[:, 0]
     else:  # the cameras hardly turned: their image-up, orthogonal to their common x axis
         x = vectors[:, 2]
@@ -46,7 +54,7 @@ def estimate_up(cam_to_world: np.ndarray) -> np.ndarray:
         if np.linalg.norm(up) < 1e-9:
             raise ValueError("estimate_up: the cameras' image-up is along their x axis; the poses are degenerate")
     up = up / np.linalg.norm(up)
-    return -up if up @ image_up < 0 else up
+    return (-up if up @ image_up < 0 else up), turned
 
 
 def rotation_to_z_up(up: np.ndarray) -> np.ndarray:
@@ -81,13 +89,16 @@ def checked_up(claimed, cam_to_world: np.ndarray, max_deg: float = UP_DISAGREEME
     within max_deg of `estimate_up(cam_to_world)`, else the estimate (`snap_to_axis`: the world
     axis it lies within AXIS_SNAP_DEG of, if any); (None, None) without a
     claim (the methods then estimate it themselves), and the claim with angle None where the
-    poses are too degenerate to estimate from."""
+    cameras hardly turned about the vertical (their estimate is then their mean image-up,
+    tilted by a camera that looks down: too weak to overrule a claim) or are degenerate."""
     if claimed is None:
         return None, None
     claim = np.asarray(claimed, dtype=np.float64)
     try:
-        estimate = estimate_up(cam_to_world)
+        estimate, turned = _estimate(cam_to_world)
     except ValueError:
+        turned = False
+    if not turned:  # too few turns to tell up from a camera looking down: the claim stands
         return claim / np.linalg.norm(claim), None
     angle = angle_deg(claim, estimate)
     return (claim / np.linalg.norm(claim) if angle <= max_deg else snap_to_axis(estimate)), angle

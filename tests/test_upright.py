@@ -148,3 +148,14 @@ def test_a_claim_within_30_degrees_stands_and_one_beyond_gives_way_to_the_camera
     assert checked_up(None, poses) == (None, None)
     assert np.allclose(snap_to_axis(off(5)), [0, 1, 0]) and np.allclose(snap_to_axis(-off(5)), [0, -1, 0])
     assert np.allclose(snap_to_axis(off(20)), off(20))
+
+
+def test_cameras_that_never_turn_cannot_overrule_a_claim():
+    from geometry.upright import checked_up
+
+    # one camera pitched 45 deg down at a z-up world: its image-up is 45 deg from z
+    T = np.eye(4)
+    forward, right = np.array([0.0, np.cos(np.pi / 4), -np.sin(np.pi / 4)]), np.array([1.0, 0, 0])
+    T[:3, :3] = np.stack([right, np.cross(forward, right), forward], axis=1)
+    up, angle = checked_up([0, 0, 1], T[None])
+    assert angle is None and np.allclose(up, [0, 0, 1])

@@ -76,7 +76,7 @@ def open_dataset(name: str, root: str | Path | None = None, split: str | None = 
     if root is None:
         root, split = cls.default_root(split, data_dir, **kwargs)
         kwargs = {}
-    options = {k: v for k, v in kwargs.items() if v is not None}
+    options = {k: v for k, v in kwargs.items() if v is not None and k not in cls.default_root_options}
     unknown = sorted(set(options) - {o.name for o in cls.options})
     if unknown:
         flags = ", ".join("--" + k.replace("_", "-") for k in unknown)

@@ -171,6 +171,7 @@ class Dataset:
     key_frame_rule: KeyFrameRule | None = SCANNET_KEY_FRAMES  # the frame selection `--key-frames` defaults to
     world_up: tuple[float, float, float] | None = None  # the up its worlds claim (None: no claim)
     options: tuple[ReaderOption, ...] = ()
+    default_root_options: tuple[str, ...] = ()  # keywords of default_root alone, ignored when a root is given
 
     def __init__(self, root: str | Path, split: str | Path | None = None, scenes: Sequence[str] | None = None,
                  stride: int = 1, max_frames: int | None = None, name: str | None = None, missing: str = "error"):

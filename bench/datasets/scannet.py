@@ -195,6 +195,7 @@ class SyntheticReader(ScanNetReader):
 
     default_name = "synthetic"
     key_frame_rule = None  # its generator already selects its frames by the ScanNet rule (docs/synthetic.md)
+    default_root_options = ("quick", "config", "progress", "workers")  # bench.synthetic.ensure_split's
 
     @classmethod
     def default_root(cls, split: str | None, data_dir: str | Path | None = None, **kwargs) -> tuple[Path, str]:
