@@ -9,7 +9,6 @@ from pathlib import Path
 from typing import Sequence
 
 from bench.datasets.base import (
-    SCANNET_KEY_FRAMES,
     Dataset,
     DatasetWarning,
     UP_CHOICES,

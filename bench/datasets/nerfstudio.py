@@ -26,7 +26,6 @@ from __future__ import annotations
 import json
 from functools import partial
 from pathlib import Path
-from typing import Sequence
 
 import numpy as np
 

@@ -31,7 +31,6 @@ import re
 import warnings
 from functools import partial
 from pathlib import Path
-from typing import Sequence
 
 import numpy as np
 from scipy.spatial.transform import Rotation, Slerp
