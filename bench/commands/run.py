@@ -50,9 +50,9 @@ def add_arguments(p) -> None:
 def add_dataset_arguments(p) -> None:
     """The dataset and its frames (shared by run and score)."""
     from bench.commands.reader_options import add_reader_options
-    from bench.datasets import DATASET_NAMES
+    from bench.datasets import dataset_names
 
-    p.add_argument("--dataset", default="synthetic", choices=DATASET_NAMES)
+    p.add_argument("--dataset", default="synthetic", choices=dataset_names())
     p.add_argument("--root", default=None, help="dataset root (synthetic: generated under --data-dir when absent)")
     p.add_argument("--split", default=None,
                    help="split name, 'all' (every scene under --root) or scene-list file (default: test, and all for "
@@ -279,7 +279,7 @@ def open_dataset_from(args):
         split = args.split or default_split(args.dataset)
         dataset = open_dataset(args.dataset, root=args.root, split=split, scenes=args.scenes, stride=args.stride,
                                max_frames=args.max_frames, missing="warn", key_frames=args.key_frames or "default",
-                               **extra)
+                               up=args.up, **extra)
     for w in caught:
         if issubclass(w.category, DatasetWarning):
             print(f"warning: {w.message}", file=sys.stderr)
@@ -300,6 +300,11 @@ def run_and_report(args, methods, shard, out: Path, skipped=(), load_failed: boo
           f"{describe_frames(getattr(dataset, 'stride', 1), getattr(dataset, 'key_frames', None))}; "
           f"methods: {', '.join(m.display_name for m in methods)}"
           + (f"; shard {shard[0]}/{shard[1]}" if shard != (1, 1) else ""), file=sys.stderr)
+    if hasattr(dataset, "up_checks"):  # a claimed up the cameras contradict, or --up: said before any work
+        from bench.runner import shard_scenes
+
+        for scene_id, note in dataset.up_checks(shard_scenes(dataset.scene_names, shard)).items():
+            print(f"up: {note}" if scene_id == "*" else f"up: {scene_id}: {note}", file=sys.stderr)
     summary = run_benchmark(dataset, methods, out, eval_cfg, shard=shard, progress=not args.no_progress, device=args.device)
     report = write_report(out, renderer=args.renderer, skipped=list(skipped), pictures=not args.no_pictures)
     report["dataset"] = dataset.name
