@@ -19,7 +19,7 @@ from bench.evaluate import EvalConfig
 
 # the code every row passes through besides the method's own: readers' output is
 # fingerprinted per scene, this is the evaluation and the geometry it meshes and renders with
-_PIPELINE_CODE = ("bench/evaluate.py", "bench/gt.py", "reports/layout.py", "metrics", "geometry")
+_PIPELINE_CODE = ("bench/evaluate.py", "bench/gt.py", "store/row.py", "store/codec.py", "store/layout.py", "metrics", "geometry")
 _ROOT = Path(__file__).resolve().parents[1]
 _file_digests: dict[tuple, str] = {}
 

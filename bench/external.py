@@ -39,7 +39,7 @@ import numpy as np
 
 from bench.datasets.base import safe_scene_name
 from methods.base import DepthPrediction, Method, Reconstruction
-from reports.layout import DEPTH_DIR, MESH_FILE, TSDF_FILE, method_dir_name
+from store.layout import DEPTH_DIR, MESH_FILE, TSDF_FILE, method_dir_name
 
 DEPTH_EXTS = (".png", ".npy", ".npz")
 POSE_DIRS = ("poses", "pose")
@@ -74,7 +74,7 @@ def read_surface(path: Path):
 
 def read_depth(path: Path) -> np.ndarray:
     """One depth map as H x W float32 metres (0 = none); ValueError naming the file."""
-    from reports.io import read_depth_png
+    from store.files import read_depth_png
 
     if path.suffix == ".png":
         return read_depth_png(path)

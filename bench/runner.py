@@ -25,9 +25,10 @@ from bench.cache_key import cache_key, method_key, scene_fingerprint
 from bench.evaluate import EvalConfig, eval_frame_indices, evaluate
 from bench.memory import PeakMemory  # noqa: F401 - re-exported (bench.perf)
 from bench.datasets.base import describe_frames, safe_scene_name
-from bench.results import SceneResult, gt_cache_dir, preview_is_current, read_json, save_preview
 from bench.scheduler import AUTO, shard_from_environment
-from reports.row import FAILED, OK, SceneRow
+from store.layout import gt_cache_dir
+from store.results import SceneResult, preview_is_current, save_preview
+from store.row import OK, SceneRow
 
 PREVIEW_FRAMES = 3  # frames of each scene kept for the reports' pictures
 
@@ -67,20 +68,13 @@ def _first_line(e: BaseException) -> str:
     return f"{type(e).__name__}: {msg[0] if msg else ''}".rstrip(": ")
 
 
-def make_row(dataset_name: str, scene_name: str, method_name: str, eval_cfg: EvalConfig, *, label: str | None = None,
-             row_extra: dict | None = None, columns: dict | None = None, **fields) -> dict:
-    """The one place a result row is made (reports.row.SceneRow, stored flat): identity,
-    settings, status, resources (fields) and the evaluation's metric columns."""
-    row = SceneRow(dataset=dataset_name, scene=scene_name, method=method_name, label=label or method_name,
-                   protocol=eval_cfg.protocol, convention=eval_cfg.convention, columns=dict(columns or {}),
-                   **(row_extra or {}), **fields)
-    return row.to_dict()
-
-
-def _failed_row(base: dict, message: str, columns: dict | None = None) -> dict:
-    """A failed row: it keeps its reason and counts in means as an empty reconstruction
-    (`columns`: _empty_columns), never dropped."""
-    return dict(base, **{k: v for k, v in (columns or {}).items() if k not in base}, status=FAILED, error=message)
+def make_row(dataset_name: str, scene_name: str, method_name: str, eval_cfg: EvalConfig,
+             row_extra: dict | None = None, **fields) -> SceneRow:
+    """A scene's row before its method runs (store.row.SceneRow): identity, the run's
+    settings (`row_extra`: split size, shard, frame selection) and `fields`; the runner
+    fills in resources, label and columns, or fails it."""
+    return SceneRow(dataset=dataset_name, scene=scene_name, method=method_name, protocol=eval_cfg.protocol,
+                    convention=eval_cfg.convention, **(row_extra or {}), **fields)
 
 
 def _empty_columns(eval_cfg: EvalConfig, scene=None, device: str = "cpu") -> dict:
@@ -131,13 +125,17 @@ def run_scene(method, scene, dataset_name: str, out: Path, eval_cfg: EvalConfig,
     """Reconstruct and evaluate one scene with one method; write its artefacts and its
     row (metrics.json last). The evaluation's re-fusions run on `device` (None: the
     method's). Never raises for a method's own failure (an exception, sys.exit,
-    something that is not a Reconstruction): returns the row."""
+    something that is not a Reconstruction): returns the row (flat, as stored)."""
     res = SceneResult(out, method.display_name, scene.name)
     res.clear()
-    base = make_row(dataset_name, scene.name, method.display_name, eval_cfg, row_extra=row_extra,
-                    device=method.device, frames=len(scene), notes="; ".join(notes))
+    row = make_row(dataset_name, scene.name, method.display_name, eval_cfg, row_extra,
+                   device=method.device, frames=len(scene), notes="; ".join(notes))
     key = key if key is not None else cache_key(method, dataset_name, eval_cfg)
-    extra = {}
+    device = device or method.device
+
+    def failed(message: str, extra: dict | None = None) -> dict:
+        return res.save_row(row.fail(message, _empty_columns(eval_cfg, scene, device)), key, extra)
+
     try:
         with PeakMemory(method.device) as mem:
             t0 = time.perf_counter()
@@ -145,42 +143,27 @@ def run_scene(method, scene, dataset_name: str, out: Path, eval_cfg: EvalConfig,
             seconds = time.perf_counter() - t0
     except (Exception, SystemExit) as e:  # noqa: BLE001 - a method's failure is recorded, the run goes on
         msg = f"method called sys.exit({e.code!r})" if isinstance(e, SystemExit) else _first_line(e)
-        row = _failed_row(base, msg, _empty_columns(eval_cfg, scene, device or method.device))
-        res.save_row(row, key, {"traceback": traceback.format_exc()})
-        return row
-    base.update(seconds=seconds, peak_mb=mem.peak_mb, gpu_peak_mb=mem.gpu_peak_mb)
+        return failed(msg, {"traceback": traceback.format_exc()})
+    row.seconds, row.peak_mb, row.gpu_peak_mb = seconds, mem.peak_mb, mem.gpu_peak_mb
     if not isinstance(recon, _reconstruction_type()):
-        row = _failed_row(base, f"method returned {type(recon).__name__}, not a Reconstruction",
-                          _empty_columns(eval_cfg, scene, device or method.device))
-        res.save_row(row, key)
-        return row
+        return failed(f"method returned {type(recon).__name__}, not a Reconstruction")
     if recon.label:
-        base["label"] = str(recon.label)
+        row.label = str(recon.label)
     try:
-        ev = evaluate(recon, scene, eval_cfg, device=device or method.device, progress=progress,
-                      save_depth=res.save_depth)
+        ev = evaluate(recon, scene, eval_cfg, device=device, progress=progress, save_depth=res.save_depth)
         res.save_reconstruction(recon)
         res.save_frames(ev.frames)
     except Exception as e:  # noqa: BLE001 - e.g. a malformed Reconstruction
-        tb = traceback.format_exc()
-        row = _failed_row(base, f"evaluation failed: {_first_line(e)}", _empty_columns(eval_cfg, scene, device or method.device))
-        res.save_row(row, key, {"traceback": tb})
-        return row
-    fields = dict(seconds=seconds, peak_mb=mem.peak_mb, gpu_peak_mb=mem.gpu_peak_mb, label=base["label"])
+        return failed(f"evaluation failed: {_first_line(e)}", {"traceback": traceback.format_exc()})
     if getattr(method, "external", False):  # outside results (bench.external): nothing ran here
-        fields = _external_fields(method, recon, ev)
-    row = make_row(dataset_name, scene.name, method.display_name, eval_cfg, row_extra=row_extra, columns=ev.metrics,
-                   device=method.device, frames=len(scene), status=OK, empty=ev.empty or "",
-                   notes="; ".join([*ev.notes, *notes]), **fields)
+        _mark_external(row, method, recon, ev)
+    row.columns, row.empty, row.notes = ev.metrics, ev.empty or "", "; ".join([*ev.notes, *notes])
     if ev.failure:  # garbage (NaN vertices, ...): failed, counted as empty
-        row = _failed_row({k: v for k, v in row.items() if k not in ev.metrics}, ev.failure,
-                          _empty_columns(eval_cfg, scene, device or method.device))
-    extra["info"] = recon.info
-    res.save_row(row, key, extra)
-    return row
+        return failed(ev.failure, {"info": recon.info})
+    return res.save_row(row, key, {"info": recon.info})
 
 
-def _external_fields(method, recon, ev) -> dict:
+def _mark_external(row: SceneRow, method, recon, ev) -> None:
     """An external row: marked so, no resources (nothing ran here), `empty` naming the
     missing files, notes on its files and on how a point cloud was scored."""
     from bench.external import align_columns, external_notes
@@ -194,7 +177,8 @@ def _external_fields(method, recon, ev) -> dict:
     if is_point_cloud(recon.mesh):
         ev.notes.append("point cloud: culled protocol scores its points, atlas protocol splats them into the "
                         "cameras and re-fuses that depth, 2D columns score the splatted depth")
-    return dict(label=f"{method.display_name} (external)", external=True)
+    row.label, row.external = f"{method.display_name} (external)", True
+    row.seconds = row.peak_mb = row.gpu_peak_mb = float("nan")
 
 
 def _save_preview(out: Path, dataset_name: str, name: str, scene, eval_cfg: EvalConfig, fingerprint: dict,
@@ -239,9 +223,9 @@ def run_benchmark(dataset, methods: list, out: str | os.PathLike, eval_cfg: Eval
         keys = {id(m): cache_key(m, dataset.name, eval_cfg, fingerprint, gt_voxel_size, mkeys[id(m)]) for m in methods}
         todo = []
         for m in methods:
-            res = SceneResult(out, m.display_name, name)
-            if res.is_done(keys[id(m)]):
-                summary.rows.append(read_json(res.metrics_path)["row"])
+            cached = SceneResult(out, m.display_name, name).cached_row(keys[id(m)])
+            if cached is not None:
+                summary.rows.append(cached)
                 summary.skipped += 1
             else:
                 todo.append(m)
@@ -269,24 +253,32 @@ def run_benchmark(dataset, methods: list, out: str | os.PathLike, eval_cfg: Eval
 
 
 def _update_shared_depth(out: Path, dataset_name: str, scene, eval_cfg: EvalConfig) -> None:
-    """The scene's AbsRel on the pixels every own-depth method covers (bench.shared_depth),
+    """The scene's AbsRel on the pixels every own-depth method covers (store.shared_depth),
     once all methods have run on it; a failure costs that file (a warning), not the run."""
-    from bench.shared_depth import update_shared_depth
+    from store.shared_depth import update_shared_depth
+
+    settings = {"convention": eval_cfg.convention, "max_depth": eval_cfg.max_depth, "frame_stride": eval_cfg.frame_stride}
+
+    def gt_frames():
+        for i in eval_frame_indices(scene, eval_cfg):
+            frame = scene.frame(i)
+            yield frame.frame_id, frame.depth
 
     try:
-        update_shared_depth(out, dataset_name, scene, eval_cfg)
+        update_shared_depth(out, dataset_name, scene.name, settings, gt_frames)
     except Exception as e:  # noqa: BLE001 - e.g. an unreadable stored depth PNG
         print(f"warning: {dataset_name}/{scene.name}: no shared-pixel depth scores ({_first_line(e)})", file=sys.stderr)
 
 
 def _fail_all(summary: RunSummary, methods, dataset_name: str, name: str, out: Path, eval_cfg: EvalConfig,
               row_extra: dict, message: str, fingerprint, gt_voxel_size: float, mkeys: dict, frames=None) -> None:
+    """Every method's row of a scene that cannot be read: failed, scored as the protocol's
+    empty reconstruction."""
     for m in methods:
-        row = _failed_row(make_row(dataset_name, name, m.display_name, eval_cfg, row_extra=row_extra, frames=frames),
-                          message, _empty_columns(eval_cfg))
+        row = make_row(dataset_name, name, m.display_name, eval_cfg, row_extra, frames=frames)
+        row.fail(message, _empty_columns(eval_cfg))
         res = SceneResult(out, m.display_name, name)
         res.clear()
-        res.save_row(row, cache_key(m, dataset_name, eval_cfg, fingerprint, gt_voxel_size, mkeys[id(m)]),
-                     {"traceback": traceback.format_exc()})
-        summary.rows.append(row)
+        key = cache_key(m, dataset_name, eval_cfg, fingerprint, gt_voxel_size, mkeys[id(m)])
+        summary.rows.append(res.save_row(row, key, {"traceback": traceback.format_exc()}))
         summary.failed += 1

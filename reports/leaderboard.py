@@ -2,12 +2,12 @@
 
 A report reads rows and never recomputes a metric: it picks columns, averages scenes
 (a dataset's figure is the mean over its scenes, as the anchors report it) and draws a
-bootstrap interval over scenes. Means are over every scene of the table: an empty
-reconstruction's row holds the empty scores (P = R = F = 0, Acc = Comp at the protocol's
-cap, coverage 0) and so does a failed row (a crash), so neither is ever dropped; the
-`scenes` column says how many were ok of how many and how many of those were empty, and
-report.md lists why. Only a method with an ok row on every scene of its table is ranked
-(bold best); the others are marked.
+bootstrap interval over scenes, all by the one rule of reports.means (a failed or empty
+scene counts as the empty reconstruction; a metric undefined on a scene is left out and
+the cell says over how many scenes; bold only among methods with an ok row on every
+scene), printed under every table. The `scenes` column says how many were ok of how
+many and how many of those were empty, and report.md lists why; an unranked method is
+marked.
 A table over fewer scenes than the split its rows were run on (one shard of a job
 array, a run still going) says so in its title.
 """
@@ -17,15 +17,17 @@ import numpy as np
 import pandas as pd
 
 from metrics.table import DEPTH_PREFIX, OWN, keys, metrics_of, threshold_of
-from reports.layout import LEADERBOARD_CSV, LEADERBOARD_MD, SCENES_CSV
+from reports import means
+from store.files import write_text
+from store.layout import LEADERBOARD_CSV, LEADERBOARD_MD, SCENES_CSV
+from store.row import OK, normalise
+from store.shared_depth import SHARED_COLUMNS
 
 # (header, row key, higher is better) of the metrics the leaderboard shows (metrics.table, paper's order)
 COLUMNS = [(m.header, m.key, m.higher_is_better) for m in metrics_of(table="leaderboard") if m.kind != "resource"]
 RESOURCES = metrics_of(kind="resource", table="leaderboard")  # s/scene (mean), peak MB (max)
 # the leaderboard's 2D columns: each row's figure of the depth its `depth_from` names
 BOARD_DEPTH_KEYS = keys("2d", "leaderboard")
-# per scene: AbsRel on the pixels that every method scoring its own depth covers, their count
-SHARED_KEYS = ("shared_abs_rel", "shared_pixels", "shared_methods")
 CI_KEYS = keys(table="ci")  # the bootstrap interval goes with these
 BOOTSTRAP_SAMPLES = 2000
 CI_LEVEL = 0.95
@@ -39,18 +41,14 @@ def md_cell(text) -> str:
 
 
 def scene_frame(rows: list[dict]) -> pd.DataFrame:
-    """Rows as a DataFrame, their columns as stored (the same names as in metrics.json),
-    missing ones added empty, sorted."""
-    df = pd.DataFrame(rows)
+    """Rows (store.results.load_rows, or rows as the runner returns them) as a DataFrame,
+    their columns as stored (the same names as in metrics.json) with the row type's
+    defaults (store.row.normalise), numeric columns no row has added empty, sorted."""
+    df = pd.DataFrame([normalise(r) for r in rows])
     if df.empty:
         return df
-    for col in ("dataset", "key_frames", "protocol", "convention", "status", "error", "empty", "depth_from", "label",
-                "l1_source", "shard"):
-        if col not in df:
-            df[col] = "" if col != "depth_from" else "none"
-    df[GROUP] = df[GROUP].fillna("")
     depth_cols = [f"{p}{k}" for p in DEPTH_PREFIX.values() for k in BOARD_DEPTH_KEYS]
-    numeric = [c[1] for c in COLUMNS if c[1] not in BOARD_DEPTH_KEYS] + depth_cols + list(SHARED_KEYS) + \
+    numeric = [c[1] for c in COLUMNS if c[1] not in BOARD_DEPTH_KEYS] + depth_cols + list(SHARED_COLUMNS) + \
         list(keys("resource")) + ["split_scenes"]
     numeric += [c for c in df.columns if threshold_of(c)]  # the threshold curve: fscore_2cm, ...
     for key in numeric:
@@ -75,15 +73,8 @@ def column(df: pd.DataFrame, key: str) -> pd.Series:
 
 
 def bootstrap_ci(values: np.ndarray, samples: int = BOOTSTRAP_SAMPLES, level: float = CI_LEVEL, seed: int = 0):
-    """Percentile bootstrap interval of the mean over scenes: (low, high); NaN for none."""
-    v = np.asarray(values, dtype=np.float64)
-    v = v[np.isfinite(v)]
-    if len(v) == 0:
-        return float("nan"), float("nan")
-    rng = np.random.default_rng(seed)
-    means = v[rng.integers(0, len(v), size=(samples, len(v)))].mean(axis=1)
-    a = (1 - level) / 2
-    return float(np.quantile(means, a)), float(np.quantile(means, 1 - a))
+    """Percentile bootstrap interval of the scene mean (reports.means): (low, high); NaN for none."""
+    return means.bootstrap_ci(values, samples, level, seed)
 
 
 def _depth_from(sources: pd.Series) -> str:
@@ -93,47 +84,57 @@ def _depth_from(sources: pd.Series) -> str:
 
 def leaderboard_frame(df: pd.DataFrame) -> pd.DataFrame:
     """One row per (dataset, frame selection, protocol, convention, method): scene means of the paper's
-    columns over ok scenes, seconds per scene (mean), peak memory (max), bootstrap CIs;
+    columns (reports.means: every scene counts; `<key>_n`: the scenes a metric is defined on),
+    seconds per scene (mean), peak memory (max) over the ok scenes, bootstrap CIs;
     `complete`: an ok row on every scene of the table (only those are ranked);
     `table_scenes` / `split_scenes`: scenes in the table / in the split the rows were run on;
     `shared_abs_rel` (scene mean) and `shared_pixels` (sum over those scenes): AbsRel on the
     pixels every own-depth method of a scene covers, where the rows have it."""
     out = []
-    table_scenes = df.groupby(GROUP, sort=True)["scene"].nunique()
-    split = df.groupby(GROUP, sort=True)["split_scenes"].max()
-    for keys, g in df.groupby(GROUP + ["method"], sort=True):
-        ok = g[g["status"] == "ok"]
-        n_table = int(table_scenes[tuple(keys[:len(GROUP)])])
-        n_split = split[tuple(keys[:len(GROUP)])]
-        labels = ok["label"].dropna().unique() if len(ok) else g["label"].dropna().unique()
-        r = dict(zip(GROUP + ["method"], keys))
-        r["label"] = labels[0] if len(labels) == 1 else r["method"]
-        empty = ok["empty"].fillna("").astype(str) != ""
-        r["scenes"] = f"{len(ok)}/{len(g)}" + (f" ({int(empty.sum())} empty)" if empty.any() else "")
-        r["n_ok"], r["n_failed"], r["n_empty"] = len(ok), len(g) - len(ok), int(empty.sum())
-        r["complete"] = bool(ok["scene"].nunique() == n_table)
-        r["table_scenes"] = n_table
-        r["split_scenes"] = int(max(n_split, n_table)) if np.isfinite(n_split) else n_table
-        r["shards"] = ",".join(sorted({s for s in g["shard"].dropna().astype(str) if s and s != "1/1"}))
-        # every row counts: empty and failed ones hold an empty reconstruction's scores
-        for _, key, _ in COLUMNS:
-            vals = column(g, key).replace([np.inf, -np.inf], np.nan)
-            r[key] = float(vals.mean()) if vals.notna().any() else float("nan")
-        for key in curve_columns(g):  # the threshold curve, scene means as the 5 cm columns
-            vals = g[key].replace([np.inf, -np.inf], np.nan)
-            r[key] = float(vals.mean()) if vals.notna().any() else float("nan")
-        for key in CI_KEYS:
-            r[f"{key}_ci_low"], r[f"{key}_ci_high"] = bootstrap_ci(column(g, key).to_numpy())
-        r["depth_from"] = _depth_from(ok["depth_from"]) if len(ok) else "none"
-        # AbsRel on the pixels every own-depth method of a scene covers (bench.shared_depth)
-        shared = ok["shared_abs_rel"].replace([np.inf, -np.inf], np.nan)
-        r["shared_abs_rel"] = float(shared.mean()) if shared.notna().any() else float("nan")
-        r["shared_pixels"] = int(ok.loc[shared.notna(), "shared_pixels"].sum()) if shared.notna().any() else 0
-        for res in RESOURCES:
-            vals = ok[res.key]
-            r[_board_key(res)] = float(getattr(vals, res.aggregate)()) if vals.notna().any() else float("nan")
-        out.append(r)
+    for table_keys, table in df.groupby(GROUP, sort=True):
+        ranked = means.ranked(table)
+        n_table = int(table["scene"].nunique())
+        n_split = table["split_scenes"].max()
+        for method, g in table.groupby("method", sort=True):
+            r = dict(zip(GROUP + ["method"], (*table_keys, method)))
+            r.update(_scene_counts(g, method in ranked, n_table, n_split))
+            r.update(_scene_means(g))
+            out.append(r)
     return pd.DataFrame(out)
+
+
+def _scene_counts(g: pd.DataFrame, complete: bool, n_table: int, n_split: float) -> dict:
+    """A method's label and scene counts in one table (ok, failed, empty, the table's, the split's, shards)."""
+    ok = g[g["status"] == OK]
+    labels = ok["label"].dropna().unique() if len(ok) else g["label"].dropna().unique()
+    empty = ok["empty"].fillna("").astype(str) != ""
+    return {"label": labels[0] if len(labels) == 1 else g["method"].iloc[0],
+            "scenes": f"{len(ok)}/{len(g)}" + (f" ({int(empty.sum())} empty)" if empty.any() else ""),
+            "n_ok": len(ok), "n_failed": len(g) - len(ok), "n_empty": int(empty.sum()), "complete": complete,
+            "table_scenes": n_table, "split_scenes": int(max(n_split, n_table)) if np.isfinite(n_split) else n_table,
+            "shards": ",".join(sorted({s for s in g["shard"].dropna().astype(str) if s and s != "1/1"})),
+            "depth_from": _depth_from(ok["depth_from"]) if len(ok) else "none"}
+
+
+def _scene_means(g: pd.DataFrame) -> dict:
+    """A method's figures in one table: every scene row counts (reports.means)."""
+    r = {}
+    for _, key, _ in COLUMNS:
+        m = means.scene_mean(column(g, key))
+        r[key], r[f"{key}_n"] = m.value, m.scenes
+    for key in curve_columns(g):  # the threshold curve, scene means as the 5 cm columns
+        r[key] = means.scene_mean(g[key]).value
+    for key in CI_KEYS:
+        r[f"{key}_ci_low"], r[f"{key}_ci_high"] = bootstrap_ci(column(g, key).to_numpy())
+    # AbsRel on the pixels every own-depth method of a scene covers (store.shared_depth): ok rows only take part
+    ok = g[g["status"] == OK]
+    shared = means.scene_mean(ok["shared_abs_rel"])
+    r["shared_abs_rel"] = shared.value
+    r["shared_pixels"] = int(ok.loc[np.isfinite(means.defined(ok["shared_abs_rel"])), "shared_pixels"].sum())
+    for res in RESOURCES:
+        vals = ok[res.key]
+        r[_board_key(res)] = float(getattr(vals, res.aggregate)()) if vals.notna().any() else float("nan")
+    return r
 
 
 def curve_columns(df: pd.DataFrame, key: str | None = None) -> list[str]:
@@ -153,60 +154,58 @@ def _fmt(v: float, digits: int = 3) -> str:
     return f"{v:.{digits}f}"
 
 
-def markdown_tables(board: pd.DataFrame) -> str:
-    """Markdown: one table per (dataset, frame selection, protocol, convention), titled by them, the best
-    value of each column in bold, the source of the 2D columns in `depth from`."""
-    parts = []
-    any_partial = False
-    for keys, g in board.groupby(GROUP, sort=True):
-        dataset, frames, protocol, convention = keys
-        n_table = int(g["table_scenes"].max()) if "table_scenes" in g else 0
-        n_split = int(g["split_scenes"].max()) if "split_scenes" in g else 0
-        shards = sorted({s for v in g.get("shards", pd.Series(dtype=str)).fillna("") for s in str(v).split(",") if s})
-        scope = ""
-        if n_split > n_table:
-            scope = (f" - **partial: {n_table} of the split's {n_split} scenes**"
-                     + (f" (shard {', '.join(shards)})" if shards else "") + "; `reconbench report` merges the rest")
-        parts.append(
-            f"**{md_cell(dataset or 'dataset ?')}**{f' ({md_cell(frames)})' if frames else ''} - mesh protocol "
+def _table_title(g: pd.DataFrame, dataset: str, frames: str, protocol: str, convention: str) -> str:
+    """A table's title: its dataset, frame selection, protocol and convention, and its scope when partial."""
+    n_table = int(g["table_scenes"].max()) if "table_scenes" in g else 0
+    n_split = int(g["split_scenes"].max()) if "split_scenes" in g else 0
+    shards = sorted({s for v in g.get("shards", pd.Series(dtype=str)).fillna("") for s in str(v).split(",") if s})
+    scope = ""
+    if n_split > n_table:
+        scope = (f" - **partial: {n_table} of the split's {n_split} scenes**"
+                 + (f" (shard {', '.join(shards)})" if shards else "") + "; `reconbench report` merges the rest")
+    return (f"**{md_cell(dataset or 'dataset ?')}**{f' ({md_cell(frames)})' if frames else ''} - mesh protocol "
             f"`{protocol}`, depth convention `{convention}` "
             f"({'AbsRel/SqRel over the prediction, as printed in the supplement' if convention == 'supplement' else 'AbsRel/SqRel over the ground truth, as Atlas code'})"
-            f"{scope}\n"
-        )
-        complete = g["complete"] if "complete" in g else pd.Series(True, index=g.index)
-        ranked = g[complete.astype(bool)]
-        best = {}
-        for _, key, higher in COLUMNS:
-            vals = ranked[key].replace([np.inf, -np.inf], np.nan)
-            if vals.notna().any():
-                best[key] = vals.max() if higher else vals.min()
-        # a resource column no row has (GPU MB on a CPU run) is left out
-        resources = [m for m in RESOURCES if _board_key(m) in g and g[_board_key(m)].notna().any() or m.key == "seconds"]
-        header = ["method"] + [h for h, _, _ in COLUMNS] + ["depth from", "scenes"] + [m.header for m in resources]
-        lines = ["| " + " | ".join(header) + " |", "|" + "---|" * len(header)]
-        for i, r in g.iterrows():
-            ranks = bool(complete[i])
-            any_partial |= not ranks
-            cells = [md_cell(r["label"])]
-            for _, key, _ in COLUMNS:
-                c = _fmt(r[key])
-                cells.append(f"**{c}**" if ranks and key in best and r[key] == best[key] else c)
-            cells += [md_cell(r["depth_from"]), r["scenes"] + ("" if ranks else f" {PARTIAL_MARK}")]
-            cells += [_fmt(r[_board_key(m)], 1 if m.unit == "s" else 0) for m in resources]
-            lines.append("| " + " | ".join(cells) + " |")
-        parts.append("\n".join(lines) + "\n")
+            f"{scope}\n")
+
+
+def _table(g: pd.DataFrame) -> str:
+    """One table's markdown: a line per method, the best of each column bold among the ranked (reports.means)."""
+    complete = g["complete"].astype(bool) if "complete" in g else pd.Series(True, index=g.index)
+    ranked = set(g.index[complete])
+    best = {key: means.best(g[key].to_dict(), ranked, higher) for _, key, higher in COLUMNS}
+    # a resource column no row has (GPU MB on a CPU run) is left out
+    resources = [m for m in RESOURCES if _board_key(m) in g and g[_board_key(m)].notna().any() or m.key == "seconds"]
+    header = ["method"] + [h for h, _, _ in COLUMNS] + ["depth from", "scenes"] + [m.header for m in resources]
+    lines = ["| " + " | ".join(header) + " |", "|" + "---|" * len(header)]
+    for i, r in g.iterrows():
+        cells = [md_cell(r["label"])]
+        for _, key, _ in COLUMNS:
+            n = r.get(f"{key}_n", r["n_ok"] + r["n_failed"])
+            c = means.Mean(r[key], int(n), int(r["n_ok"] + r["n_failed"])).cell(_fmt)
+            cells.append(f"**{c}**" if i in ranked and best[key] is not None and r[key] == best[key] else c)
+        cells += [md_cell(r["depth_from"]), r["scenes"] + ("" if i in ranked else f" {PARTIAL_MARK}")]
+        cells += [_fmt(r[_board_key(m)], 1 if m.unit == "s" else 0) for m in resources]
+        lines.append("| " + " | ".join(cells) + " |")
+    return "\n".join(lines) + "\n\n" + means.RULE + "\n"
+
+
+def markdown_tables(board: pd.DataFrame) -> str:
+    """Markdown: one table per (dataset, frame selection, protocol, convention), titled by them, the best
+    value of each column in bold, the source of the 2D columns in `depth from`, the averaging rule under each."""
+    parts = []
+    for keys, g in board.groupby(GROUP, sort=True):
+        parts += [_table_title(g, *keys), _table(g)]
     parts.append(
         "`depth from`: the 2D columns score the method's own depth maps (`own`) or depth rendered from its "
         "mesh at the GT cameras (`mesh`, the paper's depth after fusion); `Cov` is the share of valid GT pixels "
         "that depth covers, the pixels AbsRel and the other 2D columns are averaged over (a filtered stereo "
-        "depth covers fewer than a dense one). Means over every scene of the table: an empty reconstruction "
-        "(no output, an empty mesh, no point left under the protocol) scores Prec = Recall = F-score = 0, Acc = "
-        "Comp at the protocol's cap (1 m) and Cov 0, and a failed scene (a crash) counts the same way "
-        "(`scenes` = ok/total, with how many of the ok ones were empty; report.md says why); best per column "
-        f"in bold, among the methods with an ok row on every scene of the table; {int(CI_LEVEL * 100)} % bootstrap intervals over scenes for F-score and AbsRel are in "
+        "depth covers fewer than a dense one). An empty reconstruction is no output, an empty mesh or no point "
+        "left under the protocol (`scenes` = ok/total, with how many of the ok ones were empty; report.md says "
+        f"why); {int(CI_LEVEL * 100)} % bootstrap intervals over scenes for F-score and AbsRel are in "
         "leaderboard.csv.\n"
     )
-    if any_partial:
+    if "complete" in board and not board["complete"].astype(bool).all():
         parts.append(f"{PARTIAL_MARK}: not every scene of the table ran, or some failed: not ranked (a failed "
                      "scene counts in its means as an empty reconstruction).\n")
     return "\n".join(parts)
@@ -216,8 +215,6 @@ def write_leaderboard(rows: list[dict], out) -> tuple[pd.DataFrame, pd.DataFrame
     """OUT/leaderboard.md, OUT/leaderboard.csv and OUT/scenes.csv from scene rows.
     Returns (scene frame, leaderboard frame, markdown)."""
     from pathlib import Path
-
-    from reports.io import write_text
 
     out = Path(out)
     df = scene_frame(rows)

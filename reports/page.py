@@ -10,21 +10,29 @@ import numpy as np
 import pandas as pd
 
 from reports.html import markdown_page
-from reports.io import load_rows, write_text
-from reports.layout import REPORT_HTML, REPORT_MD
+from reports import means
 from reports.leaderboard import CI_LEVEL, md_cell, write_leaderboard
 from reports.plots import make_plots
+from store.files import write_text
+from store.layout import REPORT_HTML, REPORT_MD
+from store.results import load_rows
+from store.row import OK
 
 
 def _ci_table(board: pd.DataFrame) -> str:
+    """The scene means of F-score and AbsRel with their bootstrap intervals, by the rule of reports.means."""
     lines = [f"| method | dataset | F-score | {int(CI_LEVEL * 100)} % CI | AbsRel | {int(CI_LEVEL * 100)} % CI |",
              "|---|---|---|---|---|---|"]
+
+    def f(v):
+        return "-" if not np.isfinite(v) else f"{v:.3f}"
+
     for _, r in board.iterrows():
-        def f(v):
-            return "-" if not np.isfinite(v) else f"{v:.3f}"
-        lines.append(f"| {md_cell(r['label'])} | {md_cell(r['dataset'])} | {f(r['fscore'])} | [{f(r['fscore_ci_low'])}, "
-                     f"{f(r['fscore_ci_high'])}] | {f(r['abs_rel'])} | [{f(r['abs_rel_ci_low'])}, {f(r['abs_rel_ci_high'])}] |")
-    return "\n".join(lines) + "\n"
+        n = int(r["n_ok"] + r["n_failed"])
+        mean = {k: means.Mean(r[k], int(r.get(f"{k}_n", n)), n).cell(f) for k in ("fscore", "abs_rel")}
+        lines.append(f"| {md_cell(r['label'])} | {md_cell(r['dataset'])} | {mean['fscore']} | [{f(r['fscore_ci_low'])}, "
+                     f"{f(r['fscore_ci_high'])}] | {mean['abs_rel']} | [{f(r['abs_rel_ci_low'])}, {f(r['abs_rel_ci_high'])}] |")
+    return "\n".join(lines) + "\n\n" + means.RULE + "\n"
 
 
 def _notes(df: pd.DataFrame) -> list[str]:
@@ -87,11 +95,11 @@ def write_report(out: str | os.PathLike, *more: str | os.PathLike, renderer: str
     if len(board):
         parts += ["## Confidence intervals\n",
                   f"Percentile bootstrap over scenes ({int(CI_LEVEL * 100)} %), of the scene mean.\n", _ci_table(board)]
-    failed = df[df["status"] != "ok"] if len(df) else df
+    failed = df[df["status"] != OK] if len(df) else df
     if skipped:
         parts.append("## Methods not run\n")
         parts += [f"- skipped {line}" for line in skipped] + [""]
-    empty = df[(df["status"] == "ok") & (df["empty"].fillna("").astype(str) != "")] if len(df) else df
+    empty = df[(df["status"] == OK) & (df["empty"].fillna("").astype(str) != "")] if len(df) else df
     if len(empty):
         parts.append("## Empty reconstructions\n")
         parts.append("Scored as empty (Prec = Recall = F-score = 0, Acc = Comp at the protocol's cap), counted in "

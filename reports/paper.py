@@ -15,6 +15,8 @@ import numpy as np
 import pandas as pd
 
 from metrics.table import DEPTH_PREFIX, OWN, keys, metrics_of
+from store.row import OK
+from reports import means as averaging
 from reports.leaderboard import column, scene_frame
 
 # --------------------------------------------------------------------------- the paper's figures
@@ -106,20 +108,20 @@ CLAIMS = (
 
 # --------------------------------------------------------------------------- numbers of a run
 def method_scores(rows: list[dict]) -> pd.DataFrame:
-    """Per-scene scores, one row per (method, scene) of the ok rows: the paper's columns
-    (HEADERS), the 2D ones picked as the leaderboard picks them (reports.leaderboard.column),
-    plus 'volumefusion@before' rows whose 2D columns are VolumeFusion's own stage-1 depth
-    (its depth_* columns, "before fusion") and whose other columns are empty."""
+    """Per-scene scores, one row per (method, scene), failed ones too (they hold the empty
+    reconstruction's scores, reports.means): the paper's columns (HEADERS), the 2D ones
+    picked as the leaderboard picks them (reports.leaderboard.column), plus
+    'volumefusion@before' rows whose 2D columns are VolumeFusion's own stage-1 depth (its
+    depth_* columns, "before fusion") and whose other columns are empty."""
     df = scene_frame(rows)
     if df.empty:
         return df
-    df = df[df["status"] == "ok"]
-    keep = ["method", "scene", "label", "depth_from"]
+    keep = ["method", "scene", "label", "depth_from", "status"]
     scores = pd.DataFrame({**{c: df[c] for c in keep}, **{k: column(df, k) for k in HEADERS}})
     vf = df[df["method"] == "volumefusion"]
     own = [f"{DEPTH_PREFIX[OWN]}{k}" for k in PAPER_DEPTH_KEYS]
     if len(vf) and all(c in vf for c in own) and vf[own].notna().any().any():
-        before = pd.DataFrame({"method": "volumefusion@before", "scene": vf["scene"],
+        before = pd.DataFrame({"method": "volumefusion@before", "scene": vf["scene"], "status": vf["status"],
                                "label": "VolumeFusion stage-1 depth Z~ (before fusion)", "depth_from": OWN,
                                **{k: vf[c] for k, c in zip(PAPER_DEPTH_KEYS, own)},
                                **{k: np.nan for k in HEADERS if k not in PAPER_DEPTH_KEYS}})
@@ -128,11 +130,14 @@ def method_scores(rows: list[dict]) -> pd.DataFrame:
 
 
 def _means(scores: pd.DataFrame) -> dict[str, dict]:
+    """method -> {metric key: reports.means.Mean, label, scenes (ok/total), depth_from, ranked}."""
     out = {}
+    ranked = averaging.ranked(scores)
     for method, g in scores.groupby("method"):
-        vals = {k: float(g[k].replace([np.inf, -np.inf], np.nan).mean()) for k in HEADERS}
+        vals = {k: averaging.scene_mean(g[k]) for k in HEADERS}
         vals["label"] = str(g["label"].dropna().iloc[0]) if g["label"].notna().any() else method
-        vals["scenes"] = len(g)
+        vals["scenes"] = f"{int((g['status'] == OK).sum())}/{len(g)}"
+        vals["ranked"] = method in ranked
         sources = set(g["depth_from"].dropna())
         vals["depth_from"] = {OWN: "own depth", "mesh": "mesh"}.get(sources.pop(), "?") if len(sources) == 1 else "mixed"
         out[method] = vals
@@ -141,7 +146,10 @@ def _means(scores: pd.DataFrame) -> dict[str, dict]:
 
 # --------------------------------------------------------------------------- rendering
 def _f(v) -> str:
-    """Three decimals, the leading zero dropped as the paper prints them (.049)."""
+    """Three decimals, the leading zero dropped as the paper prints them (.049); a
+    reports.means.Mean with the scenes it is over where that is not all of them."""
+    if isinstance(v, averaging.Mean):
+        return v.cell(_f)
     if v is None or not np.isfinite(v):
         return "-"
     text = f"{v:.3f}"
@@ -159,16 +167,20 @@ def _table(header: list[str], body: list[list[str]]) -> str:
     return "\n".join(lines)
 
 
-def _bold_best(values: list[float], key: str) -> list[str]:
-    finite = [v for v in values if v is not None and np.isfinite(v)]
-    best = (max(finite) if key in HIGHER_IS_BETTER else min(finite)) if len(finite) > 1 else None
-    return [f"**{_f(v)}**" if best is not None and v == best else _f(v) for v in values]
+def _bold_best(cells: list[dict], key: str) -> list[str]:
+    """The cells of column `key` for rows of _means (an empty dict: not run), the best bold
+    among the ranked rows (reports.means)."""
+    values = {i: c[key].value for i, c in enumerate(cells) if key in c}
+    best = averaging.best(values, {i for i, c in enumerate(cells) if c.get("ranked")}, key in HIGHER_IS_BETTER)
+    return [("-" if key not in c else f"**{_f(c[key])}**" if best is not None and c.get("ranked")
+             and c[key].value == best else _f(c[key])) for c in cells]
 
 
 def main_table(means: dict[str, dict]) -> str:
     keys = list(HEADERS)
     ours = [m for m in MAIN_METHODS if m in means] + [m for m in means if m not in PAPER_METHODS and "@" not in m]
-    cols = {k: _bold_best([means[m][k] for m in ours], k) for k in keys}
+    cols = {k: _bold_best([means[m] for m in ours], k) for k in keys}
+
     def tail(m):
         return [means[m]["depth_from"], str(means[m]["scenes"])]
 
@@ -176,14 +188,14 @@ def main_table(means: dict[str, dict]) -> str:
     if ORACLE in means:
         body.append([f"{means[ORACLE]['label']} (oracle: GT depth fused)"] + [_f(means[ORACLE][k]) for k in keys] + tail(ORACLE))
     body += [[_grey(f"{name} (paper, ScanNet)")] + [_grey(_f(v[k])) for k in keys] + ["", ""] for name, v in PAPER_MAIN.items()]
-    return _table(["method"] + [HEADERS[k] for k in keys] + ["2D from", "scenes"], body)
+    return _table(["method"] + [HEADERS[k] for k in keys] + ["2D from", "scenes"], body) + "\n\n" + averaging.RULE
 
 
 def ablation_table(ab: Ablation, means: dict[str, dict]) -> str:
     keys = list(ab.columns)
     merged = any(r.marks for r in ab.rows)
     ours = [means.get(r.method, {}) for r in ab.rows]
-    cols = {k: _bold_best([o.get(k, np.nan) for o in ours], k) for k in keys}
+    cols = {k: _bold_best(ours, k) for k in keys}
     header = (list(MARK_HEADERS) if merged else ["row"]) + ["ours: method"] + [HEADERS[k] for k in keys] + \
         [_grey(f"paper {HEADERS[k]}") for k in keys]
     body = []
@@ -192,7 +204,7 @@ def ablation_table(ab: Ablation, means: dict[str, dict]) -> str:
         ran = r.method in means
         body.append(lead + [f"`{r.method}`" + ("" if ran else " (not run)")] + [cols[k][i] if ran else "-" for k in keys]
                     + [_grey(_f(r.paper.get(k))) for k in keys])
-    return _table(header, body) + (f"\n\n{ab.note}" if ab.note else "")
+    return _table(header, body) + "\n\n" + averaging.RULE + (f"\n\n{ab.note}" if ab.note else "")
 
 
 def before_after_table(means: dict[str, dict]) -> str:
@@ -202,9 +214,9 @@ def before_after_table(means: dict[str, dict]) -> str:
     present = [m for _, m in rows if m in means]
     if len(present) < 2:
         return "Not available: needs `volumefusion` with its stage-1 depths in the rows."
-    cols = {k: _bold_best([means[m][k] for _, m in rows], k) for k in keys}
+    cols = {k: _bold_best([means[m] for _, m in rows], k) for k in keys}
     body = [[label] + [cols[k][i] for k in keys] for i, (label, _) in enumerate(rows)]
-    return _table(["depth"] + [HEADERS[k] for k in keys], body) + \
+    return _table(["depth"] + [HEADERS[k] for k in keys], body) + "\n\n" + averaging.RULE + \
         "\n\nThe paper shows this comparison as a figure (Fig. 6), without numbers."
 
 
@@ -261,7 +273,7 @@ def paper_markdown(rows: list[dict], title: str) -> tuple[str, list[dict]]:
         f"# {title}\n",
         f"Our figures are means over this run's scenes; the figures in grey italics are the paper's ({grey}), "
         "for reference only: another dataset, a larger network trained far longer. Compare directions, not values. "
-        "Best of ours per column in bold.\n",
+        "Best of ours per column in bold, by the rule under each table (the leaderboard's).\n",
         "## Main comparison (the paper's Table 1 layout)\n", main_table(means), "",
         "`2D from`: the 2D columns score the method's own depth maps (`own depth`) or depth rendered from its mesh at "
         "the GT cameras (`mesh`), as in the leaderboard. L1 is over observed GT voxels; Acc, Comp and F-score at 5 cm.\n",

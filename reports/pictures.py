@@ -26,8 +26,9 @@ matplotlib.use("Agg")
 import matplotlib.pyplot as plt  # noqa: E402
 import numpy as np  # noqa: E402
 
-from reports.io import atomic_write, read_depth_png, read_json, read_mesh  # noqa: E402
-from reports.layout import MESH_FILE, METRICS_FILE, gt_depth_png  # noqa: E402
+from store.codec import read_json  # noqa: E402
+from store.files import atomic_write, read_depth_png, read_mesh  # noqa: E402
+from store.layout import MESH_FILE, METRICS_FILE, gt_depth_png  # noqa: E402
 from reports.render import BACKGROUND, perspective_view, render_pictures, top_view, up_axis  # noqa: E402
 
 ERROR_CMAP = "turbo"  # distance colour map of meshes and depth errors (blue: right, red: off)

@@ -17,9 +17,11 @@ import matplotlib.pyplot as plt  # noqa: E402
 import numpy as np  # noqa: E402
 import pandas as pd  # noqa: E402
 
-from reports.io import atomic_write, read_depth_png  # noqa: E402
+from reports import means  # noqa: E402
 from reports.leaderboard import column  # noqa: E402
-from reports.layout import (  # noqa: E402
+from store.files import atomic_write, read_depth_png, write_text  # noqa: E402
+from store.row import OK  # noqa: E402
+from store.layout import (  # noqa: E402
     GT_MESH_FILE, MESH_FILE, METRICS_FILE, PLOTS, depth_png, gt_depth_png, preview_folders, read_preview_cameras,
 )
 
@@ -34,7 +36,7 @@ def _save(fig, path: Path) -> Path:
 
 
 def _ok(df: pd.DataFrame) -> pd.DataFrame:
-    return df[df["status"] == "ok"] if len(df) else df
+    return df[df["status"] == OK] if len(df) else df
 
 
 def spread_plot(df: pd.DataFrame, plots: Path) -> Path | None:
@@ -59,7 +61,8 @@ def spread_plot(df: pd.DataFrame, plots: Path) -> Path | None:
 
 
 def precision_recall_plot(df: pd.DataFrame, plots: Path) -> Path | None:
-    """Precision against recall: one dot per scene, a large marker at each method's mean."""
+    """Precision against recall: one dot per ok scene, a large marker at each method's mean
+    (the leaderboard's: reports.means, a failed scene counted as empty)."""
     ok = _ok(df)
     ok = ok[ok["prec"].notna() & ok["recall"].notna()] if len(ok) else ok
     if not len(ok):
@@ -67,8 +70,9 @@ def precision_recall_plot(df: pd.DataFrame, plots: Path) -> Path | None:
     fig, ax = plt.subplots(figsize=(4.8, 4.2))
     for m, g in ok.groupby("method"):
         pts = ax.scatter(g["recall"], g["prec"], s=14, alpha=0.6)
-        ax.scatter([g["recall"].mean()], [g["prec"].mean()], s=90, marker="*", color=pts.get_facecolor()[0],
-                   edgecolor="k", label=m, zorder=3)
+        every = df[df["method"] == m]
+        ax.scatter([means.scene_mean(every["recall"]).value], [means.scene_mean(every["prec"]).value], s=90,
+                   marker="*", color=pts.get_facecolor()[0], edgecolor="k", label=m, zorder=3)
     ax.set_xlabel("recall")
     ax.set_ylabel("precision")
     ax.set_xlim(0, 1.02)
@@ -96,8 +100,7 @@ def threshold_plot(df: pd.DataFrame, plots: Path) -> Path | None:
     cm = [threshold_of(c)[1] * 100 for c in cols]
     fig, ax = plt.subplots(figsize=(5.6, 3.8))
     for m, g in df.groupby("label" if "label" in df else "method"):
-        means = [g[c].replace([np.inf, -np.inf], np.nan).mean() for c in cols]
-        ax.plot(cm, means, marker="o", label=m)
+        ax.plot(cm, [means.scene_mean(g[c]).value for c in cols], marker="o", label=m)
     ax.set_xscale("log")
     ax.set_xticks(cm, [f"{c:g}" for c in cm])
     ax.set_xlabel("distance threshold (cm)")
@@ -150,7 +153,7 @@ def depth_error_plot(df: pd.DataFrame, out: Path, plots: Path, dataset: str, sce
     colour bars in metres (grey where a map has no value)."""
     from reports.pictures import ERROR_CMAP
 
-    rows = df[(df["dataset"] == dataset) & (df["scene"] == scene) & (df["status"] == "ok")]
+    rows = df[(df["dataset"] == dataset) & (df["scene"] == scene) & (df["status"] == OK)]
     cams = read_preview_cameras(folder)
     abs_rel = column(rows, "abs_rel") if len(rows) else pd.Series(dtype=float)
     methods = [(r["method"], Path(r["result_dir"]), abs_rel[i]) for i, r in rows.iterrows() if "result_dir" in r]
@@ -213,7 +216,7 @@ def mesh_pictures(df: pd.DataFrame, plots: Path, dataset: str, scene: str, folde
     (reports.pictures.scene_pictures), or None without a GT mesh or a preview camera."""
     from reports.pictures import scene_pictures
 
-    rows = df[(df["dataset"] == dataset) & (df["scene"] == scene) & (df["status"] == "ok")]
+    rows = df[(df["dataset"] == dataset) & (df["scene"] == scene) & (df["status"] == OK)]
     cams = read_preview_cameras(folder)
     if not (folder / GT_MESH_FILE).exists() or not cams or rows.empty:
         return None
@@ -302,8 +305,6 @@ def _pictures_key(rows: pd.DataFrame, folder: Path, renderer: str) -> str:
 
 
 def _stamp_pictures(scene_plots: Path, key: str, figures: list, meshes: dict, renderer: str) -> None:
-    from reports.io import write_text
-
     write_text(scene_plots / STAMP, json.dumps({
         "key": key, "renderer": renderer, "figures": [[t, Path(p).name] for t, p in figures],
         "meshes": {m: {k: Path(v).name for k, v in d.items() if k != "mesh"} for m, d in meshes.items()}}))

@@ -226,7 +226,7 @@ def render_pictures(meshes: list, view: dict, renderer: str = "raycast") -> tupl
 def render_meshes(mesh_paths: list[Path], cam: dict, renderer: str = "raycast") -> tuple[list[np.ndarray], str]:
     """Pictures of the meshes stored at `mesh_paths` seen from preview camera `cam` (a dict
     with K, cam_to_world, hw), and the renderer that drew them."""
-    from reports.io import read_mesh
+    from store.files import read_mesh
 
     return render_pictures([read_mesh(p) for p in mesh_paths], perspective_view(cam), renderer)
 

@@ -8,7 +8,7 @@ from pathlib import Path
 
 REPO = Path(__file__).resolve().parents[1]
 METHODS = ["gt-tsdf", "planesweep-tsdf", "colmap", "vf-stage1-tsdf", "volumefusion", "atlas"]
-PACKAGES = ("bench", "geometry", "methods", "metrics", "reports")
+PACKAGES = ("bench", "geometry", "methods", "metrics", "reports", "store")
 
 KEYS = """
 import json

@@ -7,8 +7,9 @@ import pytest
 import trimesh
 
 from bench.cli import main
-from bench.results import SceneResult, write_mesh
-from reports.io import load_rows
+from store.files import write_mesh
+from store.results import SceneResult
+from store.results import load_rows
 from reports.leaderboard import bootstrap_ci, leaderboard_frame, scene_frame
 from reports.page import write_report
 
@@ -38,13 +39,15 @@ ROWS = [
 ]
 
 
-def test_leaderboard_picks_the_depth_source_and_averages_ok_scenes():
+def test_leaderboard_picks_the_depth_source_and_counts_a_failed_scene_as_empty():
     board = leaderboard_frame(scene_frame(ROWS)).set_index("method")
     assert board.loc["own", "abs_rel"] == pytest.approx(0.15)  # own depth, mean over 2 scenes
     assert board.loc["own", "depth_from"] == "own"
-    assert board.loc["meshy", "abs_rel"] == pytest.approx(0.04)  # from the mesh
+    # AbsRel is undefined on the failed scene (no depth): the mean of the one scene it has, counted
+    assert board.loc["meshy", "abs_rel"] == pytest.approx(0.04) and board.loc["meshy", "abs_rel_n"] == 1
     assert board.loc["meshy", "depth_from"] == "mesh"
-    assert board.loc["meshy", "scenes"] == "1/2" and board.loc["meshy", "fscore"] == pytest.approx(0.9)
+    # the failed scene (stored without scores) counts as the empty reconstruction: F = 0 there
+    assert board.loc["meshy", "scenes"] == "1/2" and board.loc["meshy", "fscore"] == pytest.approx(0.45)
     assert board.loc["own", "seconds_per_scene"] == pytest.approx(3.0)
     assert board.loc["own", "peak_mb"] == pytest.approx(300.0)  # the peak over scenes
 
@@ -65,8 +68,9 @@ def test_report_rebuilds_everything_from_stored_rows(tmp_path):
     assert main(["report", str(tmp_path)]) == 0
     md = (tmp_path / "leaderboard.md").read_text()
     assert "mesh protocol `atlas`, depth convention `supplement`" in md
-    # meshy ran 1 of 2 scenes: its 0.040 is not ranked against own's mean over both (issue 13, item 6)
-    assert "| meshy | 0.040 |" in md and "1/2 †" in md
+    # meshy failed 1 of 2 scenes: its 0.040 is over the one scene with depth (said so) and not ranked
+    # against own's mean over both (issue 13, item 6)
+    assert "| meshy | 0.040 (1/2) |" in md and "1/2 †" in md
     assert "| own | **0.150** |" in md  # best AbsRel among the methods that ran every scene
     board = pd.read_csv(tmp_path / "leaderboard.csv")
     for c in ("fscore_ci_low", "fscore_ci_high", "abs_rel_ci_low", "abs_rel_ci_high"):

@@ -10,7 +10,9 @@ import pytest
 import trimesh
 from PIL import Image
 
-from bench.results import SceneResult, write_depth_png, write_json, write_mesh
+from store.codec import write_json
+from store.files import write_depth_png, write_mesh
+from store.results import SceneResult
 from reports.page import write_report
 from reports.pictures import CLIP_FACTOR, error_colors, fscore_threshold
 

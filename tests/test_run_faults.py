@@ -291,14 +291,16 @@ def test_out_that_is_a_file_or_cannot_be_written_is_refused_before_any_work(tmp_
 
 
 def test_a_full_disk_mid_run_is_one_line(quick_data, tmp_path, monkeypatch, capsys):
-    import bench.results as results
+    import store.codec
+    import store.files
 
     def full(path, *a, **k):
         raise OSError(errno.ENOSPC, "No space left on device", str(path))
 
     register(monkeypatch, **{"gt-mesh": GTMesh})
-    monkeypatch.setattr(results, "write_text", full)
-    monkeypatch.setattr(results, "atomic_write", full)
+    for module, name in ((store.codec, "atomic_write_text"), (store.files, "atomic_write_text"),
+                         (store.files, "atomic_write")):  # every file the store writes
+        monkeypatch.setattr(module, name, full)
     code = main(["run", "--quick", "--data-dir", str(quick_data), "--out", str(tmp_path), "--no-progress",
                  "--eval-stride", "10", "--methods", "gt-mesh"])
     assert code == 2

@@ -7,7 +7,8 @@ import pytest
 
 from bench.cli import main
 from bench.evaluate import EvalConfig
-from bench.results import method_dir_name, read_depth_png, write_depth_png
+from store.files import read_depth_png, write_depth_png
+from store.layout import method_dir_name
 from bench.runner import PeakMemory, parse_shard, run_benchmark, shard_scenes
 from helpers import GTMesh, PlaneDataset
 from methods.base import Reconstruction

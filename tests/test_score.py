@@ -85,7 +85,7 @@ def test_meshes_named_by_scene_and_npy_depth_in_metres_score_the_same(rooms, bui
         (flat / s / "depth").mkdir(parents=True)
         shutil.copy(out / "own-depth" / s / "mesh.ply", flat / f"{s}.ply")
         for png in (out / "own-depth" / s / "depth").glob("*.png"):
-            from reports.io import read_depth_png
+            from store.files import read_depth_png
 
             np.save(flat / s / "depth" / f"{int(png.stem):06d}.npy", read_depth_png(png))  # ids by number
     got = run_benchmark(rooms, [ExternalResults(flat, "flat")], tmp_path / "o", CFG, progress=False).rows

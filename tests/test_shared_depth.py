@@ -1,4 +1,4 @@
-"""AbsRel on the pixels every own-depth method covers (bench.shared_depth): an analytic case.
+"""AbsRel on the pixels every own-depth method covers (store.shared_depth): an analytic case.
 
 The plane z = 2 m seen by five cameras (60 x 80 depth, tests/test_runner.PlaneDataset).
 `wide` predicts columns 0-59 of every frame, 2.02 m on the upper half and 2.04 m on the
@@ -45,7 +45,7 @@ def _methods():
 
 
 def test_shared_abs_rel_is_scored_on_the_pixels_every_own_depth_method_covers(tmp_path):
-    from reports.io import load_rows
+    from store.results import load_rows
     from reports.leaderboard import write_leaderboard
 
     rows = {r["method"]: r for r in run_benchmark(PlaneDataset(), _methods(), tmp_path, progress=False).rows}
@@ -73,7 +73,7 @@ def test_shared_abs_rel_is_scored_on_the_pixels_every_own_depth_method_covers(tm
 
 
 def test_a_rerun_method_makes_the_shared_file_stale_and_the_next_run_remakes_it(tmp_path):
-    from reports.io import load_rows
+    from store.results import load_rows
 
     run_benchmark(PlaneDataset(), _methods(), tmp_path, progress=False)
     path = tmp_path / "shared" / "plane" / "plane" / "shared_depth.json"

@@ -32,7 +32,7 @@ def add_arguments(p) -> None:
 
 def main(args) -> int:
     from reports.html import markdown_page
-    from reports.io import write_text
+    from store.files import write_text
     from reports.page import pictures_markdown
     from reports.paper import PAPER_METHODS, paper_markdown
 

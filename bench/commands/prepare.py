@@ -25,7 +25,7 @@ def main(args) -> int:
 
     from bench.datasets import open_dataset
     from bench.gt import GTConfig, prepare_scene
-    from reports.layout import gt_cache_dir
+    from store.layout import gt_cache_dir
 
     kwargs = {}
     if args.dataset == "synthetic" and args.root is None:

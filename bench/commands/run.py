@@ -10,6 +10,8 @@ import sys
 import warnings
 from pathlib import Path
 
+from store.row import OK
+
 DEFAULT_OUT = "results"
 EXIT_STATUS = """exit status:
   0  every scene of every method has a row, empty reconstructions included (an empty
@@ -171,14 +173,15 @@ def check_device(device: str) -> str:
 
 def select_methods(names: list[str] | None, device: str, checkpoints: dict[str, str],
                    precision: str = "auto", configs: dict[str, str] | None = None,
-                   sets: dict[str, list[str]] | None = None) -> tuple[list, list[str], bool]:
+                   sets: dict[str, list[str]] | None = None, registry: dict | None = None) -> tuple[list, list[str], bool]:
     """(methods, skipped reasons, whether a requested one failed). Without names: every
     registered method that loads and whose availability() is OK on `device`; learned
     methods (`takes_precision`) run in `precision`; `configs` and `sets` as
-    parse_method_configs returns them."""
-    from methods.base import available_methods, load_method
+    parse_method_configs returns them; `registry`: methods.base.available_methods() where
+    the caller has read it already."""
+    from methods.base import available_methods, make_method
 
-    registry = available_methods()
+    registry = available_methods() if registry is None else registry
     explicit = names is not None
     wanted = names if explicit else list(registry)
     methods, skipped, failed = [], [], False
@@ -206,7 +209,7 @@ def select_methods(names: list[str] | None, device: str, checkpoints: dict[str, 
             extra = {"precision": precision} if getattr(cls, "takes_precision", False) else {}
             # only what was asked: a plug-in whose constructor predates config/overrides still loads
             extra.update({k: v for k, v in method_settings(name, configs or {}, sets or {}).items() if v})
-            methods.append(load_method(name, device=device, checkpoint=checkpoint, **extra))
+            methods.append(make_method(cls, name, device=device, checkpoint=checkpoint, **extra))
         except Exception as e:  # noqa: BLE001 - a method that cannot start is reported, not fatal
             skipped.append(f"{name}: cannot start ({type(e).__name__}: {e})")
             failed |= explicit
@@ -224,19 +227,17 @@ def run_methods(args, names: list[str] | None) -> tuple[int, Path, dict]:
     check_device(args.device)
     out = check_writable_dir(args.out)
     checkpoints = parse_checkpoints(args.checkpoint, names)
-    configs, sets = parse_method_configs(args.configs, args.overrides, names, _registered())
-    with RunLock(out, shard):
-        return _run(args, names, shard, checkpoints, out, configs, sets)
-
-
-def _registered() -> set[str]:
     from methods.base import available_methods
 
-    return set(available_methods())
+    registry = available_methods()  # read once per run: the configs are checked against it, the methods made from it
+    configs, sets = parse_method_configs(args.configs, args.overrides, names, set(registry))
+    with RunLock(out, shard):
+        return _run(args, names, shard, checkpoints, out, configs, sets, registry)
 
 
-def _run(args, names, shard, checkpoints, out: Path, configs, sets) -> tuple[int, Path, dict]:
-    methods, skipped, load_failed = select_methods(names, args.device, checkpoints, args.precision, configs, sets)
+def _run(args, names, shard, checkpoints, out: Path, configs, sets, registry=None) -> tuple[int, Path, dict]:
+    methods, skipped, load_failed = select_methods(names, args.device, checkpoints, args.precision, configs, sets,
+                                                   registry)
     for line in skipped:
         print(f"skipped {line}", file=sys.stderr)
     if not methods:
@@ -306,7 +307,7 @@ def run_and_report(args, methods, shard, out: Path, skipped=(), load_failed: boo
     print(f"ran {summary.ran}, cached {summary.skipped}, failed {summary.failed}; results in {out}/ "
           f"(report.md, leaderboard.md, leaderboard.csv, scenes.csv, plots/)", file=sys.stderr)
     for row in summary.rows:
-        if row.get("status") != "ok":
+        if row.get("status") != OK:
             print(f"FAILED {row['method']} on {row['scene']}: {row.get('error', '')}", file=sys.stderr)
     return (1 if summary.failed or load_failed else 0), out, report
 

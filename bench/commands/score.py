@@ -47,8 +47,8 @@ def main(args) -> int:
 
 def _refuse_built_in_rows(out, name: str) -> None:
     """--name must not overwrite a built-in method's rows in --out."""
-    from reports.io import read_json
-    from reports.layout import METRICS_FILE, method_dir_name
+    from store.codec import read_json
+    from store.layout import METRICS_FILE, method_dir_name
 
     folder = out / method_dir_name(name)
     for f in sorted(folder.glob(f"*/{METRICS_FILE}")) if folder.is_dir() else []:

@@ -173,7 +173,7 @@ def depth_from_uint16(raw: np.ndarray, depth_shift: float = 1000.0, invalid: int
 
 def read_raw_depth_png(path: Path, who: str, rel: str, depth_shift: float = 1000.0, invalid: int | None = None) -> np.ndarray:
     """h x w float32 metres from a dataset's uint16 PNG in units of 1/depth_shift m (mm for 1000);
-    reports.io.read_depth_png reads the result store's (always mm, no dataset context).
+    store.files.read_depth_png reads the result store's (always mm, no dataset context).
 
     `invalid`: a raw value that means no measurement (7-Scenes: 65535); 0 always does.
     """

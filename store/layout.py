@@ -1,6 +1,7 @@
 """The results layout: where every file of a results folder lives, and the schema of the
-previews' cameras.json. The writer (bench.results) and the readers (reports/) both take
-their paths from here, so the two can never disagree.
+previews' cameras.json. The writer (store.results, called by bench.runner) and the
+readers (store.results.load_rows, reports/) both take their paths from here, so the two
+can never disagree.
 
     OUT/<method>/<scene>/mesh.ply            the method's mesh (when it returned one)
     OUT/<method>/<scene>/depth/<frame>.png   the depth its 2D columns score (uint16 mm)
@@ -12,14 +13,12 @@ their paths from here, so the two can never disagree.
         cameras.json
     OUT/gt/                                  the GT cache (bench.gt)
     OUT/shared/<dataset>/<scene>/shared_depth.json   AbsRel of every own-depth method on the
-                                             pixels they all cover (bench.shared_depth)
+                                             pixels they all cover (store.shared_depth)
     OUT/plots/                               figures of the reports
     OUT/leaderboard.md, leaderboard.csv, scenes.csv, report.md, report.html
 
 A method name may hold a colon (`volumefusion:conv3d`), which some filesystems refuse:
 its folder replaces ':' by '+' (`volumefusion+conv3d`); `metrics.json` keeps the real name.
-
-It lives in reports/ because bench/ may import reports/ and reports/ may not import bench/.
 """
 from __future__ import annotations
 
@@ -81,7 +80,7 @@ def gt_cache_dir(out: str | os.PathLike, dataset: str) -> Path:
 def shared_depth_path(out: str | os.PathLike, dataset: str, scene: str) -> Path:
     """OUT/shared/<dataset>/<scene>/shared_depth.json: {schema, dataset, scene, eval,
     inputs: {method: sha1 of its metrics.json}, methods: {method: {shared_abs_rel,
-    shared_pixels, shared_methods}}} (bench.shared_depth)."""
+    shared_pixels, shared_methods}}} (store.shared_depth)."""
     return Path(out) / SHARED / dataset / scene / SHARED_DEPTH_FILE
 
 
@@ -128,7 +127,7 @@ def camera_record(frame_id: str, K, cam_to_world, hw) -> dict:
 
 def cameras_document(dataset: str, scene: str, frames: list[dict], fingerprint: dict | None) -> dict:
     """cameras.json: {dataset, scene, frames: [camera_record], fingerprint}; `fingerprint`
-    names the frames the preview was made from (bench.runner.scene_fingerprint)."""
+    names the frames the preview was made from (bench.cache_key.scene_fingerprint)."""
     return {"dataset": dataset, "scene": scene, "frames": frames, "fingerprint": fingerprint}
 
 
