@@ -26,9 +26,9 @@ matplotlib.use("Agg")
 import matplotlib.pyplot as plt  # noqa: E402
 import numpy as np  # noqa: E402
 
-from store.codec import read_json  # noqa: E402
 from store.files import atomic_write, read_depth_png, read_mesh  # noqa: E402
-from store.layout import MESH_FILE, METRICS_FILE, gt_depth_png  # noqa: E402
+from store.layout import MESH_FILE, gt_depth_png  # noqa: E402
+from store.results import stored_eval_settings  # noqa: E402
 from reports.render import BACKGROUND, perspective_view, render_pictures, top_view, up_axis  # noqa: E402
 
 ERROR_CMAP = "turbo"  # distance colour map of meshes and depth errors (blue: right, red: off)
@@ -43,7 +43,7 @@ def fscore_threshold(row: dict) -> float:
     """The Prec/Recall/F-score distance threshold (metres) the row was scored with: the run's
     evaluation settings stored beside it, else the default of its mesh protocol."""
     try:
-        return float(read_json(Path(row["result_dir"]) / METRICS_FILE)["cache_key"]["eval"]["threshold"])
+        return float(stored_eval_settings(row["result_dir"])["threshold"])
     except (KeyError, TypeError, ValueError):
         from metrics.mesh import make_protocol
 

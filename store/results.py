@@ -84,6 +84,12 @@ class SceneResult:
         return flat
 
 
+def stored_eval_settings(result_dir: str | os.PathLike) -> dict:
+    """The evaluation settings a stored row was made with (its cache key's `eval`: protocol,
+    threshold, ...); a KeyError or ValueError when the file has none."""
+    return read_json(Path(result_dir) / METRICS_FILE)["cache_key"]["eval"]
+
+
 def load_rows(*outs: str | os.PathLike) -> list[dict]:
     """Every stored scene row under one or more results folders (shards of one run may
     write to one folder or to several), migrated to this version (store.row.normalise).
