@@ -186,14 +186,10 @@ def split_name(name: str) -> tuple[str, str | None]:
 
 def load_method(name: str, **kwargs) -> Method:
     """Instantiate a method by registered name, e.g. 'planesweep-tsdf' or 'volumefusion:conv3d'."""
-    base = split_name(name)[0]
+    base, variant = split_name(name)
     eps = _entry_points()
     if base not in eps:
         known = ", ".join(sorted(eps)) or "none (is reconbench installed? `pip install -e .`)"
         raise KeyError(f"unknown method {name!r}; registered methods: {known}")
-    return make_method(eps[base].load(), name, **kwargs)
-
-
-def make_method(cls: type[Method], name: str, **kwargs) -> Method:
-    """An instance of the registered class `cls` for `name` (its variant after the colon)."""
-    return cls(variant=split_name(name)[1], **kwargs)
+    cls = eps[base].load()
+    return cls(variant=variant, **kwargs)

@@ -179,7 +179,7 @@ def select_methods(names: list[str] | None, device: str, checkpoints: dict[str, 
     methods (`takes_precision`) run in `precision`; `configs` and `sets` as
     parse_method_configs returns them; `registry`: methods.base.available_methods() where
     the caller has read it already."""
-    from methods.base import available_methods, make_method
+    from methods.base import available_methods, split_name
 
     registry = available_methods() if registry is None else registry
     explicit = names is not None
@@ -209,7 +209,8 @@ def select_methods(names: list[str] | None, device: str, checkpoints: dict[str, 
             extra = {"precision": precision} if getattr(cls, "takes_precision", False) else {}
             # only what was asked: a plug-in whose constructor predates config/overrides still loads
             extra.update({k: v for k, v in method_settings(name, configs or {}, sets or {}).items() if v})
-            methods.append(make_method(cls, name, device=device, checkpoint=checkpoint, **extra))
+            # made from the class already read (load_method would read the registry again)
+            methods.append(cls(variant=split_name(name)[1], device=device, checkpoint=checkpoint, **extra))
         except Exception as e:  # noqa: BLE001 - a method that cannot start is reported, not fatal
             skipped.append(f"{name}: cannot start ({type(e).__name__}: {e})")
             failed |= explicit
