@@ -30,8 +30,8 @@ from pathlib import Path
 import numpy as np
 
 from reports.glb import glb_bytes, spatial_order
-from reports.io import atomic_write, read_mesh
-from reports.layout import MESH_FILE
+from store.files import atomic_write, read_mesh
+from store.layout import MESH_FILE
 from reports.pictures import CLIP_FACTOR, ERROR_CMAP, fscore_threshold, surface_distance
 
 MAX_TRIANGLES = 100_000  # per mesh: what a browser turns smoothly on a laptop's GPU
@@ -63,7 +63,7 @@ def colour_map() -> str:
 
 def read_surface(path: Path) -> tuple[np.ndarray, np.ndarray | None]:
     """(N x 3 vertices, M x 3 faces) of a stored mesh, faces None for a point cloud (which
-    reports.io.read_mesh, forcing a mesh, would read as empty)."""
+    store.files.read_mesh, forcing a mesh, would read as empty)."""
     import trimesh
 
     try:

@@ -72,7 +72,7 @@ def test_the_pipeline_code_is_the_runner_and_what_it_imports():
 
     rel = {str(f.relative_to(REPO)) for f in pipeline_code_files()}
     # the runner itself, the scoring it imports (also inside functions), the row and the readers
-    assert {"bench/runner.py", "bench/evaluate.py", "bench/gt.py", "bench/shared_depth.py", "metrics/depth.py",
+    assert {"bench/runner.py", "bench/evaluate.py", "bench/gt.py", "store/shared_depth.py", "metrics/depth.py",
             "metrics/aggregate.py", "geometry/fusion.py", "geometry/render.py", "bench/datasets/base.py"} <= rel
     # a method's own code is the method's part of the key; tests and scripts are no part of a row
     assert not {"methods/gt_tsdf.py", "methods/atlas.py"} & rel
