@@ -63,7 +63,7 @@ def test_training_keeps_imagenet_statistics_and_the_early_stages_and_slows_the_r
     assert not any(m.training for m in bn)  # BatchNorm in eval whatever train() said
     assert all(torch.equal(a, m.running_mean) for a, m in zip(before, bn))
     assert fe.stem[0].weight.grad is None and fe.stages[0][0]._project_conv.weight.grad is None  # stride <= 4: frozen
-    assert fe.stages[1][0]._project_conv.weight.grad is not None and fe.out.weight.grad is not None
+    assert fe.stages[1][0]._project_conv.weight.grad is not None and fe.fpn_out.weight.grad is not None
     groups = parameter_groups(fe, 0.1)
     assert [g["lr_scale"] for g in groups] == [1.0, 0.1]
     encoder = {id(p) for p in fe.encoder_parameters()}

@@ -82,7 +82,7 @@ class PretrainedFeatureExtractor(nn.Module):
         self.stages = nn.ModuleList(nn.Sequential(*full._blocks[slice(*_STAGES[s])]) for s in sorted(_STAGES)
                                     if s <= top_stride)
         self.laterals = nn.ModuleList(nn.Conv2d(_STAGE_CHANNELS[s], channels, 1) for s in strides)
-        self.out = nn.Conv2d(channels, channels, 3, padding=1)
+        self.fpn_out = nn.Conv2d(channels, channels, 3, padding=1)  # not `out`: no tensor shares a name with the scratch extractor's
         frozen = [self.stem, self.block0] + [st for s, st in zip(sorted(_STAGES), self.stages) if s <= frozen_stride]
         for module in frozen:
             module.requires_grad_(False)
@@ -115,4 +115,4 @@ class PretrainedFeatureExtractor(nn.Module):
         for s, lateral in reversed(list(zip(self.strides, self.laterals))):
             y = lateral(maps[s])
             out = y if out is None else y + F.interpolate(out, size=y.shape[-2:], mode="bilinear", align_corners=False)
-        return self.out(out)[..., : h // self.stride, : w // self.stride]
+        return self.fpn_out(out)[..., : h // self.stride, : w // self.stride]

@@ -1,0 +1,16 @@
+# The recipe of methods/checkpoints/atlas_pretrained_cpu.pt (atlas): Atlas on ImageNet features
+# (issue 31; docs/models.md "ImageNet features").
+#   reconbench train --config runs/atlas_pretrained/recipe.yaml --out runs/atlas_pretrained --threads 1
+# The 3D head starts from the shipped atlas_cpu.pt (its 2D extractor's tensors have no name in
+# common with the pretrained one's, so none is copied); EfficientNet-Lite0 keeps ImageNet's
+# BatchNorm statistics, its stem and stride-4 stage frozen, the rest at lr x encoder_lr_scale;
+# the FPN and the head train at lr.
+task: atlas
+checkpoint: atlas_pretrained_cpu.pt
+stages:
+  - name: imagenet-features
+    base: volumefusion/cpu.yaml
+    config:
+      image: {feature_backbone: efficientnet_lite0}
+      train: {init: methods/checkpoints/atlas_cpu.pt, epochs: 4, lr: 1.0e-3, lr_schedule: cosine, lr_min: 1.0e-5,
+              warmup_steps: 50, ema_decay: 0.999, augment: true, encoder_lr_scale: 0.1, checkpoint_minutes: 5.0}
