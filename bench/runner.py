@@ -119,6 +119,11 @@ def _reconstruction_type():
     return Reconstruction
 
 
+# what a reader says of the capture itself, kept in every row's info: colour and depth stamped
+# apart and how the reader posed them (TUM), and the verdict on the world's up direction
+CAPTURE_INFO = ("color_depth_offset_ms", "depth_posing", "world_up_from", "up_check", "up_check_deg")
+
+
 def run_scene(method, scene, dataset_name: str, out: Path, eval_cfg: EvalConfig, progress: bool = False,
               notes: tuple[str, ...] = (), key: dict | None = None, row_extra: dict | None = None,
               device: str | None = None) -> dict:
@@ -128,6 +133,9 @@ def run_scene(method, scene, dataset_name: str, out: Path, eval_cfg: EvalConfig,
     something that is not a Reconstruction): returns the row (flat, as stored)."""
     res = SceneResult(out, method.display_name, scene.name)
     res.clear()
+    capture = {k: scene.meta[k] for k in CAPTURE_INFO if k in scene.meta}
+    if "up_check" in capture:  # the reader's up overruled or forced: said in the row too
+        notes = (*notes, capture["up_check"])
     row = make_row(dataset_name, scene.name, method.display_name, eval_cfg, row_extra,
                    device=method.device, frames=len(scene), notes="; ".join(notes))
     key = key if key is not None else cache_key(method, dataset_name, eval_cfg)
@@ -159,8 +167,8 @@ def run_scene(method, scene, dataset_name: str, out: Path, eval_cfg: EvalConfig,
         _mark_external(row, method, recon, ev)
     row.columns, row.empty, row.notes = ev.metrics, ev.empty or "", "; ".join([*ev.notes, *notes])
     if ev.failure:  # garbage (NaN vertices, ...): failed, counted as empty
-        return failed(ev.failure, {"info": recon.info})
-    return res.save_row(row, key, {"info": recon.info})
+        return failed(ev.failure, {"info": {**capture, **recon.info}})
+    return res.save_row(row, key, {"info": {**capture, **recon.info}})
 
 
 def _mark_external(row: SceneRow, method, recon, ev) -> None:

@@ -55,6 +55,8 @@ def test_a_scannet_layout_scene_turned_y_up_gets_the_row_of_its_z_up_twin(twins,
     first = err.splitlines()[:4]
     assert any(line.startswith("up: scene0707_00: the dataset's up") for line in first), first
     assert y_row["info"]["up_from"] == "cameras"
+    assert y_row["info"]["world_up_from"] == "cameras" and "the dataset's up" in y_row["notes"]  # said in the row
+    assert "up_check" not in z_row["info"] and "the dataset's up" not in z_row["notes"]
     for key in ("fscore", "prec", "recall"):
         assert abs(y_row[key] - z_row[key]) < 0.01, (key, y_row[key], z_row[key])  # measured: 0.3029 / 0.3031
     trusted, _ = _volumefusion_row(twins["y-up"], tmp_path / "trusted", capsys, "--up", "z")  # the claim, unchecked
