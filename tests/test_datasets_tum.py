@@ -266,5 +266,9 @@ def test_the_oracle_is_the_ceiling_on_a_fast_turn_with_depth_stamped_after_colou
                  str(tmp_path / "data" / "calib.txt"), "--methods", "gt-tsdf", "--no-pictures", "--no-progress",
                  "--out", str(out)])
     assert code == 0
-    row = json.loads((out / "gt-tsdf" / "rgbd_dataset_freiburg1_turn" / "metrics.json").read_text())["row"]
+    stored = json.loads((out / "gt-tsdf" / "rgbd_dataset_freiburg1_turn" / "metrics.json").read_text())
+    row = stored["row"]
     assert row["prec"] >= 0.95 and row["recall"] >= 0.95, (row["prec"], row["recall"])
+    # the row says how far apart colour and depth were stamped, and how the reader handled it
+    assert stored["info"]["color_depth_offset_ms"] == {"median": 15.0, "max": 15.0}
+    assert stored["info"]["depth_posing"] == scene.meta["depth_posing"]
