@@ -236,6 +236,10 @@ def _registered() -> set[str]:
 
 
 def _run(args, names, shard, checkpoints, out: Path, configs, sets) -> tuple[int, Path, dict]:
+    from methods.precision import describe_precision
+
+    resolved, why = describe_precision(args.precision, args.device)  # the run's first line: it decides speed
+    print(f"precision {args.precision} -> {resolved} for the learned methods on {args.device}: {why}", file=sys.stderr)
     methods, skipped, load_failed = select_methods(names, args.device, checkpoints, args.precision, configs, sets)
     for line in skipped:
         print(f"skipped {line}", file=sys.stderr)
