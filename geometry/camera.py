@@ -191,6 +191,10 @@ def project_torch(points_cam: torch.Tensor, K: torch.Tensor, eps: float = 1e-6):
 
 def normalize_pixels(uv: torch.Tensor, h: int, w: int) -> torch.Tensor:
     """Pixel coordinates to grid_sample's [-1, 1] with align_corners=False."""
-    x = (uv[..., 0] + 0.5) / w * 2 - 1
-    y = (uv[..., 1] + 0.5) / h * 2 - 1
-    return torch.stack([x, y], dim=-1)
+    return torch.stack([normalize_pixel_axis(uv[..., 0], w), normalize_pixel_axis(uv[..., 1], h)], dim=-1)
+
+
+def normalize_pixel_axis(coord: torch.Tensor, size: int) -> torch.Tensor:
+    """One pixel coordinate (u along a width, v along a height of `size`) to grid_sample's
+    [-1, 1] with align_corners=False."""
+    return (coord + 0.5) / size * 2 - 1

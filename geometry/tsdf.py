@@ -72,7 +72,9 @@ class TSDFIntegrator:
     voxel_size in metres; truncation = trunc_voxels * voxel_size; depth beyond depth_max
     is ignored. bounds: 2 x 3 world box; the grid's voxel (0, 0, 0) centre is the box
     minimum snapped down to the voxel lattice, so grids of the same voxel size always
-    differ by whole voxels.
+    differ by whole voxels. Each frame updates only the blocks its frustum can reach
+    (`_frustum_blocks`); frustum_culling=False updates every block of the grid, the same
+    TSDF voxel for voxel, slower.
     """
 
     def __init__(
@@ -83,6 +85,7 @@ class TSDFIntegrator:
         depth_max: float = 3.0,
         device: str = "cpu",
         block_resolution: int = 8,
+        frustum_culling: bool = True,
     ):
         o3d, o3c = _o3d()
         self.voxel_size = float(voxel_size)
@@ -108,22 +111,42 @@ class TSDFIntegrator:
             device=self.device,
         )
         self.frames = 0
+        self.frustum_culling = bool(frustum_culling)  # False: every block of the grid each frame (the reference)
+        self.blocks_integrated = 0  # block updates over all frames: what integration costs
 
-    def _frustum_blocks(self, K: np.ndarray, cam_to_world: np.ndarray, hw: tuple[int, int]):
-        """Block coordinates of the grid that the camera's frustum (to depth_max) touches."""
-        _, o3c = _o3d()
+    def _grid_blocks(self) -> np.ndarray:
+        """Every block coordinate of the grid (M x 3)."""
+        axes = [np.arange(a, b) for a, b in zip(self.block_lo, self.block_hi)]
+        return np.stack(np.meshgrid(*axes, indexing="ij"), -1).reshape(-1, 3)
+
+    def _frustum_blocks(self, K: np.ndarray, cam_to_world: np.ndarray, hw: tuple[int, int]) -> np.ndarray:
+        """Block coordinates (M x 3) of the grid that the camera's frustum can update.
+
+        A voxel is updated when it projects into the image (a pixel of margin here) at a
+        depth up to depth_max + the truncation; a block is kept when its bounding sphere
+        meets that frustum (each of its six planes: the centre no farther outside than
+        the block's half-diagonal), so no block with an updated voxel is left out."""
         h, w = hw
-        corners = np.array([[0, 0], [w - 1, 0], [0, h - 1], [w - 1, h - 1]], dtype=np.float64)
-        rays = np.stack([*pixels_to_camera(corners[:, 0], corners[:, 1], 1.0, K), np.ones(4)], axis=-1)
-        pts = np.concatenate([np.zeros((1, 3)), rays * self.depth_max])
-        pts = pts @ cam_to_world[:3, :3].T + cam_to_world[:3, 3]
         block_size = self.voxel_size * self.res
+        z_far = self.depth_max + self.trunc_voxels * self.voxel_size
+        # the frustum's corners in the image, a pixel beyond the outermost pixel centres
+        corners = np.array([[-1, -1], [w, -1], [-1, h], [w, h]], dtype=np.float64)
+        rays = np.stack([*pixels_to_camera(corners[:, 0], corners[:, 1], 1.0, K), np.ones(4)], axis=-1)
+        pts = np.concatenate([np.zeros((1, 3)), rays * z_far]) @ cam_to_world[:3, :3].T + cam_to_world[:3, 3]
         lo = np.maximum(np.floor(pts.min(0) / block_size).astype(np.int64) - 1, self.block_lo)
         hi = np.minimum(np.ceil(pts.max(0) / block_size).astype(np.int64) + 1, self.block_hi)
         if np.any(hi <= lo):
-            return None
-        grid = np.stack(np.meshgrid(*[np.arange(a, b) for a, b in zip(lo, hi)], indexing="ij"), -1)
-        return o3c.Tensor(grid.reshape(-1, 3).astype(np.int32), device=self.device)
+            return np.zeros((0, 3), np.int64)
+        keys = np.stack(np.meshgrid(*[np.arange(a, b) for a, b in zip(lo, hi)], indexing="ij"), -1).reshape(-1, 3)
+        centres = (keys + 0.5) * block_size
+        cam = (centres - cam_to_world[:3, 3]) @ cam_to_world[:3, :3]  # world to camera
+        # inward normals of the side planes (through the camera centre) and the near / far planes
+        (x0, y0), (x1, y1) = rays[0, :2], rays[3, :2]
+        normals = np.array([[1, 0, -x0], [-1, 0, x1], [0, 1, -y0], [0, -1, y1]], dtype=np.float64)
+        normals /= np.linalg.norm(normals, axis=1, keepdims=True)
+        radius = block_size * np.sqrt(3) / 2
+        keep = np.all(cam @ normals.T >= -radius, axis=1) & (cam[:, 2] >= -radius) & (cam[:, 2] <= z_far + radius)
+        return keys[keep]
 
     def integrate(self, depth_m: np.ndarray, K: np.ndarray, cam_to_world: np.ndarray) -> None:
         """Fuse one depth map (H x W float32 metres, 0 = invalid) seen with K (3x3)."""
@@ -131,10 +154,12 @@ class TSDFIntegrator:
         depth_m = np.ascontiguousarray(depth_m, dtype=np.float32)
         if not np.all(np.isfinite(cam_to_world)):
             raise ValueError("cannot integrate a frame with a non-finite pose")
-        blocks = self._frustum_blocks(K, cam_to_world, depth_m.shape)
-        if blocks is None:
+        keys = self._frustum_blocks(K, cam_to_world, depth_m.shape) if self.frustum_culling else self._grid_blocks()
+        if len(keys) == 0:
             return
+        blocks = o3c.Tensor(keys.astype(np.int32), device=self.device)
         self.vbg.hashmap().activate(blocks)
+        self.blocks_integrated += len(keys)
         world_to_cam = np.linalg.inv(cam_to_world)
         self.vbg.integrate(
             blocks,

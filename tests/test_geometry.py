@@ -15,8 +15,8 @@ from geometry.camera import (
     transform_points_torch,
 )
 from geometry.render import MeshRenderer, distance_to_mesh, render_depth
-from geometry.fusion import FusionConfig, fuse_tsdf, fuse_tsdfs, fuse_to_mesh
-from geometry.tsdf import filter_weight, tsdf_to_mesh
+from geometry.fusion import FusionConfig, fuse_tsdf, fuse_tsdfs, fuse_to_mesh, fusion_bounds
+from geometry.tsdf import TSDFIntegrator, filter_weight, tsdf_to_mesh
 from geometry.types import TSDFVolume
 
 K = np.array([[100.0, 0, 79.5], [0, 100.0, 59.5], [0, 0, 1]])
@@ -251,3 +251,25 @@ def test_tsdf_mesh_has_no_hole_where_three_frames_saw_the_wall():
         assert gap.max() < 0.03, f"{name}: {np.mean(gap >= 0.03):.2%} of the wall seen by >= 3 frames is a hole (worst {gap.max():.3f} m)"
         off = distance_to_mesh(room, m.vertices)
         assert np.median(off) < 0.01 and np.percentile(off, 95) < 0.025  # 2 cm: the cut corners
+
+
+@pytest.mark.parametrize("depth_max", [2.0, 5.0])
+def test_tsdf_integration_of_the_frustum_blocks_equals_integrating_every_block(depth_max, tiny_synthetic_scene):
+    box = trimesh.creation.box(extents=[4, 2.5, 3]).subdivide().subdivide()
+    box.invert()
+    frames = _box_views(box, n=6)
+    scene = tiny_synthetic_scene
+    Kw = scene.frame(0).color_at((120, 160))[1]  # an off-centre principal point, other focal lengths
+    r = MeshRenderer(scene.mesh())
+    frames_room = [(r.depth(Kw, scene.poses[i], (120, 160)), Kw, scene.poses[i]) for i in range(0, len(scene), 5)]
+    for views in (frames, frames_room):
+        bounds = fusion_bounds(views, FusionConfig(depth_max=depth_max))
+        culled = TSDFIntegrator(bounds, 0.04, depth_max=depth_max)
+        every = TSDFIntegrator(bounds, 0.04, depth_max=depth_max, frustum_culling=False)
+        for depth_m, K_, T in views:
+            culled.integrate(depth_m, K_, T)
+            every.integrate(depth_m, K_, T)
+        a, b = culled.volume(), every.volume()
+        assert b.observed.any() and b.observed.mean() < 1
+        assert np.array_equal(a.tsdf, b.tsdf) and np.array_equal(a.weight, b.weight)
+        assert culled.blocks_integrated < every.blocks_integrated

@@ -69,23 +69,41 @@ def select_neighbours(poses: np.ndarray, index: int, cfg: StereoConfig) -> list[
     return [int(j) for j in order if ok[j]][: cfg.num_neighbours]
 
 
+def _pixel_major(x: torch.Tensor) -> torch.Tensor:
+    """x (... x H x W) with its leading dims innermost in memory (channels last), same values.
+
+    avg_pool2d sums a window in the same order in either layout (the same float32 sums),
+    but channels last vectorises over the leading dims: 3-4x faster on N x D planes."""
+    h, w = x.shape[-2:]
+    return x.reshape(1, -1, h, w).contiguous(memory_format=torch.channels_last).reshape(x.shape)
+
+
 def _box(x: torch.Tensor, window: int) -> torch.Tensor:
-    """Mean over a window x window box of the last two dims (any leading dims)."""
-    shape = x.shape
-    y = F.avg_pool2d(x.reshape(-1, 1, *shape[-2:]), window, stride=1, padding=window // 2, count_include_pad=False)
-    return y.reshape(shape)
+    """Mean over a window x window box of the last two dims (any leading dims; fastest on
+    a `_pixel_major` x, whose layout it keeps)."""
+    h, w = x.shape[-2:]
+    planes = x.reshape(1, -1, h, w)
+    c = planes.shape[1]
+    if c > 1:
+        planes = planes.contiguous(memory_format=torch.channels_last)
+        # the size-1 batch's stride as avg_pool2d's fast channels-last path expects it
+        planes = planes.as_strided(planes.shape, (h * w * c, 1, w * c, c))
+    y = F.avg_pool2d(planes, window, stride=1, padding=window // 2, count_include_pad=False)
+    return y.reshape(x.shape)
 
 
 def window_zncc(ref: torch.Tensor, warped: torch.Tensor, window: int, eps: float = 1e-6) -> torch.Tensor:
     """ZNCC of the reference against each warped neighbour on each plane.
 
     ref: H x W; warped: N x D x H x W. Returns N x D x H x W in [-1, 1]."""
+    warped = _pixel_major(warped)
     mu_r = _box(ref, window)
     var_r = (_box(ref * ref, window) - mu_r * mu_r).clamp(min=0)
     mu_s = _box(warped, window)
-    var_s = (_box(warped * warped, window) - mu_s * mu_s).clamp(min=0)
-    cov = _box(warped * ref, window) - mu_s * mu_r
-    return (cov / torch.sqrt(var_r * var_s + eps)).clamp_(-1, 1)
+    # in place on the N x D planes (fresh tensors here): the same float32 operations
+    var_s = _box(warped * warped, window).sub_(mu_s * mu_s).clamp_(min=0)
+    cov = _box(warped * ref, window).sub_(mu_s * mu_r)
+    return cov.div_(var_s.mul_(var_r).add_(eps).sqrt_()).clamp_(-1, 1)
 
 
 def aggregate_scores(zncc: torch.Tensor, valid: torch.Tensor, mode: str, k: int) -> torch.Tensor:
@@ -94,7 +112,7 @@ def aggregate_scores(zncc: torch.Tensor, valid: torch.Tensor, mode: str, k: int)
     Where no neighbour is valid the score is -1."""
     if mode not in ("mean", "best_k"):
         raise ValueError(f"StereoConfig.aggregate must be 'mean' or 'best_k', got {mode!r}")
-    z = torch.where(valid, zncc, torch.full_like(zncc, -2.0))
+    z = zncc.masked_fill(~valid, -2.0)
     if mode == "best_k" and z.shape[0] > k:
         z = torch.topk(z, k, dim=0).values
     good = z > -1.5
