@@ -1,0 +1,95 @@
+"""memory: peak resident memory of each method on long captures (does it grow with the
+frame count?).
+
+For each --frames count a synthetic capture is written in TUM's layout (bench.perf.capture:
+--unique views walked back and forth, so a long capture is cheap to write), and each
+method reconstructs it in a fresh process (`reconbench perf memory --child METHOD`), whose
+peak RSS the kernel reports when it ends (wait4's ru_maxrss): nothing earlier in this
+process, and no other method, counts. `reader` is the baseline: a process that imports
+the methods and reads every key frame without reconstructing anything.
+"""
+from __future__ import annotations
+
+import argparse
+import json
+import os
+import subprocess
+import sys
+import tempfile
+import time
+
+from bench.perf.capture import add_method_arguments, load_methods, method_names, parse_sizes, read_capture, write_tum_capture
+
+BASELINE = "reader"
+
+
+def add_arguments(p) -> None:
+    p.add_argument("--frames", default="300,3000", help="frame counts of the captures (default 300,3000)")
+    p.add_argument("--size", default="480x640", help="HEIGHTxWIDTH (default 480x640)")
+    p.add_argument("--unique", type=int, default=30, help="distinct views the capture walks over (default 30)")
+    p.add_argument("--child", default=None, help=argparse.SUPPRESS)  # the measured process's own call
+    p.add_argument("--capture", default=None, help=argparse.SUPPRESS)
+    add_method_arguments(p)
+
+
+def _child(args) -> int:
+    """In the measured process: reconstruct the capture with one method, print one JSON line."""
+    import torch
+
+    torch.set_num_threads(args.threads)
+    root = args.capture
+    scene = read_capture(root, os.path.join(root, "calibration.txt"))
+    start = time.perf_counter()
+    if args.child == BASELINE:
+        load_methods(None, args.device)
+        for _ in scene:
+            pass
+        faces = 0
+    else:
+        (method,) = load_methods([args.child], args.device)
+        rec = method.reconstruct(scene, progress=False)
+        faces = 0 if rec.mesh is None else len(rec.mesh.faces)
+    print(json.dumps({"key_frames": len(scene), "seconds": time.perf_counter() - start, "faces": faces}))
+    return 0
+
+
+def measure(name: str, capture: str, args) -> dict:
+    """Run one method on `capture` in a fresh process: its JSON line plus `peak_mb`."""
+    cmd = [sys.executable, "-m", "bench", "perf", "memory", "--child", name, "--capture", capture,
+           "--threads", str(args.threads), "--device", args.device]
+    with tempfile.TemporaryFile("w+") as out, tempfile.TemporaryFile("w+") as err:
+        proc = subprocess.Popen(cmd, stdout=out, stderr=err, text=True)
+        _, status, usage = os.wait4(proc.pid, 0)  # this child's own rusage: its peak RSS
+        proc.returncode = code = os.waitstatus_to_exitcode(status)
+        out.seek(0), err.seek(0)
+        stdout, stderr = out.read(), err.read()
+    if code != 0:
+        last = (stderr.strip().splitlines() or ["no output"])[-1]
+        return {"error": f"exit {code}: {last}"}
+    row = json.loads(stdout.strip().splitlines()[-1])
+    row["peak_mb"] = usage.ru_maxrss / 1024  # kB on Linux
+    return row
+
+
+def main(args) -> int:
+    if args.child:
+        return _child(args)
+    counts = [int(x) for x in args.frames.split(",") if x.strip()]
+    if not counts or min(counts) < 2:
+        raise ValueError(f"--frames {args.frames!r}: frame counts of at least 2")
+    (hw,) = parse_sizes(args.size)
+    names = [BASELINE] + [m.display_name for m in load_methods(method_names(args.methods), args.device)]
+    print(f"peak RSS (MB) of a process reconstructing a {hw[0]}x{hw[1]} TUM-layout capture "
+          f"({args.threads} threads; key frames by the reader's default rule)")
+    print(f"{'method':<26}" + "".join(f"{f'{n} frames':>28}" for n in counts))
+    cells = {n: [] for n in names}
+    for count in counts:
+        with tempfile.TemporaryDirectory() as tmp:
+            write_tum_capture(tmp, hw, count, args.seed, unique=args.unique)
+            for name in names:
+                row = measure(name, tmp, args)
+                cells[name].append(row.get("error") or
+                                   f"{row['peak_mb']:.0f} MB ({row['key_frames']} kf, {row['seconds']:.0f} s)")
+    for name, row in cells.items():
+        print(f"{name:<26}" + "".join(f"{c:>28}" for c in row))
+    return 0
