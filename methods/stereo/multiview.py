@@ -19,7 +19,8 @@ from methods.stereo.zncc import (
 
 
 class _GrayCache:
-    """Frames as 1 x H x W grey tensors at the stereo resolution, read once each."""
+    """Frames as 1 x H x W grey tensors at the stereo resolution, read once each and held
+    only while a later reference still needs them (`release`)."""
 
     def __init__(self, scene: Scene, hw: tuple[int, int], device: str):
         self.scene, self.hw, self.device = scene, hw, device
@@ -37,6 +38,20 @@ class _GrayCache:
             self.images[i] = to_gray(color).to(self.device)
         return self.images[i]
 
+    def release(self, last_use: dict[int, int], step: int) -> None:
+        """Drop the images no step after `step` uses."""
+        for i in [i for i in self.images if last_use[i] <= step]:
+            del self.images[i]
+
+
+def _last_use(refs: Sequence[int], neighbours: dict[int, list[int]]) -> dict[int, int]:
+    """Frame -> the last step (position in refs) that needs it, as the reference or a neighbour."""
+    last = {}
+    for step, i in enumerate(refs):
+        for j in (i, *neighbours[i]):
+            last[j] = step
+    return last
+
 
 def scene_depth_maps(
     scene: Scene,
@@ -48,36 +63,53 @@ def scene_depth_maps(
     """Plane-sweep depth of the reference frames (default: all) of a scene.
 
     Returns (depths: frame index -> H x W float32 metres (0 = invalid), K: 3 x 3 at the
-    stereo resolution (cfg.height x cfg.width), info: counts worth recording)."""
+    stereo resolution (cfg.height x cfg.width), info: counts worth recording). Memory
+    stays flat in the frame count beyond the depth maps returned: an image or raw depth
+    map is held only while a later reference still needs it."""
     hw = (cfg.height, cfg.width)
     refs = list(range(len(scene))) if references is None else list(references)
     images = _GrayCache(scene, hw, device)
     neighbours = {i: select_neighbours(scene.poses, i, cfg) for i in refs}
+    last_image = _last_use(refs, neighbours)
     raw: dict[int, torch.Tensor] = {}
+    raw_valid = []
     with torch.no_grad():
-        for i in tqdm(refs, desc=f"plane sweep {scene.name}", disable=not progress, leave=False):
+        for step, i in enumerate(tqdm(refs, desc=f"plane sweep {scene.name}", disable=not progress, leave=False)):
             ref = images[i]
             K = torch.from_numpy(images.K)  # set by the first image read
             nb = neighbours[i]
             depth, _ = sweep_reference(ref, K, scene.poses[i], [images[j] for j in nb], [scene.poses[j] for j in nb], cfg)
             raw[i] = depth
-        out = {}
-        if cfg.geometric_check:
-            for i in refs:
-                nb = [j for j in neighbours[i] if j in raw]
-                if not nb:
-                    out[i] = torch.zeros_like(raw[i])
-                    continue
-                count = consistency_count(raw[i], K, scene.poses[i], [raw[j] for j in nb], [scene.poses[j] for j in nb], cfg)
-                out[i] = torch.where(count >= cfg.min_consistent, raw[i], torch.zeros_like(raw[i]))
-        else:
-            out = raw
-    depths = {i: d.cpu().numpy().astype(np.float32) for i, d in out.items()}
+            raw_valid.append((depth > 0).float().mean().item())
+            images.release(last_image, step)
+        depths = _checked_depths(raw, refs, neighbours, K, scene.poses, cfg) if cfg.geometric_check else {
+            i: raw.pop(i).cpu().numpy().astype(np.float32) for i in refs}
     info = {
         "stereo_frames": len(refs),
         "frames_without_neighbours": sum(1 for i in refs if not neighbours[i]),
-        "valid_fraction_raw": float(np.mean([(raw[i] > 0).float().mean().item() for i in refs])) if refs else 0.0,
+        "valid_fraction_raw": float(np.mean(raw_valid)) if refs else 0.0,
         "valid_fraction": float(np.mean([(d > 0).mean() for d in depths.values()])) if depths else 0.0,
     }
     K = images.K if images.K is not None else np.eye(3)
     return depths, K, info
+
+
+def _checked_depths(raw: dict[int, torch.Tensor], refs: list[int], neighbours: dict[int, list[int]], K: torch.Tensor,
+                    poses: np.ndarray, cfg: StereoConfig) -> dict[int, np.ndarray]:
+    """The geometric-consistency pass: each raw depth kept where cfg.min_consistent of its
+    swept neighbours confirm it, as float32 numpy; `raw` is emptied as it goes (a map
+    leaves once no later reference needs it)."""
+    kept = {i: [j for j in neighbours[i] if j in raw] for i in refs}
+    last_raw = _last_use(refs, kept)
+    depths = {}
+    for step, i in enumerate(refs):
+        nb = kept[i]
+        if nb:
+            count = consistency_count(raw[i], K, poses[i], [raw[j] for j in nb], [poses[j] for j in nb], cfg)
+            checked = torch.where(count >= cfg.min_consistent, raw[i], torch.zeros_like(raw[i]))
+        else:
+            checked = torch.zeros_like(raw[i])
+        depths[i] = checked.cpu().numpy().astype(np.float32)
+        for j in [j for j in raw if last_raw[j] <= step]:
+            del raw[j]
+    return depths
