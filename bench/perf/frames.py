@@ -8,6 +8,7 @@ Each method gets its own copy of the scene, so no method reuses another's work.
 """
 from __future__ import annotations
 
+import dataclasses
 import time
 
 from bench.perf.capture import add_method_arguments, load_methods, method_names, parse_sizes, synthetic_scene
@@ -39,8 +40,9 @@ def main(args) -> int:
     print(f"{'method':<26}" + "".join(f"{f'{h}x{w}':>22}" for h, w in sizes))
     rows = {m.display_name: [] for m in methods}
     for hw in sizes:
+        rendered = synthetic_scene(hw, args.frames, args.seed)
         for method in methods:
-            scene = synthetic_scene(hw, args.frames, args.seed)
+            scene = dataclasses.replace(rendered)  # the same frames in a scene object of its own
             cpu, wall, rec = time_reconstruct(method, scene)
             faces = 0 if rec.mesh is None else len(rec.mesh.faces)
             rows[method.display_name].append(f"{cpu / len(scene):.3f} ({wall / len(scene):.3f}){'' if faces else ' !'}")
