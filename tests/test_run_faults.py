@@ -349,7 +349,8 @@ def test_an_unsafe_checkpoint_is_one_line_said_once(tmp_path, monkeypatch, capsy
     assert main(["run", "--methods", "volumefusion", "--checkpoint", str(p), "--out", str(tmp_path / "o")]) == 2
     err = capsys.readouterr().err
     assert err.count("holds code") == 1 and "weights_only" not in err and "Traceback" not in err
-    assert len(err.strip().splitlines()) == 2  # the method skipped with its reason, then the error
+    lines = err.strip().splitlines()
+    assert len(lines) == 3 and lines[0].startswith("precision ")  # the precision line, the method skipped, the error
 
 
 def test_a_second_run_into_the_same_folder_is_refused_and_a_stale_lock_is_taken_over(tmp_path, monkeypatch, capsys):
