@@ -18,7 +18,8 @@ import sys
 import tempfile
 import time
 
-from bench.perf.capture import add_method_arguments, load_methods, method_names, parse_sizes, read_capture, write_tum_capture
+from bench.perf.capture import (add_method_arguments, load_methods, method_names, parse_sizes, read_capture,
+                                write_tum_capture)
 
 BASELINE = "reader"
 

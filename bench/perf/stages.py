@@ -18,14 +18,17 @@ import tempfile
 import time
 from contextlib import contextmanager
 
-from bench.perf.capture import add_method_arguments, load_methods, method_names, parse_sizes, read_capture, write_tum_capture
+from bench.perf.capture import (add_method_arguments, load_methods, method_names, parse_sizes, read_capture,
+                                write_tum_capture)
 
 # stage -> the callables ("module:attribute[.attribute]") it covers; missing ones are skipped
 STAGES = {
     "reading": (),  # the scene's own load_frame (and its reference recording's), wrapped per scene
     "resizing": ("geometry.types:Frame.color_at", "geometry.types:Frame.depth_at"),
     "features": ("methods.volumefusion.features:FeatureExtractor.forward",),
-    "cost volume": ("methods.volumefusion.cost_volume:build_cost_volume",
+    # stage 1's network outside its feature extractor builds and regularises the cost volume
+    "cost volume": ("methods.volumefusion.stage1:Stage1Net.forward",
+                    "methods.volumefusion.cost_volume:build_cost_volume",
                     "methods.stereo.zncc:sweep_reference", "methods.stereo.zncc:consistency_count"),
     "fusion": ("geometry.tsdf:TSDFIntegrator.integrate", "methods.volumefusion.stage2:Stage2Net.infer"),
     "meshing": ("geometry.tsdf:tsdf_to_mesh",),
