@@ -41,9 +41,9 @@ def test_perf_memory_measures_each_method_in_its_own_process(capsys):
     assert cli(["perf", "memory", "--size", "48x64", "--frames", "3,5", "--unique", "2", "--methods", "gt-tsdf"]) == 0
     out = capsys.readouterr().out
     for name in ("reader", "gt-tsdf"):
-        row = next(line for line in out.splitlines() if line.startswith(name))
-        peaks = [float(x) for x in re.findall(r"(\d+) MB", row)]
-        assert len(peaks) == 2 and all(p > 50 for p in peaks), row  # a Python process with torch loaded
+        rows = [line.split() for line in out.splitlines() if line.startswith(name)]
+        assert [int(r[1]) for r in rows] == [3, 5], out  # one row per capture length
+        assert all(float(r[3]) > 50 for r in rows), out  # a Python process with torch loaded
 
 
 def test_a_tum_layout_capture_reads_back_its_poses_and_depth(tmp_path):

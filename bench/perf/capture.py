@@ -76,10 +76,11 @@ def walk(frames: int, unique: int) -> list[int]:
     return [k % period if k % period < unique else period - k % period for k in range(frames)]
 
 
-def write_tum_capture(root: str | Path, hw: tuple[int, int], frames: int, seed: int, unique: int = 60):
+def write_tum_capture(root: str | Path, hw: tuple[int, int], frames: int, seed: int, unique: int = 60, views=None):
     """A synthetic capture of `frames` frames at hw in TUM's layout under root/SEQUENCE;
     returns (root, the calibration file for `--calibration`, the synthetic scene of its
-    `unique` views, whose GT mesh is the capture's)."""
+    `unique` views, whose GT mesh is the capture's). `views`: those views already
+    rendered (synthetic_scene at hw), the first `unique` of them used."""
     from PIL import Image
     from scipy.spatial.transform import Rotation
 
@@ -87,7 +88,10 @@ def write_tum_capture(root: str | Path, hw: tuple[int, int], frames: int, seed: 
     d = root / SEQUENCE
     (d / "rgb").mkdir(parents=True, exist_ok=True)
     (d / "depth").mkdir(exist_ok=True)
-    views = synthetic_scene(hw, min(unique, frames), seed)
+    n_views = min(unique, frames)
+    if views is None or len(views) < n_views:
+        views = synthetic_scene(hw, n_views, seed)
+    views = views.subset(range(n_views))
     for i in range(len(views)):
         f = views.frame(i)
         Image.fromarray(f.color).save(d / "rgb" / f"{i:05d}.png")

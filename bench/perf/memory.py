@@ -19,7 +19,7 @@ import tempfile
 import time
 
 from bench.perf.capture import (add_method_arguments, load_methods, method_names, parse_sizes, read_capture,
-                                write_tum_capture)
+                                synthetic_scene, write_tum_capture)
 
 BASELINE = "reader"
 
@@ -82,15 +82,16 @@ def main(args) -> int:
     names = [BASELINE] + [m.display_name for m in load_methods(method_names(args.methods), args.device)]
     print(f"peak RSS (MB) of a process reconstructing a {hw[0]}x{hw[1]} TUM-layout capture "
           f"({args.threads} threads; key frames by the reader's default rule)")
-    print(f"{'method':<26}" + "".join(f"{f'{n} frames':>28}" for n in counts))
-    cells = {n: [] for n in names}
+    print(f"{'method':<26}{'frames':>8}{'key frames':>12}{'peak MB':>10}{'seconds':>10}")
+    views = synthetic_scene(hw, min(args.unique, max(counts)), args.seed)  # rendered once for every count
     for count in counts:
         with tempfile.TemporaryDirectory() as tmp:
-            write_tum_capture(tmp, hw, count, args.seed, unique=args.unique)
+            write_tum_capture(tmp, hw, count, args.seed, unique=args.unique, views=views)
             for name in names:
                 row = measure(name, tmp, args)
-                cells[name].append(row.get("error") or
-                                   f"{row['peak_mb']:.0f} MB ({row['key_frames']} kf, {row['seconds']:.0f} s)")
-    for name, row in cells.items():
-        print(f"{name:<26}" + "".join(f"{c:>28}" for c in row))
+                if "error" in row:
+                    print(f"{name:<26}{count:>8}  {row['error']}", flush=True)
+                else:
+                    print(f"{name:<26}{count:>8}{row['key_frames']:>12}{row['peak_mb']:>10.0f}{row['seconds']:>10.1f}",
+                          flush=True)
     return 0
