@@ -98,12 +98,16 @@ def saved_stage1_tsdf_config(saved: dict, where: str) -> Stage1TSDFConfig:
         raise ConfigError(f"{where}: {e}") from None
 
 
+STAGE1_MAPS = ("masked_depth", "depth", "mask_prob")
+
+
 @torch.no_grad()
 def predict_stage1(net: Stage1Net, scene: Scene, cfg: Stage1Config, device: str, progress: bool = False,
-                   desc: str = "stage 1") -> list[dict]:
+                   desc: str = "stage 1", keep: tuple[str, ...] = STAGE1_MAPS) -> list[dict]:
     """Stage 1 on every frame of `scene`, one reference at a time. Returns per frame a dict:
-    frame_id, masked_depth and depth (h x w float32 m), mask_prob (h x w), K (3 x 3 at
-    h x w), cam_to_world (4 x 4)."""
+    frame_id, K (3 x 3 at h x w), cam_to_world (4 x 4) and the maps of `keep` (masked_depth
+    and depth: h x w float32 m, mask_prob: h x w); a caller that needs fewer keeps fewer, so
+    that a long capture holds only what it uses."""
     n_frames = len(scene)
     offsets = tuple(cfg.neighbours)
     if n_frames < 1 + len(offsets):
@@ -136,9 +140,7 @@ def predict_stage1(net: Stage1Net, scene: Scene, cfg: Stage1Config, device: str,
         )
         out.append({
             "frame_id": scene.frame_ids[n],
-            "masked_depth": res["masked_depth"][0].float().cpu().numpy(),
-            "depth": res["depth"][0].float().cpu().numpy(),
-            "mask_prob": res["mask_prob"][0].float().cpu().numpy(),
+            **{k: res[k][0].float().cpu().numpy() for k in keep},
             "K": res["K_feat"][0].double().cpu().numpy(),
             "cam_to_world": scene.poses[n],
         })
@@ -215,7 +217,9 @@ class Stage1TSDF(LearnedMethod):
     def reconstruct(self, scene: Scene, progress: bool = False) -> Reconstruction:
         cfg: Stage1TSDFConfig = self.config
         with autocast(self.device, self.precision):
-            preds = predict_stage1(self.net, scene, cfg.stage1, self.device, progress, desc=f"{self.name} {scene.name}")
+            # only the masked depth is fused and scored: half the per-frame memory of a long capture
+            preds = predict_stage1(self.net, scene, cfg.stage1, self.device, progress, desc=f"{self.name} {scene.name}",
+                                   keep=("masked_depth",))
         frames = [(d, p["K"], p["cam_to_world"]) for d, p in zip(confirmed_depths(preds, cfg.check), preds)]
         masked = np.mean([float((p["masked_depth"] > 0).mean()) for p in preds])
         fused = np.mean([float((d[0] > 0).mean()) for d in frames])

@@ -12,5 +12,5 @@ stages:
     base: volumefusion/cpu.yaml
     config:
       image: {feature_backbone: efficientnet_lite0}
-      train: {init: methods/checkpoints/atlas_cpu.pt, epochs: 4, lr: 1.0e-3, lr_schedule: cosine, lr_min: 1.0e-5,
+      train: {init: methods/checkpoints/atlas_cpu.pt, epochs: 3, lr: 1.0e-3, lr_schedule: cosine, lr_min: 1.0e-5,
               warmup_steps: 50, ema_decay: 0.999, augment: true, encoder_lr_scale: 0.1, checkpoint_minutes: 5.0}
