@@ -13,10 +13,19 @@ import torch
 from PIL import Image
 
 
-def scale_intrinsics(K: np.ndarray, src_hw: tuple[int, int], dst_hw: tuple[int, int]) -> np.ndarray:
-    """K (3x3) of an image of size src_hw rescaled to dst_hw (pixel-centre aware)."""
+def scale_intrinsics(K, src_hw: tuple[int, int], dst_hw: tuple[int, int]):
+    """K of an image of size src_hw rescaled to dst_hw, pixel-centre aware:
+    u_dst + 0.5 = s (u_src + 0.5). K: a numpy 3 x 3 (returns float64 numpy) or a torch
+    ... x 3 x 3 tensor (returns a tensor of its dtype and device)."""
     sy = dst_hw[0] / src_hw[0]
     sx = dst_hw[1] / src_hw[1]
+    if isinstance(K, torch.Tensor):
+        K2 = K.clone()
+        K2[..., 0, 0] = K[..., 0, 0] * sx
+        K2[..., 1, 1] = K[..., 1, 1] * sy
+        K2[..., 0, 2] = (K[..., 0, 2] + 0.5) * sx - 0.5
+        K2[..., 1, 2] = (K[..., 1, 2] + 0.5) * sy - 0.5
+        return K2
     K2 = np.array(K, dtype=np.float64, copy=True)
     K2[0, 0] *= sx
     K2[1, 1] *= sy
@@ -108,9 +117,21 @@ def backproject_depth(depth_m: np.ndarray, K: np.ndarray, cam_to_world: np.ndarr
     return pts
 
 
-def project_points(points_world: np.ndarray, K: np.ndarray, world_to_cam: np.ndarray):
-    """Project (N, 3) world points. Returns (uv (N, 2), z (N,)) with z the camera depth."""
-    pc = points_world @ world_to_cam[:3, :3].T + world_to_cam[:3, 3]
+def project_points(points, K, world_to_cam=None, eps: float = 1e-6):
+    """Pixel coordinates and camera depth of points: returns (uv ... x 2, z ...).
+
+    numpy: points N x 3 (world points with world_to_cam 4 x 4, else camera-frame), K 3 x 3;
+    a point at z <= 0 gets inf/nan uv. torch: points B x N x 3 camera-frame (world_to_cam,
+    B x 4 x 4, first applied when given), K B x 3 x 3; z is clamped at eps in the division,
+    so uv stays finite. Either way callers keep only z > 0."""
+    if isinstance(points, torch.Tensor):
+        pc = transform_points(world_to_cam, points) if world_to_cam is not None else points
+        z = pc[..., 2]
+        zs = z.clamp(min=eps)
+        u = K[:, None, 0, 0] * pc[..., 0] / zs + K[:, None, 0, 2]
+        v = K[:, None, 1, 1] * pc[..., 1] / zs + K[:, None, 1, 2]
+        return torch.stack([u, v], dim=-1), z
+    pc = points if world_to_cam is None else points @ world_to_cam[:3, :3].T + world_to_cam[:3, 3]
     z = pc[:, 2]
     with np.errstate(divide="ignore", invalid="ignore"):
         u, v = camera_to_pixels(pc[:, 0], pc[:, 1], z, K)
@@ -134,11 +155,11 @@ def reproject_depth(depth_m: np.ndarray, K_src: np.ndarray, K_dst: np.ndarray, d
     return out.reshape(h, w)
 
 
-# ---------------------------------------------------------------- batched torch versions
+# ---------------------------------------------------------------- batched torch only
 
 
-def backproject_torch(depth: torch.Tensor, K: torch.Tensor) -> torch.Tensor:
-    """Camera-frame points of every pixel.
+def backproject_pixels(depth: torch.Tensor, K: torch.Tensor) -> torch.Tensor:
+    """Camera-frame points of every pixel (backproject_depth keeps only the valid ones, numpy).
 
     depth: B x H x W (metres); K: B x 3 x 3. Returns B x H x W x 3.
     """
@@ -155,38 +176,15 @@ def backproject_torch(depth: torch.Tensor, K: torch.Tensor) -> torch.Tensor:
     return torch.stack([x, y, depth], dim=-1)
 
 
-def scale_K_torch(K: torch.Tensor, src_hw: tuple[int, int], dst_hw: tuple[int, int]) -> torch.Tensor:
-    """B x 3 x 3 intrinsics of images of size src_hw rescaled to dst_hw, pixel-centre aware
-    (as scale_intrinsics): u_dst + 0.5 = s (u_src + 0.5)."""
-    sy = dst_hw[0] / src_hw[0]
-    sx = dst_hw[1] / src_hw[1]
-    K2 = K.clone()
-    K2[..., 0, 0] = K[..., 0, 0] * sx
-    K2[..., 1, 1] = K[..., 1, 1] * sy
-    K2[..., 0, 2] = (K[..., 0, 2] + 0.5) * sx - 0.5
-    K2[..., 1, 2] = (K[..., 1, 2] + 0.5) * sy - 0.5
-    return K2
-
-
-def transform_points_torch(T: torch.Tensor, points: torch.Tensor) -> torch.Tensor:
-    """Apply B x 4 x 4 transforms to B x ... x 3 points."""
+def transform_points(T, points):
+    """Rigid transforms applied to points: numpy T 4 x 4 and points ... x 3, or torch T
+    B x 4 x 4 and points B x ... x 3. Same shape out."""
+    if not isinstance(points, torch.Tensor):
+        return points @ T[:3, :3].T + T[:3, 3]
     b = T.shape[0]
     flat = points.reshape(b, -1, 3)
     out = flat @ T[:, :3, :3].transpose(1, 2) + T[:, None, :3, 3]
     return out.reshape(points.shape)
-
-
-def project_torch(points_cam: torch.Tensor, K: torch.Tensor, eps: float = 1e-6):
-    """Project B x N x 3 camera-frame points with B x 3 x 3 K.
-
-    Returns (uv: B x N x 2, z: B x N). Points at z <= eps get uv = -inf-free large values;
-    callers must test z > 0.
-    """
-    z = points_cam[..., 2]
-    zs = z.clamp(min=eps)
-    u = K[:, None, 0, 0] * points_cam[..., 0] / zs + K[:, None, 0, 2]
-    v = K[:, None, 1, 1] * points_cam[..., 1] / zs + K[:, None, 1, 2]
-    return torch.stack([u, v], dim=-1), z
 
 
 def normalize_pixels(uv: torch.Tensor, h: int, w: int) -> torch.Tensor:

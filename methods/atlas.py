@@ -16,7 +16,7 @@ from pathlib import Path
 import torch
 import torch.nn as nn
 
-from geometry.camera import scale_K_torch
+from geometry.camera import scale_intrinsics
 from geometry.types import Scene
 from methods.base import Reconstruction
 from methods.config import ConfigError, from_dict
@@ -89,7 +89,7 @@ class AtlasNet(nn.Module):
     def image_features(self, images, K):
         """(features V x C x h x w, K_feat V x 3 x 3)."""
         f = self.features(images)
-        return f, scale_K_torch(K.to(geometry_dtype(f.dtype)), tuple(images.shape[-2:]), tuple(f.shape[-2:]))
+        return f, scale_intrinsics(K.to(geometry_dtype(f.dtype)), tuple(images.shape[-2:]), tuple(f.shape[-2:]))
 
     def volume(self, features, K_feat, cam_to_world, grid: VoxelGrid, views=None):
         """Mean back-projected features (C x X x Y x Z) and the view count."""

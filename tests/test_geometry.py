@@ -5,14 +5,14 @@ import trimesh
 
 from geometry.camera import (
     backproject_depth,
-    backproject_torch,
+    backproject_pixels,
     invert_pose,
+    look_at,
     project_points,
-    project_torch,
     reproject_depth,
     resize_image,
     scale_intrinsics,
-    transform_points_torch,
+    transform_points,
 )
 from geometry.render import MeshRenderer, distance_to_mesh, render_depth
 from geometry.fusion import FusionConfig, fuse_tsdf, fuse_tsdfs, fuse_to_mesh, fusion_bounds
@@ -45,13 +45,13 @@ def test_backproject_then_project_returns_the_pixels(rng):
 def test_torch_projection_matches_numpy(rng):
     depth = rng.uniform(0.5, 5, (2, 12, 16)).astype(np.float32)
     Kt = torch.tensor(np.stack([K, K]), dtype=torch.float64)
-    pts = backproject_torch(torch.tensor(depth, dtype=torch.float64), Kt)
+    pts = backproject_pixels(torch.tensor(depth, dtype=torch.float64), Kt)
     np.testing.assert_allclose(pts[0].reshape(-1, 3).numpy(), backproject_depth(depth[0], K), atol=1e-9)
     T = torch.tensor(np.stack([random_pose(rng), random_pose(rng)]))
-    world = transform_points_torch(T, pts)
-    back = transform_points_torch(torch.linalg.inv(T), world)
+    world = transform_points(T, pts)
+    back = transform_points(torch.linalg.inv(T), world)
     np.testing.assert_allclose(back.numpy(), pts.numpy(), atol=1e-9)
-    uv, z = project_torch(pts.reshape(2, -1, 3), Kt)
+    uv, z = project_points(pts.reshape(2, -1, 3), Kt)
     np.testing.assert_allclose(z.numpy().ravel(), depth.ravel(), rtol=1e-6)
     np.testing.assert_allclose(uv[0, 17].numpy(), [17 % 16, 17 // 16], atol=1e-6)
 
@@ -273,3 +273,19 @@ def test_tsdf_integration_of_the_frustum_blocks_equals_integrating_every_block(d
         assert b.observed.any() and b.observed.mean() < 1
         assert np.array_equal(a.tsdf, b.tsdf) and np.array_equal(a.weight, b.weight)
         assert culled.blocks_integrated < every.blocks_integrated
+
+
+def test_one_name_per_camera_operation_gives_numpy_and_torch_the_same_numbers():
+    T = look_at([0.3, -1.0, 1.2], [0.0, 2.0, 1.0])
+    pts = np.array([[0.1, 2.0, 1.0], [-0.4, 3.0, 1.3], [0.5, 1.5, 0.8]])
+    Ks = scale_intrinsics(K, (120, 160), (60, 80))
+    Kt = scale_intrinsics(torch.tensor(K)[None], (120, 160), (60, 80))
+    assert isinstance(Ks, np.ndarray) and isinstance(Kt, torch.Tensor) and Kt.shape == (1, 3, 3)
+    np.testing.assert_allclose(Kt[0].numpy(), Ks)
+    w2c = invert_pose(T)
+    uv_np, z_np = project_points(pts, Ks, w2c)
+    uv_t, z_t = project_points(torch.tensor(pts)[None], Kt, torch.tensor(w2c)[None])
+    np.testing.assert_allclose(uv_t[0].numpy(), uv_np, rtol=1e-12)
+    np.testing.assert_allclose(z_t[0].numpy(), z_np, rtol=1e-12)
+    np.testing.assert_allclose(transform_points(torch.tensor(w2c)[None], torch.tensor(pts)[None])[0].numpy(),
+                               transform_points(w2c, pts), rtol=1e-12)

@@ -4,7 +4,7 @@ import pytest
 import torch
 
 from methods.volumefusion.config import Stage1Config
-from geometry.camera import scale_K_torch
+from geometry.camera import scale_intrinsics
 from methods.volumefusion.cost_volume import build_cost_volume
 from methods.volumefusion.losses import depth_loss, gt_overlap_mask, mask_loss, stage1_loss
 from methods.volumefusion.stage1 import Stage1Net, neighbour_indices, overlap_mask, soft_argmax_depth
@@ -78,7 +78,7 @@ def test_warping_aligns_a_fronto_parallel_textured_plane_at_its_plane():
 
 def test_K_scaling_keeps_pixel_centres():
     K = _K(100.0, 128, 96)[None]
-    Kf = scale_K_torch(K, (96, 128), (24, 32))
+    Kf = scale_intrinsics(K, (96, 128), (24, 32))
     assert float(Kf[0, 0, 0]) == pytest.approx(25.0)
     assert float(Kf[0, 0, 2]) == pytest.approx(15.5)  # centre of a 32-wide image
     assert float(Kf[0, 1, 2]) == pytest.approx(11.5)
@@ -180,4 +180,4 @@ def test_under_bf16_autocast_cameras_and_sample_grids_stay_fp32():
     with torch.no_grad(), torch.autocast("cpu", dtype=torch.bfloat16):
         res = net(torch.rand(1, 3, 48, 64), torch.rand(1, 2, 3, 48, 64), Kb, torch.eye(4).expand(1, 2, 4, 4))
     assert res["K_feat"].dtype == torch.float32
-    torch.testing.assert_close(res["K_feat"], scale_K_torch(Kb, (48, 64), (12, 16)))
+    torch.testing.assert_close(res["K_feat"], scale_intrinsics(Kb, (48, 64), (12, 16)))

@@ -15,7 +15,7 @@ from __future__ import annotations
 import torch
 import torch.nn.functional as F
 
-from geometry.camera import backproject_torch, project_torch, transform_points_torch
+from geometry.camera import backproject_pixels, project_points, transform_points
 
 
 def gt_overlap_mask(gt_depth: torch.Tensor, K: torch.Tensor, ref_to_src: torch.Tensor) -> tuple[torch.Tensor, torch.Tensor]:
@@ -28,12 +28,12 @@ def gt_overlap_mask(gt_depth: torch.Tensor, K: torch.Tensor, ref_to_src: torch.T
     """
     b, h, w = gt_depth.shape
     s = ref_to_src.shape[1]
-    pts = backproject_torch(gt_depth.double(), K.double())  # B x h x w x 3
+    pts = backproject_pixels(gt_depth.double(), K.double())  # B x h x w x 3
     known = gt_depth > 0
     inside_all = known.clone()
     for i in range(s):
-        p = transform_points_torch(ref_to_src[:, i].double(), pts).reshape(b, -1, 3)
-        uv, z = project_torch(p, K.double())
+        p = transform_points(ref_to_src[:, i].double(), pts).reshape(b, -1, 3)
+        uv, z = project_points(p, K.double())
         inside = (z > 0) & (uv[..., 0] >= -0.5) & (uv[..., 0] < w - 0.5) & (uv[..., 1] >= -0.5) & (uv[..., 1] < h - 0.5)
         inside_all &= inside.reshape(b, h, w)
     return inside_all.to(gt_depth.dtype), known

@@ -13,7 +13,7 @@ import numpy as np
 import torch
 import torch.nn as nn
 
-from geometry.camera import scale_K_torch
+from geometry.camera import scale_intrinsics
 from geometry.depth_planes import plane_depths
 from geometry.frame_selection import pose_neighbours
 from methods.volumefusion.config import Stage1Config
@@ -115,7 +115,7 @@ class Stage1Net(nn.Module):
         h, w = ref_feat.shape[-2:]
         # geometry in fp32 (or the caller's fp64) whatever autocast does to the features:
         # in bf16 a pixel coordinate near 64 is off by up to 0.25 px, the parallax sought
-        K_feat = scale_K_torch(K.to(geometry_dtype(ref_feat.dtype)), (H, W), (h, w))
+        K_feat = scale_intrinsics(K.to(geometry_dtype(ref_feat.dtype)), (H, W), (h, w))
         volume = build_cost_volume(ref_feat, src_feat, K_feat, ref_to_src, self.depths)
         heads = self.aggregate(volume)
         depth, prob = soft_argmax_depth(heads["cost"][:, 0].float(), self.depths)

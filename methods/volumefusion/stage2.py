@@ -20,7 +20,7 @@ from typing import Sequence
 import torch
 import torch.nn as nn
 
-from geometry.camera import scale_K_torch
+from geometry.camera import scale_intrinsics
 from methods.volumefusion.config import Stage2Config
 from methods.volumefusion.depth_embedding import depth_hits
 from methods.volumefusion.posed_conv import PosedConv
@@ -71,7 +71,7 @@ class Stage2Net(nn.Module):
                 d = depths[n]
                 Kd = K_feat[n]
                 if tuple(d.shape) != tuple(features.shape[-2:]):
-                    Kd = scale_K_torch(K_feat[n], tuple(features.shape[-2:]), tuple(d.shape))
+                    Kd = scale_intrinsics(K_feat[n], tuple(features.shape[-2:]), tuple(d.shape))
                 hits = hits + depth_hits(d, Kd, cam_to_world[n], grid, cfg.depth_splat).to(dt)
         if acc is None:
             acc = torch.zeros((self.posed_conv.out_channels,) + tuple(grid.shape), device=dev, dtype=dt)
