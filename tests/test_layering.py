@@ -35,3 +35,18 @@ def test_a_package_imports_only_the_packages_below_it(package):
     wrong = {str(f.relative_to(REPO)): sorted(_imported_packages(f) - ALLOWED[package])
              for f in sorted((REPO / package).rglob("*.py"))}
     assert {f: w for f, w in wrong.items() if w} == {}
+
+
+MAX_FUNCTION_LINES = 80  # a function longer than a screen does more than one thing (issue 30)
+
+
+def test_no_function_of_ours_is_longer_than_a_screen():
+    long = []
+    for package in ALLOWED:
+        for path in sorted((REPO / package).rglob("*.py")):
+            for node in ast.walk(ast.parse(path.read_text(), str(path))):
+                if isinstance(node, (ast.FunctionDef, ast.AsyncFunctionDef)):
+                    lines = node.end_lineno - node.lineno + 1
+                    if lines > MAX_FUNCTION_LINES:
+                        long.append(f"{path.relative_to(REPO)}:{node.lineno} {node.name} ({lines} lines)")
+    assert not long, long
