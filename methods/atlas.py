@@ -27,6 +27,7 @@ from methods.volumetric.chunks import scene_chunks
 from methods.volumetric.config import FeatureConfig, TrainConfig, TSDFVolumeConfig, translate_train
 from methods.volumetric.features import make_feature_extractor
 from methods.volumetric.grid import VoxelGrid, backproject_features
+from methods.volumetric.surface import keep_supported_surface
 from methods.volumetric.tsdf_head import TSDFHead, infer_tsdf
 from methods.volumetric.views import load_views
 
@@ -167,4 +168,5 @@ class Atlas(LearnedMethod):
         grid = frustum_grid(views.cam_to_world.cpu().numpy(), views.K_np, views.hw, cfg.volume)
         with autocast(self.device, self.precision):
             out = net.infer(feats, K_feat, views.cam_to_world.to(feats.dtype), grid, scene_chunks(grid.shape, cfg.volume), progress)
+        out = keep_supported_surface(out, cfg.volume.min_views)
         return finish(grid, out, info={"frames": len(views.frame_ids)})

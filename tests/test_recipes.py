@@ -30,7 +30,9 @@ INFERENCE_ONLY = ("stage1.neighbour_selection", "stage1.neighbour_rule.")
 # what their training did: a saved config without the field was trained so
 # (a scratch 2D encoder; with no pretrained encoder its lr scale applies to nothing)
 ADDED_SINCE = {"train.triplet_neighbours": "index", "stage1.feature_backbone": "scratch",
-               "image.feature_backbone": "scratch", "train.encoder_lr_scale": 0.1}
+               "image.feature_backbone": "scratch", "train.encoder_lr_scale": 0.1,
+               # the test-time surface rules (methods.volumetric.surface): no training reads them
+               "stage2.min_views": 2, "stage2.surface_evidence_voxels": 2, "volume.min_views": 2}
 
 
 def leaves(d, prefix=""):

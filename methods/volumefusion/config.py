@@ -56,6 +56,9 @@ class Stage2Config(TSDFVolumeConfig):
     use_depth: bool = paper(True, "depth embedding channel, Sec. 3.2 (ablation: without depth)")
     use_mask: bool = paper(True, "embed masked depth Z^, Sec. 3.2 (ablation: without overlap mask embeds Z~)")
     depth_splat: str = paper("hard", "hard count, +1 per voxel hit, Sec. 3.2 | trilinear (ours, an option)")
+    surface_evidence_voxels: int = ours(
+        2, "test time: a surface only within this many voxels of a voxel stage 1's embedded depth hits "
+        "(methods.volumetric.surface); -1 = anywhere the views observe")
     view_mean: str = ours("observed", "mean over views: observed (views whose frustum holds the voxel, as Atlas) | "
                           "all (N, Sec. 3.2 literally)")
 

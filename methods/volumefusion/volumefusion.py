@@ -26,10 +26,12 @@ from methods.checkpoint import CheckpointError
 from methods.learned import LearnedMethod, default_checkpoint, finish, reconstruct_upright
 from methods.precision import autocast
 from methods.volumefusion.config import Stage2Config, VolumeFusionConfig, saved_config
+from methods.volumefusion.depth_embedding import depth_hits
 from methods.volumefusion.stage1 import ARCH_FIELDS as STAGE1_FIELDS
 from methods.volumefusion.stage2 import ARCH_FIELDS as STAGE2_FIELDS
 from methods.volumetric.bounds import scene_grid
 from methods.volumetric.chunks import scene_chunks
+from methods.volumetric.surface import evidence_near, keep_supported_surface
 from methods.volumetric.views import Views, load_views
 
 DEFAULT_CONFIG = "volumefusion/cpu.yaml"  # a shipped config (methods/configs/)
@@ -169,9 +171,19 @@ class VolumeFusion(LearnedMethod):
         grid = scene_grid(T, [(d, k, t) for d, k, t in zip(masked.cpu().numpy(), kf, T)],
                           cfg.stage2.voxel_size, cfg.stage2.bounds_margin, cfg.stage2.depth_max, cfg.stage2.test_volume)
         out = net.stage2.infer(feats, K_feat, views.cam_to_world.to(feats.dtype), depths, grid, scene_chunks(grid.shape, cfg.stage2), progress)
+        out = keep_supported_surface(out, cfg.stage2.min_views, self._depth_evidence(depths, K_feat, views, grid))
         # stage 1's own depth Z~ at the feature resolution: the paper's "before fusion"
         before = {fid: DepthPrediction(d, k) for fid, d, k in zip(views.frame_ids, torch.cat(stage1_depth).float().cpu().numpy(), kf)}
         return finish(grid, out, info={"frames": V, "stage1_masked_fraction": float((masked > 0).float().mean())}, depths=before)
+
+    def _depth_evidence(self, depths, K_feat, views: Views, grid):
+        """Where stage 1 saw surfaces: voxels near the embedded depth's hits (None: no such rule,
+        also for the no-depth ablation, whose stage 2 never sees the depth)."""
+        s2 = self.config.stage2
+        if not s2.use_depth or s2.surface_evidence_voxels < 0:
+            return None
+        hits = sum(depth_hits(depths[n], K_feat[n], views.cam_to_world[n], grid, "hard") for n in range(len(depths)))
+        return evidence_near(hits, s2.surface_evidence_voxels)
 
     @staticmethod
     def _diagnostic_depths(scene: Scene, views: Views, K_feat: torch.Tensor, depths: torch.Tensor, embed: str):

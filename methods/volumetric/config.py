@@ -67,6 +67,8 @@ class TSDFHeadConfig:
     hourglass_stacks: int = ours(3, "stacked hourglass TSDF head (Sec. 3.4), no count given")
     norm: str = ours("group", "as FeatureConfig.norm")
     gamma_tsdf: float = paper(2.0, "gamma, weight of L_TSDF, Sec. 3.4")
+    min_views: int = ours(2, "test time: a voxel fewer views observe is reported unobserved, no surface there "
+                          "(methods.volumetric.surface; 1 = every observed voxel)")
     tsdf_loss_voxels: str = ours(
         "atlas", "voxels L_TSDF averages over (the paper is silent): all (every voxel of the crop) | atlas "
         "(observed voxels and columns never observed along the vertical z axis, one mean, as Atlas's TSDFHead) | "
