@@ -97,8 +97,9 @@ def pose_neighbours(poses: np.ndarray, index: int, count: int, rule: NeighbourRu
     view angle and frustum overlap pass the rule, those whose baseline is nearest to
     rule.target_baseline_m (in log ratio, so 0.05 and 0.2 m are equally far from 0.1 m),
     each at least min_separation_m from those already chosen (two frames of a pause are
-    one view). Where too few pass, the rest are filled with the remaining frames in the
-    same order of preference, so a short or odd sequence still gets `count` neighbours.
+    one view). Where too few pass, the rest are filled with the frames nearest in the
+    sequence that see any of the reference's view, so a short, sparse or odd sequence still
+    gets `count` neighbours.
     K: 3 x 3 at hw = (H, W), the size the network sees. Returns indices, best first."""
     poses = np.asarray(poses, dtype=np.float64).reshape(-1, 4, 4)
     n = len(poses)
@@ -120,7 +121,11 @@ def pose_neighbours(poses: np.ndarray, index: int, count: int, rule: NeighbourRu
             chosen.append(j)
             if len(chosen) == count:
                 return chosen
-    for j in order:  # too few passed: the best of the rest, in the same order
+    # too few passed (a wide key-frame spacing, a fast turn): the frames beside the reference
+    # fill in, those that see any of its view first; by baseline alone a frame from far back in
+    # the sequence, near in space but looking elsewhere, would win (overlap 0: no stereo at all)
+    rest = sorted((j for j in order if j not in chosen), key=lambda j: (overlap[j] == 0, abs(j - index), score[j]))
+    for j in rest:
         if j not in chosen:
             chosen.append(j)
             if len(chosen) == count:

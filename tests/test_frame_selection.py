@@ -213,3 +213,14 @@ def test_stage2_crops_give_each_reference_its_pose_neighbours_and_fuse_the_gt_fr
     keys_only = fuse_gt_tsdf(upright.subset(range(len(upright))), gt_cfg)[cfg.stage2.voxel_size]
     np.testing.assert_array_equal(gt.weight, every.weight)
     assert gt.weight.sum() > 2 * keys_only.weight.sum()  # 30 frames fused, not the 11 key frames
+
+
+def test_at_a_wide_spacing_the_frames_beside_the_reference_fill_in_not_one_from_far_back():
+    # key frames 0.7 m apart along x (past max_baseline_m: none passes the rule); frame 9 comes
+    # back to 0.1 m of frame 5 but looks the other way: the nearest baseline, no overlap at all
+    poses = np.tile(np.eye(4), (10, 1, 1))
+    poses[:, 0, 3] = 0.7 * np.arange(10)
+    poses[9, 0, 3] = 3.6
+    poses[9, :3, :3] = np.diag([-1.0, 1.0, -1.0])  # turned 180 degrees about y
+    assert frustum_overlap(K, HW, poses[5], poses[9:])[0] == 0.0
+    assert sorted(pose_neighbours(poses, 5, 2, NeighbourRule(), K, HW)) == [4, 6]
