@@ -21,7 +21,7 @@ ENCODER_NAME = "efficientnet-lite0"
 # Lite0's blocks grouped by the stride of their output (stem: stride 2, 32 channels)
 _STAGES = {4: (1, 3), 8: (3, 5), 16: (5, 11), 32: (11, 16)}  # stride -> block index range [a, b)
 _STAGE_CHANNELS = {2: 16, 4: 24, 8: 40, 16: 112, 32: 320}
-_INPUT_MULTIPLE = 32  # the encoder's total stride: inputs are padded up to a multiple of it
+_INPUT_MULTIPLE = 32  # the whole classifier's stride: its inputs are padded up to a multiple of it
 
 
 def load_efficientnet_lite0(pretrained: bool = True) -> nn.Module:
@@ -73,7 +73,7 @@ class PretrainedFeatureExtractor(nn.Module):
         if stride not in _STAGES or top_stride not in _STAGES or stride > top_stride:
             raise ValueError(f"efficientnet_lite0 features come at strides {sorted(_STAGES)}; "
                              f"feature_stride {stride} (top {top_stride}) is not one of them")
-        self.stride = stride
+        self.stride, self.top_stride = stride, top_stride
         full = load_efficientnet_lite0(pretrained)
         self.stem = nn.Sequential(full._conv_stem, full._bn0, nn.ReLU6())
         self.block0 = full._blocks[0]  # stride 2
@@ -106,7 +106,7 @@ class PretrainedFeatureExtractor(nn.Module):
         h, w = image.shape[-2:]
         if h % self.stride or w % self.stride:
             raise ValueError(f"image size {h} x {w} is not a multiple of the feature stride {self.stride}")
-        x = self.block0(self.stem(normalise(pad_to_multiple(image))))
+        x = self.block0(self.stem(normalise(pad_to_multiple(image, self.top_stride))))  # no stage past top_stride
         maps = {}
         for s, stage in zip(sorted(_STAGES), self.stages):
             x = stage(x)
