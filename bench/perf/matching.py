@@ -117,25 +117,18 @@ def _neighbours(poses, n: int, min_baseline: float) -> list[int]:
 
 def wta_depth(ref_feat, src_feats, K_feat, ref_to_srcs, depths):
     """Winner-take-all depth (h x w) over `depths` by the mean cosine similarity with each
-    source's features (C x h x w each) sampled where the plane's point projects."""
+    source's features (C x h x w each) warped onto the reference's planes (zero outside a
+    source's image or behind it)."""
     import torch
     import torch.nn.functional as F
 
-    from geometry.camera import normalize_pixels
+    from geometry.depth_planes import warp_to_planes
 
-    c, h, w = ref_feat.shape
-    v, u = torch.meshgrid(torch.arange(h, dtype=torch.float32), torch.arange(w, dtype=torch.float32), indexing="ij")
-    rays = torch.stack([(u - K_feat[0, 2]) / K_feat[0, 0], (v - K_feat[1, 2]) / K_feat[1, 1], torch.ones_like(u)], -1)
-    ref = F.normalize(ref_feat, dim=0)
-    score = torch.zeros(len(depths), h, w)
+    ref = F.normalize(ref_feat, dim=0)[:, None]  # C x 1 x h x w
+    score = torch.zeros(len(depths), *ref_feat.shape[-2:])
     for src, T in zip(src_feats, ref_to_srcs):
-        src = F.normalize(src, dim=0)[None]
-        for k, d in enumerate(depths):
-            p = rays * d @ T[:3, :3].T + T[:3, 3]
-            z = p[..., 2].clamp(min=1e-6)
-            uv = torch.stack([K_feat[0, 0] * p[..., 0] / z + K_feat[0, 2], K_feat[1, 1] * p[..., 1] / z + K_feat[1, 2]], -1)
-            sampled = F.grid_sample(src, normalize_pixels(uv, h, w)[None], align_corners=False)[0]
-            score[k] += torch.where(p[..., 2] > 0, (sampled * ref).sum(0), torch.zeros(()))
+        warped = warp_to_planes(F.normalize(src, dim=0)[None], K_feat, K_feat, T[None], depths)[0]  # C x D x h x w
+        score += (warped * ref).sum(0)
     return depths[score.argmax(0)]
 
 
