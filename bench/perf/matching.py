@@ -65,26 +65,23 @@ def _extractors(names: list[str], checkpoints: list[str], stride: int) -> dict:
 
 
 def _lite0(pretrained: bool, fpn_8: bool):
+    """EfficientNet-Lite0's own stride-4 map (and the stride-8 one upsampled): no FPN, whose
+    weights would be untrained."""
     import torch
     import torch.nn.functional as F
 
-    from methods.volumetric.pretrained import load_efficientnet_lite0, normalise, pad_to_multiple
+    from methods.volumetric.pretrained import PretrainedFeatureExtractor
 
     torch.manual_seed(0)
-    net = load_efficientnet_lite0(pretrained).eval()
+    net = PretrainedFeatureExtractor(channels=8, stride=4, top_stride=8 if fpn_8 else 4, pretrained=pretrained).eval()
 
     def encode(x):
         h, w = x.shape[-2:]
-        y = net._blocks[0](net._swish(net._bn0(net._conv_stem(normalise(pad_to_multiple(x))))))
-        for block in net._blocks[1:3]:
-            y = block(y)
-        s4 = y
+        maps = net.encoder_maps(x)
         if not fpn_8:
-            return s4[..., : h // 4, : w // 4]
-        for block in net._blocks[3:5]:
-            y = block(y)
-        up = F.interpolate(y, size=s4.shape[-2:], mode="bilinear", align_corners=False)
-        return torch.cat([s4, up], 1)[..., : h // 4, : w // 4]
+            return maps[4][..., : h // 4, : w // 4]
+        up = F.interpolate(maps[8], size=maps[4].shape[-2:], mode="bilinear", align_corners=False)
+        return torch.cat([maps[4], up], 1)[..., : h // 4, : w // 4]
     return encode
 
 

@@ -101,16 +101,22 @@ class PretrainedFeatureExtractor(nn.Module):
         yield from self.block0.parameters()
         yield from self.stages.parameters()
 
+    def encoder_maps(self, image: torch.Tensor) -> dict[int, torch.Tensor]:
+        """{stride: the encoder's map at that stride (4 .. top_stride)} of an image in [0, 1],
+        padded to a multiple of top_stride (crop to H / stride x W / stride)."""
+        x = self.block0(self.stem(normalise(pad_to_multiple(image, self.top_stride))))
+        maps = {}
+        for s, stage in zip(sorted(_STAGES), self.stages):
+            x = stage(x)
+            maps[s] = x
+        return maps
+
     def forward(self, image: torch.Tensor) -> torch.Tensor:
         """image: B x 3 x H x W in [0, 1], H and W multiples of the stride."""
         h, w = image.shape[-2:]
         if h % self.stride or w % self.stride:
             raise ValueError(f"image size {h} x {w} is not a multiple of the feature stride {self.stride}")
-        x = self.block0(self.stem(normalise(pad_to_multiple(image, self.top_stride))))  # no stage past top_stride
-        maps = {}
-        for s, stage in zip(sorted(_STAGES), self.stages):
-            x = stage(x)
-            maps[s] = x
+        maps = self.encoder_maps(image)
         out = None
         for s, lateral in reversed(list(zip(self.strides, self.laterals))):
             y = lateral(maps[s])
