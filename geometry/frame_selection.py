@@ -125,9 +125,4 @@ def pose_neighbours(poses: np.ndarray, index: int, count: int, rule: NeighbourRu
     # fill in, those that see any of its view first; by baseline alone a frame from far back in
     # the sequence, near in space but looking elsewhere, would win (overlap 0: no stereo at all)
     rest = sorted((j for j in order if j not in chosen), key=lambda j: (overlap[j] == 0, abs(j - index), score[j]))
-    for j in rest:
-        if j not in chosen:
-            chosen.append(j)
-            if len(chosen) == count:
-                break
-    return chosen
+    return chosen + rest[: count - len(chosen)]
