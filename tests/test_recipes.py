@@ -31,6 +31,7 @@ INFERENCE_ONLY = ("stage1.neighbour_selection", "stage1.neighbour_rule.")
 # (a scratch 2D encoder; with no pretrained encoder its lr scale applies to nothing)
 ADDED_SINCE = {"train.triplet_neighbours": "index", "stage1.feature_backbone": "scratch",
                "image.feature_backbone": "scratch", "train.encoder_lr_scale": 0.1,
+               "train.photometric": "basic",  # exposure and colour balance only, as augment did then
                # the test-time surface rules (methods.volumetric.surface): no training reads them
                "stage2.min_views": 2, "stage2.surface_evidence_voxels": 2, "volume.min_views": 2}
 

@@ -129,6 +129,20 @@ def stage1_sample(ref, srcs, image_hw: tuple[int, int], stride: int) -> dict[str
 # colour balance per channel from 1 + U(-COLOUR_JITTER, COLOUR_JITTER)
 EXPOSURE_LOG_STD = 0.15
 COLOUR_JITTER = 0.08
+# train.photometric strong: what real cameras add beyond that. One camera takes a sample's
+# views, so its tone curve (gamma exp(U(-GAMMA_LOG_RANGE, +))) and its vignetting (brightness
+# 1 - k r^2 at normalised radius r, k ~ U(0, VIGNETTE_MAX)) are drawn once a sample; motion
+# and focus blur (a Gaussian of sigma U(BLUR_SIGMA) px, with probability BLUR_PROBABILITY) and
+# sensor noise (std U(0, NOISE_MAX_STD), plus shot noise growing with the signal) once an image.
+GAMMA_LOG_RANGE = 0.3
+VIGNETTE_MAX = 0.4
+BLUR_PROBABILITY = 0.3
+BLUR_SIGMA = (0.3, 1.2)
+NOISE_MAX_STD = 0.02
+
+
+def _uniform(lo: float, hi: float, shape, generator) -> torch.Tensor:
+    return lo + (hi - lo) * torch.rand(shape, generator=generator)
 
 
 def jitter_colours(imgs: torch.Tensor, generator: torch.Generator | None = None) -> torch.Tensor:
@@ -140,11 +154,51 @@ def jitter_colours(imgs: torch.Tensor, generator: torch.Generator | None = None)
     return (imgs * gain * balance).clamp(0.0, 1.0)
 
 
-def augment_sample(sample: dict[str, torch.Tensor], generator: torch.Generator) -> dict[str, torch.Tensor]:
-    """Colour jitter of all views and, with probability 1/2, the neighbours in reverse
-    order (the cost volume stacks them in order: the network must not learn which side
-    comes first)."""
-    imgs = jitter_colours(torch.cat([sample["ref_img"][None], sample["src_imgs"]]), generator)
+def vignette(imgs: torch.Tensor, strength: float) -> torch.Tensor:
+    """Brightness falling off as 1 - strength * r^2 (r = 1 at the image corners)."""
+    h, w = imgs.shape[-2:]
+    y = torch.linspace(-1.0, 1.0, h).view(h, 1)
+    x = torch.linspace(-1.0, 1.0, w).view(1, w)
+    return imgs * (1.0 - strength * (x * x + y * y) / 2.0)
+
+
+def gaussian_blur(img: torch.Tensor, sigma: float) -> torch.Tensor:
+    """3 x H x W blurred by a separable Gaussian (replicated borders)."""
+    radius = max(1, int(round(3 * sigma)))
+    t = torch.arange(-radius, radius + 1, dtype=img.dtype)
+    k = torch.exp(-0.5 * (t / sigma) ** 2)
+    k = k / k.sum()
+    c = img.shape[0]
+    x = torch.nn.functional.pad(img[None], (radius, radius, radius, radius), mode="replicate")
+    x = torch.nn.functional.conv2d(x, k.view(1, 1, 1, -1).expand(c, 1, 1, -1), groups=c)
+    x = torch.nn.functional.conv2d(x, k.view(1, 1, -1, 1).expand(c, 1, -1, 1), groups=c)
+    return x[0]
+
+
+def camera_effects(imgs: torch.Tensor, generator: torch.Generator) -> torch.Tensor:
+    """`train.photometric: strong` on V x 3 x H x W images in [0, 1] (before `jitter_colours`):
+    one tone curve and vignetting for the sample, blur and sensor noise per image."""
+    gamma = float(torch.exp(_uniform(-GAMMA_LOG_RANGE, GAMMA_LOG_RANGE, (), generator)))
+    imgs = vignette(imgs.clamp(0.0, 1.0) ** gamma, float(_uniform(0.0, VIGNETTE_MAX, (), generator)))
+    out = []
+    for img in imgs:
+        if float(torch.rand((), generator=generator)) < BLUR_PROBABILITY:
+            img = gaussian_blur(img, float(_uniform(*BLUR_SIGMA, (), generator)))
+        std = float(_uniform(0.0, NOISE_MAX_STD, (), generator))
+        noise_std = torch.sqrt(std**2 + std * img.clamp(min=0.0))  # read noise + shot noise
+        out.append(img + noise_std * torch.randn(img.shape, generator=generator))
+    return torch.stack(out).clamp(0.0, 1.0)
+
+
+def augment_sample(sample: dict[str, torch.Tensor], generator: torch.Generator,
+                   photometric: str = "basic") -> dict[str, torch.Tensor]:
+    """Colour jitter of all views (with `photometric` strong, after `camera_effects`) and,
+    with probability 1/2, the neighbours in reverse order (the cost volume stacks them in
+    order: the network must not learn which side comes first)."""
+    imgs = torch.cat([sample["ref_img"][None], sample["src_imgs"]])
+    if photometric == "strong":
+        imgs = camera_effects(imgs, generator)
+    imgs = jitter_colours(imgs, generator)
     sample = dict(sample, ref_img=imgs[0], src_imgs=imgs[1:])
     if torch.rand((), generator=generator) < 0.5:
         sample["src_imgs"] = sample["src_imgs"].flip(0)
@@ -158,8 +212,10 @@ class TripletDataset(Dataset):
     item, drawn from (seed, epoch, item), so a resumed run draws what a straight one does
     (the training loop calls `set_epoch`)."""
 
-    def __init__(self, scenes: list[Scene], cfg, augment: bool = False, seed: int = 0, neighbours: str = "index"):
+    def __init__(self, scenes: list[Scene], cfg, augment: bool = False, seed: int = 0, neighbours: str = "index",
+                 photometric: str = "basic"):
         self.scenes = scenes
+        self.photometric = photometric
         self.scene_sources = [s.meta.get(SOURCE_KEY) for s in scenes]
         self.cfg = cfg
         self.augment = augment
@@ -196,6 +252,6 @@ class TripletDataset(Dataset):
         )
         if self.augment:
             g = torch.Generator().manual_seed((self.seed * 1_000_003 + self.epoch) * 10_000_019 + i)
-            sample = augment_sample(sample, g)
+            sample = augment_sample(sample, g, self.photometric)
         sample["index"] = torch.tensor([si, n])
         return sample

@@ -27,7 +27,7 @@ class Stage1Task:
         hw = (cfg.stage1.image_height, cfg.stage1.image_width)
         how = cfg.train.triplet_neighbours
         train = TripletDataset(training_scenes(data, "train", hw), cfg.stage1, augment=cfg.train.augment,
-                               seed=cfg.train.seed, neighbours=how)
+                               seed=cfg.train.seed, neighbours=how, photometric=cfg.train.photometric)
         val = TripletDataset(training_scenes(data, "val", hw), cfg.stage1, neighbours=how)
         if len(train) == 0:
             raise ValueError(f"{data.dataset} split {data.split_train}: no reference frame with both neighbours")

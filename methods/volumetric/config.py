@@ -86,6 +86,7 @@ class TSDFVolumeConfig(VolumeConfig, TSDFHeadConfig):
 
 
 LR_SCHEDULES = ("halve", "cosine")
+PHOTOMETRIC = ("basic", "strong")  # TrainConfig.photometric
 
 
 @dataclass
@@ -98,6 +99,9 @@ class TrainConfig:
     warmup_steps: int = 0  # ours: cosine: linear warm-up from 0 over this many steps
     ema_decay: float = 0.0  # ours: exponential moving average of the weights, evaluated and shipped; 0 = off
     augment: bool = False  # ours: colour / exposure jitter per image and neighbour-order swaps
+    # ours: with augment, basic (exposure and colour balance, the shipped models) | strong (also
+    # a tone curve, vignetting, blur and sensor noise: bench.training.data.camera_effects)
+    photometric: str = "basic"
     # ours: lr multiplier of a pretrained 2D encoder's trainable part (feature_backbone efficientnet_lite0):
     # small steps keep what ImageNet taught it; 1 = the same lr as the rest
     encoder_lr_scale: float = 0.1
@@ -143,6 +147,8 @@ class TrainConfig:
             bad(f"lr_schedule must be one of {', '.join(LR_SCHEDULES)}, got {self.lr_schedule!r}")
         if self.precision not in PRECISIONS:
             bad(f"precision must be one of {', '.join(PRECISIONS)}, got {self.precision!r}")
+        if self.photometric not in PHOTOMETRIC:
+            bad(f"photometric must be one of {', '.join(PHOTOMETRIC)}, got {self.photometric!r}")
         if self.triplet_neighbours not in NEIGHBOUR_SELECTIONS:
             bad(f"triplet_neighbours must be one of {', '.join(NEIGHBOUR_SELECTIONS)}, got {self.triplet_neighbours!r}")
         for name in ("warmup_steps", "val_samples", "num_workers", "train_scenes", "frames_per_scene"):
