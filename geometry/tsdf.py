@@ -38,6 +38,34 @@ def o3d_device(device: str):
     return o3c.Device("CPU:0")
 
 
+def depth_point_sample(
+    depths: Iterable[tuple[np.ndarray, np.ndarray, np.ndarray]],
+    depth_max: float,
+    max_points_per_frame: int = 5000,
+    max_points: int = 1_000_000,
+    seed: int = 0,
+) -> np.ndarray:
+    """N x 3 world points back-projected from the depth maps (below depth_max): a random
+    sample of up to `max_points_per_frame` a frame; past `max_points` in all, every frame's
+    sample is halved (the ones held and the ones to come alike), so a capture of any length
+    holds at most that many points and still weighs every frame the same."""
+    rng = np.random.default_rng(seed)
+    per_frame = max_points_per_frame
+    chunks, held = [], 0
+    for depth_m, K, cam_to_world in depths:
+        d = np.where(depth_m < depth_max, depth_m, 0)
+        pts = backproject_depth(d, K, cam_to_world)
+        if len(pts) > per_frame:
+            pts = pts[rng.choice(len(pts), per_frame, replace=False)]
+        chunks.append(pts)
+        held += len(pts)
+        while held > max_points and per_frame > 1:
+            per_frame //= 2
+            chunks = [c[rng.choice(len(c), per_frame, replace=False)] if len(c) > per_frame else c for c in chunks]
+            held = sum(len(c) for c in chunks)
+    return np.concatenate(chunks) if chunks else np.zeros((0, 3))
+
+
 def bounds_from_depths(
     depths: Iterable[tuple[np.ndarray, np.ndarray, np.ndarray]],
     depth_max: float,
@@ -49,18 +77,10 @@ def bounds_from_depths(
     """Axis-aligned bounds (2 x 3, min and max) of the back-projected depth points, from
     the `quantile` / 1-`quantile` quantiles plus a margin (as Atlas prepares ScanNet).
 
-    depths yields (depth_m, K, cam_to_world)."""
-    rng = np.random.default_rng(seed)
-    chunks = []
-    for depth_m, K, cam_to_world in depths:
-        d = np.where(depth_m < depth_max, depth_m, 0)
-        pts = backproject_depth(d, K, cam_to_world)
-        if len(pts) > max_points_per_frame:
-            pts = pts[rng.choice(len(pts), max_points_per_frame, replace=False)]
-        chunks.append(pts)
-    if not chunks or sum(len(c) for c in chunks) == 0:
+    depths yields (depth_m, K, cam_to_world); the points are `depth_point_sample`'s."""
+    pts = depth_point_sample(depths, depth_max, max_points_per_frame, seed=seed)
+    if len(pts) == 0:
         raise ValueError("no valid depth: cannot derive scene bounds")
-    pts = np.concatenate(chunks)
     lo = np.quantile(pts, quantile, axis=0) - margin
     hi = np.quantile(pts, 1 - quantile, axis=0) + margin
     return np.stack([lo, hi])

@@ -289,3 +289,26 @@ def test_one_name_per_camera_operation_gives_numpy_and_torch_the_same_numbers():
     np.testing.assert_allclose(z_t[0].numpy(), z_np, rtol=1e-12)
     np.testing.assert_allclose(transform_points(torch.tensor(w2c)[None], torch.tensor(pts)[None])[0].numpy(),
                                transform_points(w2c, pts), rtol=1e-12)
+
+
+def test_scene_bounds_sample_stays_bounded_on_a_long_capture_and_still_spans_it():
+    # a plane at 2 m seen by 400 cameras walking 4 m along x, each seeing 1.6 m either side: x is
+    # the sum of a uniform walk (width 4) and a uniform view (width 3.2), a trapezoid whose 0.5 %
+    # quantile is -1.6 + sqrt(0.005 * 2 * 3.2 * 4), with or without the cap
+    from geometry.tsdf import depth_point_sample
+
+    depth = render_depth(plane_mesh(2.0, half=8.0), K, np.eye(4), (120, 160))
+    poses = [np.eye(4) for _ in range(400)]
+    for i, pose in enumerate(poses):
+        pose[0, 3] = 4.0 * i / 399
+    capped = depth_point_sample(((depth, K, p) for p in poses), 5.0, max_points=50_000)
+    whole = depth_point_sample(((depth, K, p) for p in poses), 5.0, max_points=10**9)
+    assert 25_000 < len(capped) <= 50_000 and len(whole) == 400 * 5000
+    half = 2.0 * 80 / 100  # depth x half width / focal
+    ramp = np.sqrt(0.005 * 2 * 2 * half * 4.0)
+    for pts in (capped, whole):
+        lo, hi = np.quantile(pts, 0.005, axis=0), np.quantile(pts, 0.995, axis=0)
+        assert lo[0] == pytest.approx(-half + ramp, abs=0.03) and hi[0] == pytest.approx(4.0 + half - ramp, abs=0.03)
+        assert np.allclose(pts[:, 2], 2.0, atol=1e-6)
+    # every camera still counts the same: the sample's mean x is the walk's middle
+    assert capped[:, 0].mean() == pytest.approx(2.0, abs=0.02)
