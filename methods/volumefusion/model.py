@@ -46,6 +46,13 @@ class VolumeFusionNet(nn.Module):
         out["ref_to_src"] = r2s
         return out
 
+    def run_stage1_from_features(self, ref_feat, src_feat, K, cam_to_world, image_hw) -> dict:
+        """`run_stage1` from the views' 2D features (Stage1Net.from_features)."""
+        r2s = self.ref_to_src(cam_to_world.double()).to(ref_feat.dtype)
+        out = self.stage1.from_features(ref_feat, src_feat, K, r2s, image_hw)
+        out["ref_to_src"] = r2s
+        return out
+
     def embedded_depth(self, s1: dict) -> torch.Tensor:
         """Z^ (masked) or Z~ (the no-mask ablation); the hard count has no gradient, so the
         depth is detached unless the trilinear splat carries one."""

@@ -115,10 +115,12 @@ def predict_stage1(net: Stage1Net, scene: Scene, cfg: Stage1Config, device: str,
     hw = (cfg.image_height, cfg.image_width)
     cache: dict[int, tuple[torch.Tensor, np.ndarray]] = {}
 
-    def image(i: int):
+    def features(i: int):
+        """Frame i's 2D features (1 x C x h x w) and K at hw, computed once for every reference that uses it."""
         if i not in cache:
             img, K = scene.frame(i).color_at(hw)
-            cache[i] = (torch.from_numpy(np.array(img)).permute(2, 0, 1).float().div(255.0), K)
+            img = torch.from_numpy(np.array(img)).permute(2, 0, 1).float().div(255.0)
+            cache[i] = (net.features(img[None].to(device)), K)
         return cache[i]
 
     neighbours = scene_neighbours(scene.poses, scene.K_color, scene.color_hw, cfg)
@@ -131,13 +133,11 @@ def predict_stage1(net: Stage1Net, scene: Scene, cfg: Stage1Config, device: str,
         nbrs = neighbours[n]
         for i in [i for i in cache if last_use[i] < n]:
             del cache[i]  # keep only the frames a later reference still needs
-        ref, K = image(n)
-        srcs = torch.stack([image(i)[0] for i in nbrs])
+        ref, K = features(n)
+        srcs = torch.stack([features(i)[0][0] for i in nbrs])
         T = np.stack([np.linalg.inv(scene.poses[i]) @ scene.poses[n] for i in nbrs])
-        res = net(
-            ref[None].to(device), srcs[None].to(device), torch.from_numpy(K).float()[None].to(device),
-            torch.from_numpy(T).float()[None].to(device),
-        )
+        res = net.from_features(ref, srcs[None], torch.from_numpy(K).float()[None].to(device),
+                                torch.from_numpy(T).float()[None].to(device), hw)
         out.append({
             "frame_id": scene.frame_ids[n],
             **{k: res[k][0].float().cpu().numpy() for k in keep},

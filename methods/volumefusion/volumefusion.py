@@ -151,11 +151,14 @@ class VolumeFusion(LearnedMethod):
         V = len(views.frame_ids)
         feats, K_feat, depths, masked, stage1_depth = [], [], [], [], []
         neighbours = scene_neighbours(views.cam_to_world.cpu().numpy(), views.K_np[0], views.hw, cfg.stage1)
+        # every view's 2D features once (the references' are kept for stage 2 in any case), each
+        # then serving as reference and as neighbour
+        view_feats = [net.stage1.features(views.images[n : n + 1]) for n in range(V)]
         for n in range(V):
             nb = neighbours[n]
-            imgs = views.images[[n] + nb].unsqueeze(0)
             poses = views.cam_to_world[[n] + nb].unsqueeze(0)
-            s1 = net.run_stage1(imgs, views.K[n : n + 1], poses)
+            s1 = net.run_stage1_from_features(view_feats[n], torch.cat([view_feats[i] for i in nb])[None],
+                                              views.K[n : n + 1], poses, views.hw)
             feats.append(s1["features"])
             K_feat.append(s1["K_feat"])
             depths.append(net.embedded_depth(s1))
