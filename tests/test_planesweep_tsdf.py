@@ -216,16 +216,13 @@ def test_planesweep_tsdf_reconstructs_a_tiny_synthetic_room(tiny_synthetic_scene
     assert np.median(np.abs(pred.depth_m[m] - gt[m]) / gt[m]) < 0.03
 
 
-def test_both_classical_methods_run_end_to_end_through_reconbench_run(tmp_path):
+def test_both_classical_methods_run_end_to_end_through_reconbench_run(quick_data, tmp_path):
     import pandas as pd
 
     from bench.cli import main
-    from bench.synthetic import ensure_split
 
-    data = tmp_path / "data"
-    ensure_split("test", data_dir=data, quick=True, progress=False)
     out = tmp_path / "out"
-    rc = main(["run", "--methods", "planesweep-tsdf,colmap", "--quick", "--data-dir", str(data),
+    rc = main(["run", "--methods", "planesweep-tsdf,colmap", "--quick", "--data-dir", str(quick_data),
                "--scenes", "synth_test_0000", "--out", str(out), "--no-progress"])
     assert rc == 0
     board = pd.read_csv(out / "leaderboard.csv")

@@ -152,15 +152,6 @@ def test_cli_run_writes_its_report_when_methods_exit_or_return_none(quick_data, 
 # ---------------------------------------------------------------- item 4: no stale row
 
 
-@pytest.fixture(scope="module")
-def quick_data(tmp_path_factory):
-    from bench.synthetic import ensure_split
-
-    d = tmp_path_factory.mktemp("data")
-    ensure_split("test", data_dir=d, quick=True, progress=False)
-    return d
-
-
 def _small_root(path, seed):
     from bench.synthetic import generate_split
     from bench.synthetic.config import SyntheticConfig

@@ -15,16 +15,6 @@ from methods.base import Reconstruction
 
 
 @pytest.fixture(scope="module")
-def quick_data(tmp_path_factory):
-    """The quick synthetic benchmark (2 scenes x 20 frames, depth 120 x 160) in tmp."""
-    from bench.synthetic import ensure_split
-
-    d = tmp_path_factory.mktemp("data")
-    ensure_split("test", data_dir=d, quick=True, progress=False)
-    return d
-
-
-@pytest.fixture(scope="module")
 def oracle_run(quick_data, tmp_path_factory):
     """The oracle through the CLI, scored with the culled protocol (F about 0.98 here).
     Under the atlas protocol it sits near the 0.95 line on these 20-frame scenes (0.93 to
