@@ -140,7 +140,7 @@ def test_cli_run_writes_its_report_when_methods_exit_or_return_none(quick_data, 
 
     register(exits=ExitsQuick, **{"returns-none": ReturnsNone})
     code = main(["run", "--quick", "--data-dir", str(quick_data), "--out", str(tmp_path), "--no-progress",
-                 "--eval-stride", "10", "--methods", "exits,returns-none"])
+                 "--eval-stride", "10", "--methods", "exits,returns-none", "--no-pictures"])
     assert code == 1
     rows = pd.read_csv(tmp_path / "scenes.csv")
     assert len(rows) == 4

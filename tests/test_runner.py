@@ -303,7 +303,7 @@ def test_cli_run_exit_code_says_a_scene_failed(quick_data, tmp_path):
 
     with registered_methods({"flaky": Flaky, "cuda-only": CudaOnly}, only=True):  # the run's default: every method
         code = main(["run", "--quick", "--data-dir", str(quick_data), "--out", str(tmp_path), "--no-progress",
-                     "--eval-stride", "5"])
+                     "--eval-stride", "5", "--no-pictures"])
     assert code == 1
     rows = pd.read_csv(tmp_path / "scenes.csv")
     assert set(rows["method"]) == {"flaky"}  # the CUDA-only method was skipped on CPU, not run
