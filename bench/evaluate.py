@@ -39,7 +39,7 @@ from geometry.mesh import is_empty_surface, is_point_cloud
 from geometry.render import surface_renderer
 from geometry.types import Scene, TSDFVolume
 from metrics.depth import SceneDepth
-from metrics.mesh import mesh_metrics
+from metrics.mesh import atlas_refusion, make_protocol, mesh_metrics
 from metrics.table import DEPTH_PREFIX, MESH, OWN
 from metrics.tsdf import empty_l1, tsdf_l1
 
@@ -293,9 +293,16 @@ class SurfaceScorer:
     def __init__(self, mesh, scene: Scene, cfg: EvalConfig, device: str = "cpu"):
         self.mesh, self.scene, self.cfg, self.device = mesh, scene, cfg, device
         self.cameras: list[tuple] = []
+        # the atlas protocol's trim re-fuses the mesh rendered at these cameras: the frame loop
+        # renders it there for the 2D columns already, so the trim is fed those depths
+        protocol = make_protocol(cfg.protocol)
+        self.trimmed = atlas_refusion(mesh, protocol, device) if mesh is not None and getattr(protocol, "trim", False) \
+            else None
 
-    def add(self, frame) -> None:
+    def add(self, frame, rendered) -> None:
         self.cameras.append(_camera(frame))
+        if self.trimmed is not None:
+            self.trimmed.add(rendered, frame.K_depth, frame.cam_to_world)
 
     def score(self, ev: Evaluation) -> None:
         gt_mesh = self.scene.mesh()
@@ -305,7 +312,7 @@ class SurfaceScorer:
         cfg = self.cfg  # no mesh, an empty one, or one no camera sees: the protocol's empty scores
         ev.metrics.update(mesh_metrics(self.mesh, gt_mesh, protocol=cfg.protocol, cameras=self.cameras,
                                        threshold=cfg.threshold, seed=cfg.seed, device=self.device,
-                                       curve=cfg.thresholds))
+                                       curve=cfg.thresholds, trimmed=self.trimmed))
         if ev.metrics["n_pred"] == 0 and ev.empty is None:
             ev.empty = "no point of its mesh survives the protocol"
 
@@ -373,7 +380,7 @@ def evaluate(recon, scene: Scene, cfg: EvalConfig = EvalConfig(), device: str = 
         volume.add(frame, rendered)
         if evaluated:
             depth.add(frame, rendered)
-            surface.add(frame)
+            surface.add(frame, rendered)
     for scorer in (depth, surface, volume):
         scorer.score(ev)
     return ev

@@ -207,14 +207,17 @@ class TSDFIntegrator:
         # Open3D stores a block's voxels z-major: [z, y, x]
         t = self.vbg.attribute("tsdf")[active].cpu().numpy().reshape(-1, r, r, r).transpose(0, 3, 2, 1)
         w = self.vbg.attribute("weight")[active].cpu().numpy().reshape(-1, r, r, r).transpose(0, 3, 2, 1)
-        local = np.stack(np.meshgrid(np.arange(r), np.arange(r), np.arange(r), indexing="ij"), -1)
-        idx = keys[:, None, None, None, :] * r + local[None] - self.voxel_lo
-        inside = np.all((idx >= 0) & (idx < np.array(shape)), axis=-1)
-        seen = inside & (w > 0)
-        i = idx[seen]
-        # Open3D: positive in front of the surface; Atlas (ours): negative in front
-        tsdf[i[:, 0], i[:, 1], i[:, 2]] = -t[seen]
-        weight[i[:, 0], i[:, 1], i[:, 2]] = w[seen]
+        # the blocks laid into a dense grid of whole blocks (one copy a block, not an index a
+        # voxel), then the grid's voxels cut out of it
+        lo = np.minimum(keys.min(axis=0), self.voxel_lo // r)
+        n_blocks = np.maximum(keys.max(axis=0) + 1, -(-self.voxel_hi // r)) - lo
+        k = keys - lo
+        for dense, values, empty in ((tsdf, -t, 1.0), (weight, w, 0.0)):  # Atlas (ours): negative in front
+            blocks = np.full((*n_blocks, r, r, r), empty, np.float32)
+            blocks[k[:, 0], k[:, 1], k[:, 2]] = np.where(w > 0, values, empty)
+            grid = blocks.transpose(0, 3, 1, 4, 2, 5).reshape(n_blocks * r)
+            a = self.voxel_lo - lo * r
+            dense[...] = grid[a[0]:a[0] + shape[0], a[1]:a[1] + shape[1], a[2]:a[2] + shape[2]]
         return TSDFVolume(origin, self.voxel_size, tsdf, weight)
 
 

@@ -36,7 +36,7 @@ import trimesh
 from geometry.mesh import is_empty_mesh, is_empty_surface, is_point_cloud
 from metrics.points import as_points, mutual_nearest_distances, sample_surface, voxel_down_sample
 from metrics.table import empty_point_values, keys, point_values
-from metrics.visibility import check_cameras, trim_by_refusion, visible_mask
+from metrics.visibility import Refusion, check_cameras, trim_by_refusion, visible_mask
 
 MESH_KEYS = keys("3d")  # acc, comp, prec, recall, fscore, chamfer (metrics.table)
 
@@ -131,14 +131,25 @@ def _has_no_vertices(mesh) -> bool:
     return mesh is None or len(getattr(mesh, "vertices", ())) == 0
 
 
-def atlas_points(pred_mesh, gt_mesh, cameras, protocol: AtlasProtocol, device: str = "cpu") -> tuple[np.ndarray, np.ndarray]:
+def atlas_refusion(pred_mesh, protocol: AtlasProtocol, device: str = "cpu") -> Refusion:
+    """The atlas protocol's trim as a stream: add each camera's rendering of pred_mesh,
+    then pass the Refusion to mesh_metrics(trimmed=...)."""
+    return Refusion(pred_mesh, protocol.refuse_voxel, protocol.trunc_voxels, protocol.depth_max,
+                    protocol.bounds_margin, device)
+
+
+def atlas_points(pred_mesh, gt_mesh, cameras, protocol: AtlasProtocol, device: str = "cpu",
+                 trimmed: Refusion | None = None) -> tuple[np.ndarray, np.ndarray]:
     """The two point sets the atlas protocol compares: vertices of the trimmed
-    prediction (re-fused on `device`: cpu, cuda, cuda:N) and of the GT mesh, both voxel
-    down-sampled (N x 3, M x 3)."""
+    prediction (re-fused on `device`: cpu, cuda, cuda:N; or `trimmed`, its re-fusion
+    already streamed by the caller) and of the GT mesh, both voxel down-sampled (N x 3,
+    M x 3)."""
     gt = voxel_down_sample(np.asarray(gt_mesh.vertices, dtype=np.float64), protocol.down_sample)
     if is_empty_surface(pred_mesh):
         return np.zeros((0, 3)), gt
-    if protocol.trim:
+    if protocol.trim and trimmed is not None:
+        pred_mesh = trimmed.mesh()
+    elif protocol.trim:
         pred_mesh = trim_by_refusion(
             pred_mesh, cameras, protocol.refuse_voxel, protocol.trunc_voxels,
             protocol.depth_max, protocol.bounds_margin, device,
@@ -171,6 +182,7 @@ def mesh_metrics(
     seed: int = 0,
     device: str = "cpu",
     curve=(),
+    trimmed: Refusion | None = None,
     **options,
 ) -> dict:
     """Acc, Comp, Prec, Recall, F-score, Chamfer of a predicted mesh under a protocol.
@@ -182,7 +194,8 @@ def mesh_metrics(
     protocol's 5 cm. seed: the surface sampling of the culled protocol. device: where
     the atlas protocol's re-fusion runs (cpu, cuda, cuda:N; the culled one needs none).
     curve: thresholds (m) of the threshold curve (prec_2cm, recall_2cm, fscore_2cm, ...).
-    Returns the MESH_KEYS plus n_pred, n_gt (points compared) and protocol.
+    trimmed: the atlas protocol's re-fusion already fed with pred_mesh rendered at exactly
+    `cameras` (atlas_refusion), so it is not rendered again. Returns the MESH_KEYS plus n_pred, n_gt (points compared) and protocol.
     """
     proto = make_protocol(protocol, **options)
     if threshold is not None:
@@ -193,7 +206,7 @@ def mesh_metrics(
     if isinstance(proto, AtlasProtocol):
         if proto.trim and not is_empty_surface(pred_mesh):
             check_cameras(cameras, "mesh_metrics(protocol='atlas')")
-        pred, gt = atlas_points(pred_mesh, gt_mesh, cameras, proto, device)
+        pred, gt = atlas_points(pred_mesh, gt_mesh, cameras, proto, device, trimmed)
         out = point_metrics(pred, gt, proto.threshold, curve=curve) if len(pred) else empty_scores(proto, len(gt), curve)
     else:
         pred, gt, dropped = culled_points(pred_mesh, gt_mesh, cameras, proto, seed)

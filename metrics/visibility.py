@@ -15,9 +15,10 @@ import numpy as np
 import trimesh
 
 from geometry.camera import invert_pose, project_points
-from geometry.fusion import FusionConfig, fuse_to_mesh
+from geometry.fusion import FusionConfig, fusion_integrator
 from geometry.mesh import is_empty_surface
 from geometry.render import MeshRenderer, surface_renderer
+from geometry.tsdf import filter_weight, tsdf_to_mesh
 
 Camera = tuple  # (K (3, 3), cam_to_world (4, 4), (H, W))
 
@@ -43,6 +44,33 @@ def check_cameras(cameras: Sequence[Camera] | None, who: str) -> list[tuple[np.n
     return out
 
 
+class Refusion:
+    """`trim_by_refusion` one camera at a time, for a caller that renders the mesh at each
+    camera anyway (the evaluation's frame loop): add(depth, K, cam_to_world) the mesh's
+    depth rendered at a camera, then mesh() the trimmed mesh. Only the TSDF grid is held."""
+
+    def __init__(self, mesh: trimesh.Trimesh, voxel_size: float, trunc_voxels: float, depth_max: float,
+                 margin: float, device: str = "cpu"):
+        self.empty = is_empty_surface(mesh)
+        self.seen = False
+        if self.empty:
+            return
+        bounds = np.stack([mesh.bounds[0] - margin, mesh.bounds[1] + margin])
+        fusion = FusionConfig(voxel_size=voxel_size, trunc_voxels=trunc_voxels, depth_max=depth_max, mesh_extend=1)
+        self.fusion, self.integrator = fusion, fusion_integrator(bounds, fusion, device)
+
+    def add(self, depth: np.ndarray, K: np.ndarray, cam_to_world: np.ndarray) -> None:
+        if not self.empty and np.any(depth > 0):
+            self.integrator.integrate(depth, K, cam_to_world)
+            self.seen = True
+
+    def mesh(self) -> trimesh.Trimesh:
+        if self.empty or not self.seen:
+            return trimesh.Trimesh()
+        volume = filter_weight(self.integrator.volume(), self.fusion.min_weight)  # as geometry.fusion.fuse_to_mesh
+        return tsdf_to_mesh(volume, extend=self.fusion.mesh_extend)
+
+
 def trim_by_refusion(
     mesh: trimesh.Trimesh,
     cameras: Sequence[Camera],
@@ -62,13 +90,10 @@ def trim_by_refusion(
         return trimesh.Trimesh()
     cams = check_cameras(cameras, "trim_by_refusion")
     renderer = surface_renderer(mesh)
-    frames = [(renderer.depth(K, pose, hw), K, pose) for K, pose, hw in cams]
-    frames = [f for f in frames if np.any(f[0] > 0)]
-    if not frames:
-        return trimesh.Trimesh()
-    bounds = np.stack([mesh.bounds[0] - margin, mesh.bounds[1] + margin])
-    fusion = FusionConfig(voxel_size=voxel_size, trunc_voxels=trunc_voxels, depth_max=depth_max, mesh_extend=1)
-    return fuse_to_mesh(frames, fusion, bounds, device)[1]
+    refusion = Refusion(mesh, voxel_size, trunc_voxels, depth_max, margin, device)
+    for K, pose, hw in cams:
+        refusion.add(renderer.depth(K, pose, hw), K, pose)
+    return refusion.mesh()
 
 
 def visible_mask(

@@ -89,3 +89,36 @@ def test_a_crashed_method_counts_as_the_empty_reconstruction_of_its_scene(room, 
     assert row["status"] == "failed" and row["error"] == "RuntimeError: boom"
     empty = empty_metrics(room, cfg)
     assert _same({k: row[k] for k in empty}, empty)
+
+
+def test_the_atlas_trim_fed_by_the_frame_loop_equals_rendering_the_mesh_again(room, monkeypatch):
+    # the frame loop renders the mesh at every evaluated camera for the 2D columns; the trim
+    # re-fuses those same depths instead of rendering them a second time: the same scores
+    import bench.evaluate as evaluation
+    from metrics.mesh import mesh_metrics
+
+    shifted = room.mesh().copy()
+    shifted.apply_translation([0.03, 0.0, 0.0])  # a room 3 cm off: scores below 1 that could move
+    cfg = EvalConfig(frame_stride=3)
+    ev = evaluate(Reconstruction(mesh=shifted), room, cfg)
+    cams = [(f.K_depth, f.cam_to_world, f.depth.shape) for f in (room.frame(i) for i in range(0, len(room), 3))]
+    alone = mesh_metrics(shifted, room.mesh(), protocol="atlas", cameras=cams, threshold=cfg.threshold,
+                         seed=cfg.seed, curve=cfg.thresholds)
+    for key in ("prec", "recall", "fscore", "acc", "comp", "n_pred", "n_gt"):
+        assert ev.metrics[key] == alone[key], key
+    assert 0.3 < ev.metrics["fscore"] < 0.99
+    # and the loop renders each evaluated camera once for the trim and the 2D columns together
+    casts = []
+    real = evaluation.surface_renderer
+
+    def counting(mesh):
+        r = real(mesh)
+        depth = r.depth
+        r.depth = lambda *a, **k: casts.append(1) or depth(*a, **k)
+        return r
+
+    monkeypatch.setattr(evaluation, "surface_renderer", counting)
+    import metrics.visibility
+    monkeypatch.setattr(metrics.visibility, "surface_renderer", counting)
+    evaluate(Reconstruction(mesh=shifted), room, cfg)
+    assert len(casts) == len(room)  # every frame once (the mesh-only L1 fuses all), none twice
