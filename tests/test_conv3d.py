@@ -1,5 +1,6 @@
-"""The slab-split 3D convolution (methods/volumetric/conv3d.py) computes F.conv3d exactly:
-values and gradients, for stride 1 and 2, even and odd sizes, with and without bias."""
+"""The single-volume 3D convolution (methods/volumetric/conv3d.py, oneDNN) computes F.conv3d:
+values and gradients, for stride 1 and 2, even and odd sizes, with and without bias, in
+either memory layout."""
 import pytest
 import torch
 import torch.nn.functional as F
@@ -13,12 +14,13 @@ from methods.volumetric.conv3d import Conv3d, conv3d
     ((16, 20, 12, 16), 2, False),
     ((16, 19, 13, 9), 2, True),
     ((4, 3, 5, 6), 2, True),   # two output slices: one each
-    ((4, 2, 5, 6), 2, False),  # one output slice: passed through
+    ((4, 2, 5, 6), 2, False),  # one output slice
 ])
-def test_slab_split_equals_conv3d_in_values_and_gradients(shape, stride, bias):
+@pytest.mark.parametrize("layout", [torch.contiguous_format, torch.channels_last_3d])
+def test_the_onednn_path_equals_conv3d_in_values_and_gradients(shape, stride, bias, layout):
     torch.manual_seed(0)
     c = shape[0]
-    x = torch.randn(1, *shape, dtype=torch.float32, requires_grad=True)
+    x = torch.randn(1, *shape, dtype=torch.float32).contiguous(memory_format=layout).requires_grad_()
     w = torch.randn(5, c, 3, 3, 3, requires_grad=True)
     b = torch.randn(5, requires_grad=True) if bias else None
     ref = F.conv3d(x, w, b, stride, 1)
