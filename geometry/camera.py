@@ -192,7 +192,9 @@ def normalize_pixels(uv: torch.Tensor, h: int, w: int) -> torch.Tensor:
     return torch.stack([normalize_pixel_axis(uv[..., 0], w), normalize_pixel_axis(uv[..., 1], h)], dim=-1)
 
 
-def normalize_pixel_axis(coord: torch.Tensor, size: int) -> torch.Tensor:
+def normalize_pixel_axis(coord: torch.Tensor, size: int, inplace: bool = False) -> torch.Tensor:
     """One pixel coordinate (u along a width, v along a height of `size`) to grid_sample's
-    [-1, 1] with align_corners=False."""
+    [-1, 1] with align_corners=False; `inplace` overwrites coord (the same operations)."""
+    if inplace:
+        return coord.add_(0.5).div_(size).mul_(2).sub_(1)
     return (coord + 0.5) / size * 2 - 1

@@ -80,10 +80,12 @@ def _plane_points(
     c = (K_src @ T[:, :3, 3:]).squeeze(-1).float()  # B x 3
     rays = (pix @ A.transpose(1, 2)).float()  # B x HW x 3
     plane = depths[:, :, None]  # B x D x 1
-    q = [plane * rays[:, None, :, k].contiguous() + c[:, k, None, None] for k in range(3)]  # B x D x HW each
+    # B x D x HW each; in place where the result is new (the same float32 operations, fewer
+    # passes over memory: these arrays are what a plane sweep's time goes to)
+    q = [(plane * rays[:, None, :, k].contiguous()).add_(c[:, k, None, None]) for k in range(3)]
     z = q[2]
-    z_safe = torch.where(z > 1e-9, z, torch.ones_like(z))
-    return q[0] / z_safe, q[1] / z_safe, z
+    z_safe = z.masked_fill(~(z > 1e-9), 1.0)
+    return q[0].div_(z_safe), q[1].div_(z_safe), z
 
 
 def plane_sample_grid(
@@ -130,14 +132,20 @@ def warp_to_planes(
     u, v, z = _plane_points(K_ref, K_src, ref_to_src.to(src_img.device), depths, (h, w))
     d = z.shape[1]
     lo = border - 0.5
-    inside = (z > 1e-9) & (u >= lo) & (u <= ws - 1 - lo) & (v >= lo) & (v <= hs - 1 - lo)
+    inside = z > 1e-9
+    for coord, n in ((u, ws), (v, hs)):
+        inside &= coord >= lo
+        inside &= coord <= n - 1 - lo
     # samples outside (or behind the camera) are pushed far outside: zeros padding gives 0
     # the grid never in bf16 / fp16 (pixel 64 would be off by up to 0.25 px): a low-precision
     # image is sampled in fp32 and handed back in its own dtype
     work = torch.promote_types(src_img.dtype, torch.float32)
     outside = ~inside
-    x, y = (normalize_pixel_axis(p, n).masked_fill_(outside, -2.0) for p, n in ((u, ws), (v, hs)))
-    grid = torch.stack([x, y], dim=-1).to(work)
+    grid = torch.empty((*u.shape, 2), dtype=u.dtype, device=u.device)
+    far = torch.tensor(-2.0, dtype=u.dtype, device=u.device)
+    for k, (p, n) in enumerate(((u, ws), (v, hs))):  # written straight into the grid: no stack
+        torch.where(outside, far, normalize_pixel_axis(p, n, inplace=True), out=grid[..., k])
+    grid = grid.to(work)
     inside = inside.reshape(b, d, h, w)
     out = F.grid_sample(
         src_img.to(work), grid.reshape(b, d * h, w, 2), mode="bilinear", padding_mode="zeros", align_corners=False
