@@ -38,7 +38,7 @@ def test_perf_stages_prints_every_stage_and_the_stages_add_up(capsys):
 
 
 def test_perf_memory_measures_each_method_in_its_own_process(capsys):
-    assert cli(["perf", "memory", "--size", "48x64", "--frames", "3,5", "--unique", "2", "--methods", "gt-tsdf"]) == 0
+    assert cli(["perf", "memory", "--size", "48x64", "--frames", "3,5", "--unique", "2", "--dwell", "1", "--methods", "gt-tsdf"]) == 0
     out = capsys.readouterr().out
     for name in ("reader", "gt-tsdf"):
         rows = [line.split() for line in out.splitlines() if line.startswith(name)]
@@ -48,6 +48,7 @@ def test_perf_memory_measures_each_method_in_its_own_process(capsys):
 
 def test_a_tum_layout_capture_reads_back_its_poses_and_depth(tmp_path):
     assert walk(7, 3) == [0, 1, 2, 1, 0, 1, 2]
+    assert walk(7, 3, dwell=2) == [0, 0, 1, 1, 2, 2, 1]
     root, calibration, views = write_tum_capture(tmp_path, (48, 64), 5, seed=3, unique=3)
     scene = read_capture(root, calibration, key_frames="all")
     assert len(scene) == 5

@@ -3,7 +3,8 @@ size, and synthetic captures written in TUM's layout (rgb.txt, depth.txt,
 groundtruth.txt, rgb/, depth/) that `--dataset tum` reads as it reads a real sequence.
 
 A long capture renders `unique` views of a synthetic room and walks back and forth over
-them at 30 Hz (0, 1, ..., u-1, u-2, ..., 1, 0, 1, ...): every frame is a real TUM frame
+them at 30 Hz (0, 1, ..., u-1, u-2, ..., 1, 0, 1, ..., each for `dwell` frames, as a camera
+stays near a key frame for several frames): every frame is a real TUM frame
 (its own timestamp, pose and lines in the lists) whose PNGs are shared with the frames at
 the same pose, so 3000 frames cost the disk and the time of `unique`.
 """
@@ -68,19 +69,24 @@ def synthetic_scene(hw: tuple[int, int], frames: int, seed: int):
     return make_scene(seed=seed, n_frames=frames, hw=hw, depth_hw=hw)
 
 
-def walk(frames: int, unique: int) -> list[int]:
-    """The view of each frame when `frames` frames walk back and forth over `unique` views."""
+def walk(frames: int, unique: int, dwell: int = 1) -> list[int]:
+    """The view of each frame when `frames` frames walk back and forth over `unique` views,
+    `dwell` frames at each (the views are key frames apart: a 30 Hz camera moving 0.3 m/s
+    spends about 10 frames between two)."""
     if unique < 2:
         return [0] * frames
     period = 2 * (unique - 1)
-    return [k % period if k % period < unique else period - k % period for k in range(frames)]
+    steps = [k // dwell % period for k in range(frames)]
+    return [s if s < unique else period - s for s in steps]
 
 
-def write_tum_capture(root: str | Path, hw: tuple[int, int], frames: int, seed: int, unique: int = 60, views=None):
+def write_tum_capture(root: str | Path, hw: tuple[int, int], frames: int, seed: int, unique: int = 60, views=None,
+                      dwell: int = 1):
     """A synthetic capture of `frames` frames at hw in TUM's layout under root/SEQUENCE;
     returns (root, the calibration file for `--calibration`, the synthetic scene of its
     `unique` views, whose GT mesh is the capture's). `views`: those views already
-    rendered (synthetic_scene at hw), the first `unique` of them used."""
+    rendered (synthetic_scene at hw), the first `unique` of them used; `dwell`: frames
+    at each view (`walk`)."""
     from PIL import Image
     from scipy.spatial.transform import Rotation
 
@@ -99,7 +105,7 @@ def write_tum_capture(root: str | Path, hw: tuple[int, int], frames: int, seed: 
         Image.fromarray(depth).save(d / "depth" / f"{i:05d}.png")
     rgb, dep, gt = ["# color images"], ["# depth maps"], ["# timestamp tx ty tz qx qy qz qw"]
     t0 = time.time() // 1
-    for k, i in enumerate(walk(frames, len(views))):
+    for k, i in enumerate(walk(frames, len(views), dwell)):
         t = t0 + k / FRAME_RATE_HZ
         rgb.append(f"{t:.6f} rgb/{i:05d}.png")
         dep.append(f"{t:.6f} depth/{i:05d}.png")

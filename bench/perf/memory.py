@@ -28,6 +28,8 @@ def add_arguments(p) -> None:
     p.add_argument("--frames", default="300,3000", help="frame counts of the captures (default 300,3000)")
     p.add_argument("--size", default="480x640", help="HEIGHTxWIDTH (default 480x640)")
     p.add_argument("--unique", type=int, default=30, help="distinct views the capture walks over (default 30)")
+    p.add_argument("--dwell", type=int, default=10,
+                   help="frames at each view (default 10: a 30 Hz camera moving 0.3 m/s, one key frame in 10)")
     p.add_argument("--child", default=None, help=argparse.SUPPRESS)  # the measured process's own call
     p.add_argument("--capture", default=None, help=argparse.SUPPRESS)
     add_method_arguments(p)
@@ -81,12 +83,12 @@ def main(args) -> int:
     (hw,) = parse_sizes(args.size)
     names = [BASELINE] + [m.display_name for m in load_methods(method_names(args.methods), args.device)]
     print(f"peak RSS (MB) of a process reconstructing a {hw[0]}x{hw[1]} TUM-layout capture "
-          f"({args.threads} threads; key frames by the reader's default rule)")
+          f"({args.threads} threads; {args.dwell} frames a view; key frames by the reader's default rule)")
     print(f"{'method':<26}{'frames':>8}{'key frames':>12}{'peak MB':>10}{'seconds':>10}")
     views = synthetic_scene(hw, min(args.unique, max(counts)), args.seed)  # rendered once for every count
     for count in counts:
         with tempfile.TemporaryDirectory() as tmp:
-            write_tum_capture(tmp, hw, count, args.seed, unique=args.unique, views=views)
+            write_tum_capture(tmp, hw, count, args.seed, unique=args.unique, views=views, dwell=args.dwell)
             for name in names:
                 row = measure(name, tmp, args)
                 if "error" in row:
