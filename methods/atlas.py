@@ -161,7 +161,7 @@ class Atlas(LearnedMethod):
         with torch.no_grad(), autocast(self.device, self.precision):
             feats, K_feat = [], []
             for i in range(views.images.shape[0]):
-                f, k = net.image_features(views.images[i : i + 1], views.K[i : i + 1])
+                f, k = net.image_features(views.image(i), views.K[i : i + 1])
                 feats.append(f)
                 K_feat.append(k)
             feats, K_feat = torch.cat(feats).float(), torch.cat(K_feat).float()  # fp32 view means

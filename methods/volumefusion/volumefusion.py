@@ -153,7 +153,7 @@ class VolumeFusion(LearnedMethod):
         neighbours = scene_neighbours(views.cam_to_world.cpu().numpy(), views.K_np[0], views.hw, cfg.stage1)
         # every view's 2D features once (the references' are kept for stage 2 in any case), each
         # then serving as reference and as neighbour
-        view_feats = [net.stage1.features(views.images[n : n + 1]) for n in range(V)]
+        view_feats = [net.stage1.features(views.image(n)) for n in range(V)]
         for n in range(V):
             nb = neighbours[n]
             poses = views.cam_to_world[[n] + nb].unsqueeze(0)

@@ -12,8 +12,9 @@ from geometry.types import Scene
 
 @dataclass
 class Views:
-    """The reference views of a scene at the network's input size: images V x 3 x H x W in
-    [0, 1], K V x 3 x 3 at H x W (torch and numpy), cam_to_world V x 4 x 4 (float64)."""
+    """The reference views of a scene at the network's input size: images V x 3 x H x W
+    uint8 (a quarter of the float32 images' memory on a long capture; `image(i)` gives one in
+    [0, 1]), K V x 3 x 3 at H x W (torch and numpy), cam_to_world V x 4 x 4 (float64)."""
 
     frame_ids: list[str]
     images: torch.Tensor
@@ -21,6 +22,10 @@ class Views:
     K_np: np.ndarray
     cam_to_world: torch.Tensor
     hw: tuple[int, int]
+
+    def image(self, i: int) -> torch.Tensor:
+        """View i as 1 x 3 x H x W float32 in [0, 1] on the views' device."""
+        return self.images[i : i + 1].float().div_(255.0)
 
 
 def load_views(scene: Scene, image, device: str, stride: int = 1, min_frames: int = 1, method: str = "the method") -> Views:
@@ -30,14 +35,15 @@ def load_views(scene: Scene, image, device: str, stride: int = 1, min_frames: in
     if len(idx) < min_frames:
         raise ValueError(f"scene {scene.name}: {len(idx)} frames, {method} needs at least {min_frames}")
     hw = (image.image_height, image.image_width)
-    imgs, Ks, poses, ids = [], [], [], []
-    for i in idx:
+    imgs = torch.empty((len(idx), 3, *hw), dtype=torch.uint8)  # filled in place: no list of copies to stack
+    Ks, poses, ids = [], [], []
+    for n, i in enumerate(idx):
         f = scene.frame(i)
         img, K = f.color_at(hw)
-        imgs.append(torch.tensor(np.asarray(img)).permute(2, 0, 1).float() / 255.0)
+        imgs[n] = torch.from_numpy(np.ascontiguousarray(img)).permute(2, 0, 1)
         Ks.append(K)
         poses.append(f.cam_to_world)
         ids.append(f.frame_id)
     K_np = np.stack(Ks)
-    return Views(ids, torch.stack(imgs).to(device), torch.from_numpy(K_np).float().to(device), K_np,
+    return Views(ids, imgs.to(device), torch.from_numpy(K_np).float().to(device), K_np,
                  torch.from_numpy(np.stack(poses)).to(device), hw)
