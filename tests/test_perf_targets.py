@@ -44,6 +44,7 @@ def test_perf_memory_measures_each_method_in_its_own_process(capsys):
         rows = [line.split() for line in out.splitlines() if line.startswith(name)]
         assert [int(r[1]) for r in rows] == [3, 5], out  # one row per capture length
         assert all(float(r[3]) > 50 for r in rows), out  # a Python process with torch loaded
+        assert all(0 < float(r[4]) <= float(r[3]) for r in rows), out  # the run's own high-water mark, reset after start-up
 
 
 def test_a_tum_layout_capture_reads_back_its_poses_and_depth(tmp_path):
