@@ -122,3 +122,24 @@ def test_an_unknown_legacy_fusion_field_of_a_checkpoint_is_a_one_line_error_nami
         stage1_tsdf.saved_stage1_tsdf_config({"stage1": {"fusion_spin": 1}}, "old.pt")
     cfg = stage1_tsdf.saved_stage1_tsdf_config({"stage1": {"fusion_check_offsets": [-1, 1]}}, "old.pt")
     assert cfg.check.offsets == (-1, 1) and cfg.stage1 == Stage1Config()
+
+
+def test_inference_extracts_each_frames_features_once_and_gives_the_networks_own_outputs(scene):
+    torch.manual_seed(1)
+    net = Stage1Net(TINY).eval()
+    calls = []
+    extract = net.features.forward
+    net.features.forward = lambda x: calls.append(x.shape[0]) or extract(x)
+    preds = stage1_tsdf.predict_stage1(net, scene, TINY, "cpu", keep=("depth", "mask_prob"))
+    assert sum(calls) == len(scene)  # one image at a time, each once (not three times: as reference and neighbour)
+    neighbours = stage1_tsdf.scene_neighbours(scene.poses, scene.K_color, scene.color_hw, TINY)
+    hw = (TINY.image_height, TINY.image_width)
+    for n in (0, len(scene) // 2):
+        imgs = [torch.from_numpy(np.array(scene.frame(i).color_at(hw)[0])).permute(2, 0, 1).float() / 255.0
+                for i in [n, *neighbours[n]]]
+        K = torch.from_numpy(scene.frame(n).color_at(hw)[1]).float()[None]
+        T = np.stack([np.linalg.inv(scene.poses[i]) @ scene.poses[n] for i in neighbours[n]])
+        with torch.no_grad():
+            out = net(imgs[0][None], torch.stack(imgs[1:])[None], K, torch.from_numpy(T).float()[None])
+        torch.testing.assert_close(torch.from_numpy(preds[n]["depth"]), out["depth"][0], rtol=1e-5, atol=1e-5)
+        torch.testing.assert_close(torch.from_numpy(preds[n]["mask_prob"]), out["mask_prob"][0], rtol=1e-5, atol=1e-5)

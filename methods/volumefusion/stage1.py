@@ -107,8 +107,6 @@ class Stage1Net(nn.Module):
     def forward(self, ref_img: torch.Tensor, src_imgs: torch.Tensor, K: torch.Tensor, ref_to_src: torch.Tensor) -> dict:
         b, _, H, W = ref_img.shape
         s = src_imgs.shape[1]
-        if s != len(self.cfg.neighbours):
-            raise ValueError(f"Stage1Net expects {len(self.cfg.neighbours)} neighbours, got {s}")
         feats = self.features(torch.cat([ref_img.unsqueeze(1), src_imgs], dim=1).flatten(0, 1))
         feats = feats.unflatten(0, (b, 1 + s))
         return self.from_features(feats[:, 0], feats[:, 1:], K, ref_to_src, (H, W))
@@ -122,6 +120,8 @@ class Stage1Net(nn.Module):
             raise ValueError(f"Stage1Net expects {len(self.cfg.neighbours)} neighbours, got {src_feat.shape[1]}")
         H, W = image_hw
         h, w = ref_feat.shape[-2:]
+        # geometry in fp32 (or the caller's fp64) whatever autocast does to the features:
+        # in bf16 a pixel coordinate near 64 is off by up to 0.25 px, the parallax sought
         K_feat = scale_intrinsics(K.to(geometry_dtype(ref_feat.dtype)), (H, W), (h, w))
         volume = build_cost_volume(ref_feat, src_feat, K_feat, ref_to_src, self.depths)
         heads = self.aggregate(volume)
