@@ -88,7 +88,7 @@ class StackedHourglass3D(nn.Module):
             x = F.pad(x, (0, pad[2], 0, pad[1], 0, pad[0]))
         if x.device.type == "cpu":
             # oneDNN's 3D convolutions of few channels run faster on channels-last volumes
-            # (stage 1's 24 x 48 x 48 x 64 cost volume: see docs/harness.md, "Timing")
+            # (stage 1's 24 x 48 x 48 x 64 cost volume, 1.5x: docs/harness.md, "Timing the harness")
             x = x.contiguous(memory_format=torch.channels_last_3d)
         x = self.stem(x)
         x = F.relu(x + self.stem_res(x), inplace=True)

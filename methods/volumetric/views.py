@@ -36,11 +36,12 @@ def load_views(scene: Scene, image, device: str, stride: int = 1, min_frames: in
         raise ValueError(f"scene {scene.name}: {len(idx)} frames, {method} needs at least {min_frames}")
     hw = (image.image_height, image.image_width)
     imgs = torch.empty((len(idx), 3, *hw), dtype=torch.uint8)  # filled in place: no list of copies to stack
+    pixels = imgs.numpy()
     Ks, poses, ids = [], [], []
     for n, i in enumerate(idx):
         f = scene.frame(i)
         img, K = f.color_at(hw)
-        imgs[n] = torch.from_numpy(np.ascontiguousarray(img)).permute(2, 0, 1)
+        pixels[n] = np.asarray(img).transpose(2, 0, 1)  # copied into place (the reader's array may be read-only)
         Ks.append(K)
         poses.append(f.cam_to_world)
         ids.append(f.frame_id)
