@@ -122,10 +122,12 @@ class RecordingNet(torch.nn.Module):
         super().__init__()
         self.baselines = []
 
-    def forward(self, ref, srcs, K, ref_to_src):
+    def features(self, img):
+        return img[..., ::4, ::4]
+
+    def from_features(self, ref_feat, src_feat, K, ref_to_src, image_hw):
         self.baselines.append(torch.linalg.norm(ref_to_src[0, :, :3, 3], dim=-1).tolist())
-        h, w = ref.shape[-2] // 4, ref.shape[-1] // 4
-        z = torch.ones(1, h, w)
+        z = torch.ones(1, *ref_feat.shape[-2:])
         return {"masked_depth": z, "depth": z, "mask_prob": z, "K_feat": K / 4}
 
 
