@@ -1,6 +1,6 @@
-"""The single-volume 3D convolution (methods/volumetric/conv3d.py, oneDNN) computes F.conv3d:
-values and gradients, for stride 1 and 2, even and odd sizes, with and without bias, in
-either memory layout."""
+"""The single-volume 3D convolution (methods/volumetric/conv3d.py, oneDNN directly without
+gradients, two slabs with them) computes F.conv3d: values and gradients, for stride 1 and 2,
+even and odd sizes, with and without bias, in either memory layout."""
 import pytest
 import torch
 import torch.nn.functional as F
@@ -27,6 +27,9 @@ def test_the_onednn_path_equals_conv3d_in_values_and_gradients(shape, stride, bi
     out = conv3d(x, w, b, stride, 1)
     assert out.shape == ref.shape
     torch.testing.assert_close(out, ref, rtol=1e-5, atol=1e-4)
+    with torch.no_grad():  # inference takes the direct oneDNN call, training the two slabs: the same values
+        plain = conv3d(x.detach(), w.detach(), None if b is None else b.detach(), stride, 1)
+    torch.testing.assert_close(plain, ref.detach(), rtol=1e-5, atol=1e-4)
     g = torch.randn_like(ref)
     inputs = [x, w] + ([b] if bias else [])
     g_ref = torch.autograd.grad(ref, inputs, g)

@@ -86,9 +86,10 @@ class StackedHourglass3D(nn.Module):
         if any(pad):
             # F.pad takes the last dimension first
             x = F.pad(x, (0, pad[2], 0, pad[1], 0, pad[0]))
-        if x.device.type == "cpu":
-            # oneDNN's 3D convolutions of few channels run faster on channels-last volumes
-            # (stage 1's 24 x 48 x 48 x 64 cost volume, 1.5x: docs/harness.md, "Timing the harness")
+        if x.device.type == "cpu" and not torch.is_grad_enabled():
+            # inference: oneDNN's 3D convolutions of few channels run faster on channels-last
+            # volumes (stage 1's 24 x 48 x 48 x 64 cost volume, 1.5x); a training step does not
+            # (its backward is slower there): methods/volumetric/conv3d.py
             x = x.contiguous(memory_format=torch.channels_last_3d)
         x = self.stem(x)
         x = F.relu(x + self.stem_res(x), inplace=True)

@@ -1,7 +1,8 @@
+# Tried, not finished (stopped at step 2 193 of 5 000 in session 14; runs/README.md).
 # The ImageNet-feature stage 1 of runs/tried/vf_stage1_imagenet/recipe.yaml with real frames in its data
-# (issue 31's ablation: the same init, recipe and step count; only the data differs): 70 synthetic
-# train rooms (3 360 triplets) plus 7-Scenes redkitchen seq-01 frames 250-999 twice (1 500
-# triplets by pose, its sensor depth) for the 100 rooms' 4 800 triplets. Validation: synthetic val
+# (issue 31's ablation: the same init and recipe, about the same steps; only the data differs): 70
+# synthetic train rooms (3 360 triplets) plus 7-Scenes redkitchen seq-01 frames 250-999 twice (pose
+# triplets, its sensor depth): 5 000 steps against the 100 rooms' 4 800. Validation: synthetic val
 # plus the held-out redkitchen block (frames 0-199).
 #   reconbench train --config runs/tried/vf_stage1_imagenet_mixed/recipe.yaml --out runs/vf_stage1_imagenet_mixed --threads 1
 task: volumefusion-stage1
