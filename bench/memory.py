@@ -51,13 +51,13 @@ def _reset_high_water_mark() -> bool:
 
 class PeakMemory:
     """Context manager: `peak_mb` (MB the block's resident memory rose above its start, the
-    high-water mark) and, on CUDA, `gpu_peak_mb`; `how` says which way it was measured
-    (`vmhwm` or `sampled`)."""
+    high-water mark), `high_water_mb` (that mark itself) and, on CUDA, `gpu_peak_mb`; `how`
+    says which way it was measured (`vmhwm` or `sampled`)."""
 
     def __init__(self, device: str = "cpu", interval_s: float = 0.01):
         self.device = device
         self.interval_s = interval_s
-        self.peak_mb = float("nan")
+        self.peak_mb = self.high_water_mb = float("nan")
         self.gpu_peak_mb = float("nan")
         self.how = ""
         self._page = os.sysconf("SC_PAGE_SIZE") if hasattr(os, "sysconf") else 4096
@@ -100,6 +100,7 @@ class PeakMemory:
             self._max = max(self._max, self._rss_mb())
             self.how = "sampled"
         self.peak_mb = self._max - self._base
+        self.high_water_mb = self._max
         if self.device.startswith("cuda"):
             import torch
 

@@ -195,7 +195,8 @@ def mesh_metrics(
     the atlas protocol's re-fusion runs (cpu, cuda, cuda:N; the culled one needs none).
     curve: thresholds (m) of the threshold curve (prec_2cm, recall_2cm, fscore_2cm, ...).
     trimmed: the atlas protocol's re-fusion already fed with pred_mesh rendered at exactly
-    `cameras` (atlas_refusion), so it is not rendered again. Returns the MESH_KEYS plus n_pred, n_gt (points compared) and protocol.
+    `cameras` (atlas_refusion), so it is not rendered again.
+    Returns the MESH_KEYS plus n_pred, n_gt (points compared) and protocol.
     """
     proto = make_protocol(protocol, **options)
     if threshold is not None:

@@ -18,6 +18,7 @@ import sys
 import tempfile
 import time
 
+from bench.memory import PeakMemory
 from bench.perf.capture import (add_method_arguments, load_methods, method_names, parse_sizes, read_capture,
                                 synthetic_scene, write_tum_capture)
 
@@ -43,39 +44,18 @@ def _child(args) -> int:
     root = args.capture
     scene = read_capture(root, os.path.join(root, "calibration.txt"))
     methods = load_methods(None if args.child == BASELINE else [args.child], args.device)
-    reset = reset_peak()  # from here on the high-water mark is what the frames and the method add
     start = time.perf_counter()
-    if args.child == BASELINE:
-        for _ in scene:
-            pass
-        faces = 0
-    else:
-        rec = methods[0].reconstruct(scene, progress=False)
-        faces = 0 if rec.mesh is None else len(rec.mesh.faces)
-    row = {"key_frames": len(scene), "seconds": time.perf_counter() - start, "faces": faces}
-    if reset:
-        row["run_peak_mb"] = status_mb("VmHWM")
-    print(json.dumps(row))
+    with PeakMemory(args.device) as memory:  # from here on: what the frames and the method add
+        if args.child == BASELINE:
+            for _ in scene:
+                pass
+            faces = 0
+        else:
+            rec = methods[0].reconstruct(scene, progress=False)
+            faces = 0 if rec.mesh is None else len(rec.mesh.faces)
+    print(json.dumps({"key_frames": len(scene), "seconds": time.perf_counter() - start, "faces": faces,
+                      "run_peak_mb": memory.high_water_mb}))
     return 0
-
-
-def reset_peak() -> bool:
-    """Reset this process's peak RSS to its current RSS (Linux: /proc/self/clear_refs, 5)."""
-    try:
-        with open("/proc/self/clear_refs", "w") as f:
-            f.write("5")
-        return True
-    except OSError:
-        return False
-
-
-def status_mb(field: str) -> float:
-    """A /proc/self/status memory field (kB) in MB."""
-    with open("/proc/self/status") as f:
-        for line in f:
-            if line.startswith(field + ":"):
-                return int(line.split()[1]) / 1024
-    raise ValueError(f"/proc/self/status has no {field}")
 
 
 def measure(name: str, capture: str, args) -> dict:
@@ -107,7 +87,7 @@ def main(args) -> int:
     print(f"peak RSS (MB) of a process reconstructing a {hw[0]}x{hw[1]} TUM-layout capture "
           f"({args.threads} threads; {args.dwell} frames a view; key frames by the reader's default rule)")
     print("(peak MB: the whole process, start-up and reading the capture's lists included; run MB: the "
-          "high-water mark while it reads the key frames and reconstructs, where Linux can reset it)")
+          "high-water mark while it reads the key frames and reconstructs, bench.memory.PeakMemory)")
     print(f"{'method':<26}{'frames':>8}{'key frames':>12}{'peak MB':>10}{'run MB':>9}{'seconds':>10}")
     views = synthetic_scene(hw, min(args.unique, max(counts)), args.seed)  # rendered once for every count
     for count in counts:
@@ -118,7 +98,6 @@ def main(args) -> int:
                 if "error" in row:
                     print(f"{name:<26}{count:>8}  {row['error']}", flush=True)
                 else:
-                    run = f"{row['run_peak_mb']:>9.0f}" if "run_peak_mb" in row else f"{'-':>9}"
-                    print(f"{name:<26}{count:>8}{row['key_frames']:>12}{row['peak_mb']:>10.0f}{run}{row['seconds']:>10.1f}",
-                          flush=True)
+                    print(f"{name:<26}{count:>8}{row['key_frames']:>12}{row['peak_mb']:>10.0f}"
+                          f"{row['run_peak_mb']:>9.0f}{row['seconds']:>10.1f}", flush=True)
     return 0
