@@ -39,7 +39,7 @@ from geometry.mesh import is_empty_surface, is_point_cloud
 from geometry.render import surface_renderer
 from geometry.types import Scene, TSDFVolume
 from metrics.depth import SceneDepth
-from metrics.mesh import atlas_refusion, make_protocol, mesh_metrics
+from metrics.mesh import AtlasProtocol, atlas_refusion, make_protocol, mesh_metrics
 from metrics.table import DEPTH_PREFIX, MESH, OWN
 from metrics.tsdf import empty_l1, tsdf_l1
 
@@ -296,8 +296,8 @@ class SurfaceScorer:
         # the atlas protocol's trim re-fuses the mesh rendered at these cameras: the frame loop
         # renders it there for the 2D columns already, so the trim is fed those depths
         protocol = make_protocol(cfg.protocol)
-        self.trimmed = atlas_refusion(mesh, protocol, device) if mesh is not None and getattr(protocol, "trim", False) \
-            else None
+        trims = mesh is not None and isinstance(protocol, AtlasProtocol) and protocol.trim
+        self.trimmed = atlas_refusion(mesh, protocol, device) if trims else None
 
     def add(self, frame, rendered) -> None:
         self.cameras.append(_camera(frame))

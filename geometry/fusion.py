@@ -70,6 +70,11 @@ def fusion_integrator(bounds: np.ndarray, cfg: FusionConfig, device: str = "cpu"
     return TSDFIntegrator(bounds, cfg.voxel_size, cfg.trunc_voxels, cfg.depth_max, device)
 
 
+def integrated_volume(integrator: TSDFIntegrator, cfg: FusionConfig) -> TSDFVolume:
+    """What `integrator` fused, weight-filtered at cfg.min_weight: the volume every fusion here returns."""
+    return filter_weight(integrator.volume(), cfg.min_weight)
+
+
 def fuse_tsdfs(frames: Iterable[Frame], cfg: FusionConfig, bounds: np.ndarray, voxel_sizes: Sequence[float] = (),
                device: str = "cpu") -> dict[float, TSDFVolume]:
     """One pass over `frames` into a grid per voxel size (default cfg.voxel_size) over
@@ -79,7 +84,7 @@ def fuse_tsdfs(frames: Iterable[Frame], cfg: FusionConfig, bounds: np.ndarray, v
     for depth_m, K, cam_to_world in frames:
         for integrator in integrators.values():
             integrator.integrate(depth_m, K, cam_to_world)
-    return {v: filter_weight(integrator.volume(), cfg.min_weight) for v, integrator in integrators.items()}
+    return {v: integrated_volume(integrator, cfg) for v, integrator in integrators.items()}
 
 
 def fuse_tsdf(frames: Iterable[Frame], cfg: FusionConfig, bounds: np.ndarray | None = None,

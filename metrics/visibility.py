@@ -15,10 +15,10 @@ import numpy as np
 import trimesh
 
 from geometry.camera import invert_pose, project_points
-from geometry.fusion import FusionConfig, fusion_integrator
+from geometry.fusion import FusionConfig, fusion_integrator, integrated_volume
 from geometry.mesh import is_empty_surface
 from geometry.render import MeshRenderer, surface_renderer
-from geometry.tsdf import filter_weight, tsdf_to_mesh
+from geometry.tsdf import tsdf_to_mesh
 
 Camera = tuple  # (K (3, 3), cam_to_world (4, 4), (H, W))
 
@@ -67,8 +67,7 @@ class Refusion:
     def mesh(self) -> trimesh.Trimesh:
         if self.empty or not self.seen:
             return trimesh.Trimesh()
-        volume = filter_weight(self.integrator.volume(), self.fusion.min_weight)  # as geometry.fusion.fuse_to_mesh
-        return tsdf_to_mesh(volume, extend=self.fusion.mesh_extend)
+        return tsdf_to_mesh(integrated_volume(self.integrator, self.fusion), extend=self.fusion.mesh_extend)
 
 
 def trim_by_refusion(
