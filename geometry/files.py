@@ -22,6 +22,10 @@ def _umask() -> int:
     return mask
 
 
+# zlib level of the PNGs reconbench writes (depth maps of every frame, COLMAP's images):
+# level 1 takes a third of PIL's default (6) for files a few per cent larger
+PNG_COMPRESS_LEVEL = 1
+
 # read once at import: os.umask can only be read by setting it, which is not thread-safe
 FILE_MODE = 0o666 & ~_umask()
 

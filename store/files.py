@@ -9,7 +9,7 @@ from pathlib import Path
 import numpy as np
 from PIL import Image
 
-from geometry.files import atomic_write, atomic_write_text
+from geometry.files import PNG_COMPRESS_LEVEL, atomic_write, atomic_write_text
 
 __all__ = ["atomic_write", "write_text", "read_depth_png", "write_depth_png", "read_mesh", "write_mesh",
            "write_rows_csv"]
@@ -37,7 +37,7 @@ def write_depth_png(path: str | os.PathLike, depth_m: np.ndarray) -> None:
     d = np.asarray(depth_m, dtype=np.float64)
     mm = np.where(np.isfinite(d) & (d > 0), np.rint(d * 1000.0), 0)
     mm = np.where(mm <= np.iinfo(np.uint16).max, mm, 0).astype(np.uint16)
-    atomic_write(Path(path), lambda f: Image.fromarray(mm).save(f, format="PNG"))
+    atomic_write(Path(path), lambda f: Image.fromarray(mm).save(f, format="PNG", compress_level=PNG_COMPRESS_LEVEL))
 
 
 def read_mesh(path: str | os.PathLike):

@@ -47,3 +47,26 @@ def test_the_module_is_a_drop_in_conv3d_and_float64_takes_the_plain_path():
     torch.testing.assert_close(m(x), ref(x), rtol=1e-5, atol=1e-5)
     xd = x.double()
     assert torch.equal(m.double()(xd), ref.double()(xd))  # float64: F.conv3d itself
+
+
+def test_group_norm_of_bf16_channels_last_volumes_equals_torchs_in_every_layout():
+    """The hourglass's GroupNorm takes fp32 for bf16 channels-last volumes on the CPU (a
+    faster kernel there): its outputs must be nn.GroupNorm's, bit for bit, and its state
+    the same tensors."""
+    from methods.volumetric.hourglass import make_norm
+
+    torch.manual_seed(0)
+    norm = make_norm("group", 8, 3)
+    reference = torch.nn.GroupNorm(8, 8)
+    with torch.no_grad():
+        norm.weight.uniform_(0.5, 1.5), norm.bias.uniform_(-0.5, 0.5)
+    reference.load_state_dict(norm.state_dict())
+    x = torch.randn(1, 8, 6, 10, 12) * 3 + 1
+    with torch.no_grad():
+        for layout in (torch.contiguous_format, torch.channels_last_3d):
+            for dtype in (torch.float32, torch.bfloat16):
+                v = x.to(dtype).contiguous(memory_format=layout)
+                ours, theirs = norm(v), reference(v)
+                assert ours.dtype == theirs.dtype == dtype
+                assert torch.equal(ours, theirs), (layout, dtype)
+                assert ours.is_contiguous(memory_format=layout)

@@ -40,6 +40,8 @@ def add_method_arguments(p, threads: int = 1) -> None:
     p.add_argument("--methods", default=None, help="comma-separated methods (default: every one that runs here)")
     p.add_argument("--threads", type=int, default=threads, help=f"torch threads (default {threads})")
     p.add_argument("--device", default="cpu")
+    p.add_argument("--precision", default="auto", choices=("auto", "fp32", "bf16", "fp16"),
+                   help="learned methods' precision, as run's (default auto)")
     p.add_argument("--seed", type=int, default=1000, help="synthetic room seed (test rooms start at 1000)")
 
 
@@ -47,14 +49,14 @@ def method_names(text: str | None) -> list[str] | None:
     return [n.strip() for n in text.split(",") if n.strip()] if text else None
 
 
-def load_methods(names: list[str] | None, device: str) -> list:
-    """The methods as `reconbench run` loads them (default checkpoints, precision auto);
+def load_methods(names: list[str] | None, device: str, precision: str = "auto") -> list:
+    """The methods as `reconbench run` loads them (default checkpoints, `precision`);
     the ones that cannot run here are named on one line each."""
     import sys
 
     from bench.commands.run import select_methods
 
-    methods, skipped, _ = select_methods(names, device, {}, "auto", {}, {})
+    methods, skipped, _ = select_methods(names, device, {}, precision, {}, {})
     for line in skipped:
         print(f"skipped {line}", file=sys.stderr)
     if not methods:

@@ -34,7 +34,7 @@ def main(args) -> int:
         raise ValueError(f"--frames must be at least 2 (a reference and a neighbour), got {args.frames}")
     torch.set_num_threads(args.threads)
     sizes = parse_sizes(args.sizes)
-    methods = load_methods(method_names(args.methods), args.device)
+    methods = load_methods(method_names(args.methods), args.device, args.precision)
     print(f"CPU s per key frame ({args.frames} key frames, {args.threads} threads, device {args.device}; "
           "wall s in brackets)")
     print(f"{'method':<26}" + "".join(f"{f'{h}x{w}':>22}" for h, w in sizes))

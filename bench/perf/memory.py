@@ -43,7 +43,7 @@ def _child(args) -> int:
     torch.set_num_threads(args.threads)
     root = args.capture
     scene = read_capture(root, os.path.join(root, "calibration.txt"))
-    methods = load_methods(None if args.child == BASELINE else [args.child], args.device)
+    methods = load_methods(None if args.child == BASELINE else [args.child], args.device, args.precision)
     start = time.perf_counter()
     with PeakMemory(args.device) as memory:  # from here on: what the frames and the method add
         if args.child == BASELINE:
@@ -61,7 +61,7 @@ def _child(args) -> int:
 def measure(name: str, capture: str, args) -> dict:
     """Run one method on `capture` in a fresh process: its JSON line plus `peak_mb`."""
     cmd = [sys.executable, "-m", "bench", "perf", "memory", "--child", name, "--capture", capture,
-           "--threads", str(args.threads), "--device", args.device]
+           "--threads", str(args.threads), "--device", args.device, "--precision", args.precision]
     with tempfile.TemporaryFile("w+") as out, tempfile.TemporaryFile("w+") as err:
         proc = subprocess.Popen(cmd, stdout=out, stderr=err, text=True)
         _, status, usage = os.wait4(proc.pid, 0)  # this child's own rusage: its peak RSS
@@ -83,7 +83,7 @@ def main(args) -> int:
     if not counts or min(counts) < 2:
         raise ValueError(f"--frames {args.frames!r}: frame counts of at least 2")
     (hw,) = parse_sizes(args.size)
-    names = [BASELINE] + [m.display_name for m in load_methods(method_names(args.methods), args.device)]
+    names = [BASELINE] + [m.display_name for m in load_methods(method_names(args.methods), args.device, args.precision)]
     print(f"peak RSS (MB) of a process reconstructing a {hw[0]}x{hw[1]} TUM-layout capture "
           f"({args.threads} threads; {args.dwell} frames a view; key frames by the reader's default rule)")
     print("(peak MB: the whole process, start-up and reading the capture's lists included; run MB: the "

@@ -121,7 +121,7 @@ def main(args) -> int:
 
     torch.set_num_threads(args.threads)
     (hw,) = parse_sizes(args.size)
-    methods = load_methods(method_names(args.methods), args.device)
+    methods = load_methods(method_names(args.methods), args.device, args.precision)
     names = list(STAGES)
     print(f"CPU s per key frame by stage ({hw[0]}x{hw[1]} TUM-layout capture, {args.threads} threads, "
           f"device {args.device}; exclusive: a stage's calls to another count there)")

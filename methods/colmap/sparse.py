@@ -12,6 +12,7 @@ from PIL import Image as PILImage
 from geometry.camera import scale_intrinsics
 from geometry.types import Scene
 from methods.colmap.config import ColmapConfig
+from geometry.files import PNG_COMPRESS_LEVEL
 from methods.colmap.io import Workspace, import_pycolmap
 from methods.colmap.isolate import stage
 
@@ -38,7 +39,7 @@ def write_images(scene: Scene, ws: Workspace, hw: tuple[int, int]) -> tuple[list
         elif not np.allclose(K_i, K, atol=1e-6):
             raise ValueError(f"scene {scene.name}: frame {scene.frame_ids[i]} has other intrinsics; one camera expected")
         name = f"{i:05d}.png"
-        PILImage.fromarray(np.ascontiguousarray(color)).save(ws.images / name)
+        PILImage.fromarray(np.ascontiguousarray(color)).save(ws.images / name, compress_level=PNG_COMPRESS_LEVEL)
         names.append(name)
     return names, K
 
