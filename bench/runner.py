@@ -155,6 +155,9 @@ def run_scene(method, scene, dataset_name: str, out: Path, eval_cfg: EvalConfig,
     row.seconds, row.peak_mb, row.gpu_peak_mb = seconds, mem.peak_mb, mem.gpu_peak_mb
     if not isinstance(recon, _reconstruction_type()):
         return failed(f"method returned {type(recon).__name__}, not a Reconstruction")
+    from methods.base import REUSED_SECONDS
+
+    row.seconds += float((recon.info or {}).get(REUSED_SECONDS, 0.0))  # its own cost, whoever computed it first
     if recon.label:
         row.label = str(recon.label)
     try:

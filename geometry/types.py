@@ -49,6 +49,10 @@ class Scene:
     where key frames were selected, the same span of the recording with every frame (after
     the stride), from which the GT is fused where the dataset has no GT mesh, so that the
     reference does not depend on the frame selection; None: the scene's own frames.
+    `derived`: what a method computed from this scene's frames alone that another method
+    of the same run computes identically (plane-sweep depth maps: planesweep-tsdf and
+    COLMAP's CPU stereo), keyed by the computation and its settings; it lives and dies
+    with this object (a copy, `subset` or `dataclasses.replace`, starts empty).
     """
 
     name: str
@@ -64,6 +68,7 @@ class Scene:
     load_gt_mesh: Callable[[], object] | None = None
     meta: dict = field(default_factory=dict)
     reference: "Scene | None" = None
+    derived: dict = field(default_factory=dict, init=False, repr=False, compare=False)
 
     def __len__(self) -> int:
         return len(self.frame_ids)

@@ -46,6 +46,9 @@ class DepthPrediction:
     K: np.ndarray
 
 
+REUSED_SECONDS = "reused_seconds"  # Reconstruction.info: work taken from Scene.derived
+
+
 @dataclass
 class Reconstruction:
     """What a method returns for a scene; every part is optional.
@@ -58,6 +61,9 @@ class Reconstruction:
     the leaderboard's 2D columns score, "own" (its depths) or "mesh" (depth rendered
     from its mesh; its depths are then still scored, as the row's own_* columns, e.g.
     VolumeFusion's stage-1 depth before fusion); None: its depths when it has any.
+    `info[REUSED_SECONDS]`: the seconds of work it took from another method's identical
+    computation on the same scene object (Scene.derived); the runner adds them to its
+    row's seconds, so that s/scene stays each method's own cost whatever ran before it.
     """
 
     mesh: object | None = None

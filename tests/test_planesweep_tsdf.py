@@ -230,3 +230,43 @@ def test_both_classical_methods_run_end_to_end_through_reconbench_run(quick_data
     assert "planesweep-tsdf" in labels
     assert labels & {"colmap (planesweep)", "colmap (patchmatch)"}
     assert (board["fscore"] > 0.3).all()
+
+
+def test_a_scene_is_swept_once_for_every_method_and_each_row_counts_the_sweep(tiny_synthetic_scene, monkeypatch,
+                                                                               tmp_path):
+    """planesweep-tsdf and COLMAP's CPU stereo sweep the same frames with the same settings:
+    the second caller on a scene object gets copies of the first's depth maps (the same
+    numbers, its own arrays), told what computing them cost; a copy of the scene, other
+    settings or other references sweep afresh; the runner adds the reused seconds to the
+    row, so s/scene does not depend on which method ran first."""
+    import dataclasses
+
+    from bench.evaluate import EvalConfig
+    from bench.runner import run_scene
+    from methods.base import REUSED_SECONDS
+    from methods.stereo import multiview
+
+    scene = dataclasses.replace(tiny_synthetic_scene)  # a scene object of this test's own
+    calls = []
+    sweep = multiview._sweep_scene
+    monkeypatch.setattr(multiview, "_sweep_scene", lambda *a: calls.append(a[3]) or sweep(*a))
+    cfg = StereoConfig()
+    first, K1, info1 = multiview.scene_depth_maps(scene, cfg)
+    second, K2, info2 = multiview.scene_depth_maps(scene, cfg)
+    assert len(calls) == 1 and REUSED_SECONDS not in info1 and info2[REUSED_SECONDS] > 0
+    assert set(first) == set(second) and all(np.array_equal(first[i], second[i]) for i in first)
+    assert np.array_equal(K1, K2)
+    second[0][:] = -1  # the caller's own arrays: the kept sweep is untouched
+    assert np.array_equal(multiview.scene_depth_maps(scene, cfg)[0][0], first[0]) and len(calls) == 1
+    multiview.scene_depth_maps(scene, cfg, references=[0, 2])
+    multiview.scene_depth_maps(scene, StereoConfig(num_planes=32))
+    multiview.scene_depth_maps(dataclasses.replace(scene), cfg)
+    assert len(calls) == 4
+
+    fresh = dataclasses.replace(tiny_synthetic_scene)
+    multiview.scene_depth_maps(fresh, cfg)  # another method swept it first, and (say) that took 100 s
+    (key, (depths, K, info, _)), = fresh.derived.items()
+    fresh.derived[key] = (depths, K, info, 100.0)
+    row = run_scene(PlaneSweepTSDF(), fresh, "synthetic", tmp_path, EvalConfig())
+    assert row["status"] == "ok" and len(calls) == 5
+    assert 100.0 < row["seconds"] < 200.0  # its own cost: the sweep it reused plus what it did itself

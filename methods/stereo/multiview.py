@@ -2,6 +2,8 @@
 geometric-consistency pass against the neighbours' depth maps."""
 from __future__ import annotations
 
+import dataclasses
+import time
 from typing import Sequence
 
 import numpy as np
@@ -9,6 +11,7 @@ import torch
 from tqdm import tqdm
 
 from geometry.types import Scene
+from methods.base import REUSED_SECONDS
 from methods.stereo.zncc import (
     StereoConfig,
     consistency_count,
@@ -65,9 +68,28 @@ def scene_depth_maps(
     Returns (depths: frame index -> H x W float32 metres (0 = invalid), K: 3 x 3 at the
     stereo resolution (cfg.height x cfg.width), info: counts worth recording). Memory
     stays flat in the frame count beyond the depth maps returned: an image or raw depth
-    map is held only while a later reference still needs it."""
-    hw = (cfg.height, cfg.width)
+    map is held only while a later reference still needs it.
+
+    The sweep is computed once a scene object for each (cfg, device, references) and kept
+    in `scene.derived`: planesweep-tsdf and COLMAP's CPU stereo run the same sweep on the
+    same frames. A caller given a kept sweep gets copies, and `info[REUSED_SECONDS]` says
+    what computing it took (the runner counts it in that method's seconds too)."""
     refs = list(range(len(scene))) if references is None else list(references)
+    key = ("plane sweep", dataclasses.astuple(cfg), str(device), tuple(refs))
+    kept = scene.derived.get(key)
+    if kept is not None:
+        depths, K, info, seconds = kept
+        return ({i: d.copy() for i, d in depths.items()}, K.copy(),
+                {**info, "stereo_reused": True, REUSED_SECONDS: seconds})
+    start = time.perf_counter()
+    depths, K, info = _sweep_scene(scene, cfg, device, refs, progress)
+    scene.derived[key] = ({i: d.copy() for i, d in depths.items()}, K.copy(), dict(info), time.perf_counter() - start)
+    return depths, K, info
+
+
+def _sweep_scene(scene: Scene, cfg: StereoConfig, device: str, refs: list[int],
+                 progress: bool) -> tuple[dict[int, np.ndarray], np.ndarray, dict]:
+    hw = (cfg.height, cfg.width)
     images = _GrayCache(scene, hw, device)
     neighbours = {i: select_neighbours(scene.poses, i, cfg) for i in refs}
     last_image = _last_use(refs, neighbours)
