@@ -5,7 +5,9 @@ bf16 where the hardware has fast bf16 units (a CPU with AVX-512 BF16 or AMX, who
 oneDNN kernels make a 3x3x3 convolution up to 30x faster than PyTorch's native fp32
 path; a CUDA device that supports bf16) and fp32 elsewhere. Only the matrix work runs in
 low precision: the networks keep their softmaxes, depth regression and losses in fp32
-(see `Stage1Net.forward`, `tsdf_loss`), and bf16 needs no loss scaling.
+(see `Stage1Net.forward`, `tsdf_loss`), and their 2D features too, which stage 2 and
+Atlas average over views (`methods.volumetric.features.in_fp32`: in bf16 they cost
+VolumeFusion 0.044 of F-score); bf16 needs no loss scaling.
 """
 from __future__ import annotations
 

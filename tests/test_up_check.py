@@ -43,8 +43,11 @@ def test_a_claim_the_cameras_contradict_is_replaced_by_their_estimate(twins):
 def _volumefusion_row(root, out, capsys, *extra) -> tuple[dict, str]:
     from bench.cli import main
 
+    # fp32 on every CPU: `auto` takes bf16 where the CPU has bf16 units, and this 6-frame room's
+    # F-scores move with it (trusting the claim: 0.077 in fp32, 0.145 in bf16 on an AVX-512 BF16 CPU)
     assert main(["run", "--dataset", "scannet", "--root", str(root), "--split", "all", "--methods", "volumefusion",
-                 "--no-pictures", "--no-progress", "--eval-stride", "3", "--out", str(out), *extra]) == 0
+                 "--precision", "fp32", "--no-pictures", "--no-progress", "--eval-stride", "3", "--out", str(out),
+                 *extra]) == 0
     stored = json.loads((out / "volumefusion" / "scene0707_00" / "metrics.json").read_text())
     return {**stored["row"], "info": stored.get("info", {})}, capsys.readouterr().err
 

@@ -2,6 +2,7 @@
 (s = feature_stride, a power of two; the paper's 1/4 resolution, C = 32)."""
 from __future__ import annotations
 
+import functools
 import math
 
 import torch
@@ -12,6 +13,18 @@ from methods.volumetric.hourglass import make_norm
 # ImageNet statistics: a conventional input normalisation, not a paper number
 _MEAN = (0.485, 0.456, 0.406)
 _STD = (0.229, 0.224, 0.225)
+
+
+def in_fp32(forward):
+    """A 2D extractor's forward run in fp32 under any autocast: stage 2 and Atlas average
+    these features over views, and bf16's 8-bit mantissa there cost VolumeFusion 0.044 of
+    F-score on the quick benchmark (0.529 -> 0.485; with the features in fp32 and the rest
+    in bf16: 0.531). The 2D convolutions are a small share of the networks' time."""
+    @functools.wraps(forward)
+    def run(self, image: torch.Tensor) -> torch.Tensor:
+        with torch.autocast(image.device.type, enabled=False):
+            return forward(self, image.float())
+    return run
 
 
 def conv2d(cin: int, cout: int, norm: str, stride: int = 1, relu: bool = True) -> nn.Sequential:
@@ -51,6 +64,7 @@ class FeatureExtractor(nn.Module):
         self.register_buffer("mean", torch.tensor(_MEAN).view(1, 3, 1, 1), persistent=False)
         self.register_buffer("std", torch.tensor(_STD).view(1, 3, 1, 1), persistent=False)
 
+    @in_fp32
     def forward(self, image: torch.Tensor) -> torch.Tensor:
         """image: B x 3 x H x W in [0, 1], H and W multiples of the stride."""
         h, w = image.shape[-2:]

@@ -17,6 +17,8 @@ import torch
 import torch.nn as nn
 import torch.nn.functional as F
 
+from methods.volumetric.features import in_fp32
+
 ENCODER_NAME = "efficientnet-lite0"
 # Lite0's blocks grouped by the stride of their output (stem: stride 2, 32 channels)
 _STAGES = {4: (1, 3), 8: (3, 5), 16: (5, 11), 32: (11, 16)}  # stride -> block index range [a, b)
@@ -111,6 +113,7 @@ class PretrainedFeatureExtractor(nn.Module):
             maps[s] = x
         return maps
 
+    @in_fp32
     def forward(self, image: torch.Tensor) -> torch.Tensor:
         """image: B x 3 x H x W in [0, 1], H and W multiples of the stride."""
         h, w = image.shape[-2:]
