@@ -26,12 +26,14 @@ EXIT_STATUS = """exit status:
 def add_arguments(p) -> None:
     import argparse
 
+    from methods.precision import PRECISIONS
+
     p.formatter_class = argparse.RawDescriptionHelpFormatter
     p.epilog = EXIT_STATUS
     add_dataset_arguments(p)
     p.add_argument("--methods", default=None, help="comma-separated method names (default: every one that runs here)")
     add_eval_arguments(p)
-    p.add_argument("--precision", default="auto", choices=("auto", "fp32", "bf16", "fp16"),
+    p.add_argument("--precision", default="auto", choices=PRECISIONS,
                    help="learned methods' inference: auto = bf16 where the CPU or GPU computes it fast, else fp32")
     p.add_argument("--shard", default=None,
                    help="K/N: run every N-th scene starting at the K-th; auto: K/N of this Slurm or Grid Engine "

@@ -12,6 +12,8 @@ from pathlib import Path
 
 
 def add_arguments(p) -> None:
+    from methods.precision import PRECISIONS
+
     p.add_argument("--method", default=None,
                    help="the training task (volumefusion-stage1, volumefusion, atlas or a plug-in's); a recipe names its own")
     p.add_argument("--config", default="volumefusion/cpu.yaml",
@@ -38,7 +40,7 @@ def add_arguments(p) -> None:
     p.add_argument("--max-steps", type=int, default=0, help="stop after this many optimiser steps (0 = all epochs)")
     p.add_argument("--seed", type=int, default=None, help="overrides train.seed")
     p.add_argument("--threads", type=int, default=0, help="torch CPU threads (0 = torch's default)")
-    p.add_argument("--precision", default=None, choices=("auto", "fp32", "bf16", "fp16"),
+    p.add_argument("--precision", default=None, choices=PRECISIONS,
                    help="overrides train.precision: auto = bf16 where the CPU or GPU computes it fast, else fp32")
     p.add_argument("--no-progress", action="store_true", help="no progress bars")
     p.add_argument("--debug", action="store_true", help="show tracebacks")

@@ -37,10 +37,12 @@ def parse_sizes(text: str) -> list[tuple[int, int]]:
 
 
 def add_method_arguments(p, threads: int = 1) -> None:
+    from methods.precision import PRECISIONS
+
     p.add_argument("--methods", default=None, help="comma-separated methods (default: every one that runs here)")
     p.add_argument("--threads", type=int, default=threads, help=f"torch threads (default {threads})")
     p.add_argument("--device", default="cpu")
-    p.add_argument("--precision", default="auto", choices=("auto", "fp32", "bf16", "fp16"),
+    p.add_argument("--precision", default="auto", choices=PRECISIONS,
                    help="learned methods' precision, as run's (default auto)")
     p.add_argument("--seed", type=int, default=1000, help="synthetic room seed (test rooms start at 1000)")
 

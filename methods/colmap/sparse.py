@@ -10,9 +10,9 @@ import numpy as np
 from PIL import Image as PILImage
 
 from geometry.camera import scale_intrinsics
+from geometry.files import PNG_COMPRESS_LEVEL
 from geometry.types import Scene
 from methods.colmap.config import ColmapConfig
-from geometry.files import PNG_COMPRESS_LEVEL
 from methods.colmap.io import Workspace, import_pycolmap
 from methods.colmap.isolate import stage
 
